@@ -1,0 +1,280 @@
+//! Abstraction over variable sets: sum-out, max-out, min-out, product-out, and the
+//! fused multiply-and-sum-out (single pair and a list of factors with an elimination
+//! order).
+//!
+//! Arithmetic convention (bit-exact reproducibility): summing out a variable at a
+//! node combines the children's results left to right, `((r0 + r1) + r2) ...`; a
+//! variable of the set that is absent below a node counts as `r + r + ...` (one term
+//! per value), also left to right.
+
+use crate::apply::BinOp;
+use crate::error::AddResult;
+use crate::manager::{Add, Manager, Var, ZERO};
+
+/// How a variable is eliminated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum AbstractOp {
+    /// Sum over the variable's values.
+    Sum,
+    /// Maximum over the values.
+    Max,
+    /// Minimum over the values.
+    Min,
+    /// Product over the values.
+    Product,
+}
+
+impl AbstractOp {
+    fn code(self) -> u32 {
+        match self {
+            AbstractOp::Sum => 50,
+            AbstractOp::Max => 51,
+            AbstractOp::Min => 52,
+            AbstractOp::Product => 53,
+        }
+    }
+
+    fn combine(self) -> BinOp {
+        match self {
+            AbstractOp::Sum => BinOp::Plus,
+            AbstractOp::Max => BinOp::Max,
+            AbstractOp::Min => BinOp::Min,
+            AbstractOp::Product => BinOp::Times,
+        }
+    }
+}
+
+const OP_MULSUM: u32 = 60;
+
+impl Manager {
+    /// Eliminates every variable of `vars` from `f` by `op`.
+    pub fn abstract_vars(&mut self, op: AbstractOp, f: Add, vars: &[Var]) -> AddResult<Add> {
+        let a = self.raw(f)?;
+        let (set, vs) = self.intern_set(vars)?;
+        let r = self.abs_top(op, a, set, &vs, 0)?;
+        Ok(self.wrap(r))
+    }
+
+    /// `sum_{vars} f`.
+    pub fn sum_out(&mut self, f: Add, vars: &[Var]) -> AddResult<Add> {
+        self.abstract_vars(AbstractOp::Sum, f, vars)
+    }
+
+    /// `max_{vars} f`.
+    pub fn max_out(&mut self, f: Add, vars: &[Var]) -> AddResult<Add> {
+        self.abstract_vars(AbstractOp::Max, f, vars)
+    }
+
+    /// `min_{vars} f`.
+    pub fn min_out(&mut self, f: Add, vars: &[Var]) -> AddResult<Add> {
+        self.abstract_vars(AbstractOp::Min, f, vars)
+    }
+
+    /// `prod_{vars} f`.
+    pub fn product_out(&mut self, f: Add, vars: &[Var]) -> AddResult<Add> {
+        self.abstract_vars(AbstractOp::Product, f, vars)
+    }
+
+    /// Combines `r` with itself once per value of each variable of `skipped`
+    /// (variables of the set that `r` does not depend on).
+    fn repeat(&mut self, op: AbstractOp, r: u32, skipped: &[u32]) -> AddResult<u32> {
+        let mut r = r;
+        if matches!(op, AbstractOp::Max | AbstractOp::Min) {
+            return Ok(r);
+        }
+        let bin = op.combine();
+        for &v in skipped.iter().rev() {
+            let ar = self.arity_of_level(v);
+            let base = r;
+            for _ in 1..ar {
+                r = self.apply_rec(bin, r, base)?;
+            }
+        }
+        Ok(r)
+    }
+
+    fn abs_top(&mut self, op: AbstractOp, f: u32, set: u32, vs: &[u32], pos: usize) -> AddResult<u32> {
+        let lv = self.level(f);
+        let mut p = pos;
+        while p < vs.len() && vs[p] < lv {
+            p += 1;
+        }
+        let r = if p < vs.len() {
+            self.abs_core(op, f, set, vs, p)?
+        } else {
+            f
+        };
+        if p > pos {
+            self.repeat(op, r, &vs[pos..p])
+        } else {
+            Ok(r)
+        }
+    }
+
+    /// `vs[p] >= level(f)`, `f` internal.
+    fn abs_core(&mut self, op: AbstractOp, f: u32, set: u32, vs: &[u32], p: usize) -> AddResult<u32> {
+        let code = op.code();
+        if let Some(r) = self.cache.get(code, f, set, 0) {
+            return Ok(r);
+        }
+        let lv = self.level(f);
+        let ar = self.arity_of_level(lv);
+        let r = if vs[p] == lv {
+            let bin = op.combine();
+            let k0 = self.cof(f, lv, 0);
+            let mut acc = self.abs_top(op, k0, set, vs, p + 1)?;
+            for j in 1..ar {
+                let kj = self.cof(f, lv, j);
+                let rj = self.abs_top(op, kj, set, vs, p + 1)?;
+                acc = self.apply_rec(bin, acc, rj)?;
+            }
+            acc
+        } else if ar == 2 {
+            let [k0, k1] = self.nodes[f as usize].kids;
+            let r0 = self.abs_top(op, k0, set, vs, p)?;
+            let r1 = self.abs_top(op, k1, set, vs, p)?;
+            self.mk2(lv, r0, r1)?
+        } else {
+            let kids = self.kids(f).to_vec();
+            let mut out = Vec::with_capacity(ar);
+            for k in kids {
+                out.push(self.abs_top(op, k, set, vs, p)?);
+            }
+            self.mk(lv, &out)?
+        };
+        self.cache.put(code, f, set, 0, r);
+        Ok(r)
+    }
+
+    /// Fused `sum_{vars} f * g`, without building the product.
+    pub fn mul_sum_out(&mut self, f: Add, g: Add, vars: &[Var]) -> AddResult<Add> {
+        let (a, b) = (self.raw(f)?, self.raw(g)?);
+        let (set, vs) = self.intern_set(vars)?;
+        let r = self.ms_top(a, b, set, &vs, 0)?;
+        Ok(self.wrap(r))
+    }
+
+    fn ms_top(&mut self, f: u32, g: u32, set: u32, vs: &[u32], pos: usize) -> AddResult<u32> {
+        if f == ZERO || g == ZERO {
+            return Ok(ZERO);
+        }
+        let lv = self.level(f).min(self.level(g));
+        let mut p = pos;
+        while p < vs.len() && vs[p] < lv {
+            p += 1;
+        }
+        let r = if p < vs.len() {
+            self.ms_core(f, g, set, vs, p)?
+        } else {
+            self.apply_rec(BinOp::Times, f, g)?
+        };
+        if p > pos {
+            self.repeat(AbstractOp::Sum, r, &vs[pos..p])
+        } else {
+            Ok(r)
+        }
+    }
+
+    fn ms_core(&mut self, f: u32, g: u32, set: u32, vs: &[u32], p: usize) -> AddResult<u32> {
+        let (f, g) = if f > g { (g, f) } else { (f, g) };
+        if let Some(r) = self.cache.get(OP_MULSUM, f, g, set) {
+            return Ok(r);
+        }
+        let lv = self.level(f).min(self.level(g));
+        let ar = self.arity_of_level(lv);
+        let r = if vs[p] == lv {
+            let mut acc = self.ms_top(self.cof(f, lv, 0), self.cof(g, lv, 0), set, vs, p + 1)?;
+            for j in 1..ar {
+                let rj = self.ms_top(self.cof(f, lv, j), self.cof(g, lv, j), set, vs, p + 1)?;
+                acc = self.apply_rec(BinOp::Plus, acc, rj)?;
+            }
+            acc
+        } else if ar == 2 {
+            let r0 = self.ms_top(self.cof(f, lv, 0), self.cof(g, lv, 0), set, vs, p)?;
+            let r1 = self.ms_top(self.cof(f, lv, 1), self.cof(g, lv, 1), set, vs, p)?;
+            self.mk2(lv, r0, r1)?
+        } else {
+            let mut out = Vec::with_capacity(ar);
+            for j in 0..ar {
+                out.push(self.ms_top(self.cof(f, lv, j), self.cof(g, lv, j), set, vs, p)?);
+            }
+            self.mk(lv, &out)?
+        };
+        self.cache.put(OP_MULSUM, f, g, set, r);
+        Ok(r)
+    }
+
+    /// `sum_{order} prod_i factors[i]`, eliminating the variables of `order` one
+    /// at a time in that order (bucket elimination): for each variable, the factors
+    /// that mention it are multiplied together and the variable is summed out by the
+    /// fused [`mul_sum_out`](Self::mul_sum_out); the full product is never built.
+    /// Consecutive variables of the order that are mentioned by exactly the same
+    /// factors are eliminated in one pass. A variable that no factor mentions
+    /// multiplies the result by its number of values.
+    pub fn multiply_sum_out(&mut self, factors: &[Add], order: &[Var]) -> AddResult<Add> {
+        for &f in factors {
+            self.raw(f)?;
+        }
+        for &v in order {
+            self.check_var(v)?;
+        }
+        let mut pool: Vec<(Add, Vec<bool>)> = Vec::with_capacity(factors.len());
+        let nv = self.var_count();
+        for &f in factors {
+            let sup = self.support_mask(f)?;
+            pool.push((f, sup));
+        }
+        let mut i = 0;
+        let mut scale = 1.0f64;
+        while i < order.len() {
+            let v = order[i];
+            let users: Vec<usize> = (0..pool.len()).filter(|&k| pool[k].1[v.index()]).collect();
+            if users.is_empty() {
+                scale *= self.arity(v) as f64;
+                i += 1;
+                continue;
+            }
+            // Extend the group with following variables used by exactly these factors.
+            let mut group = vec![v];
+            let mut j = i + 1;
+            while j < order.len() {
+                let w = order[j];
+                let uw: Vec<usize> = (0..pool.len()).filter(|&k| pool[k].1[w.index()]).collect();
+                if uw != users {
+                    break;
+                }
+                group.push(w);
+                j += 1;
+            }
+            let mut taken: Vec<(Add, Vec<bool>)> = Vec::with_capacity(users.len());
+            for &k in users.iter().rev() {
+                taken.push(pool.swap_remove(k));
+            }
+            taken.reverse();
+            let (last, _) = taken.pop().expect("non-empty");
+            let mut prod = None;
+            for (f, _) in &taken {
+                prod = Some(match prod {
+                    None => *f,
+                    Some(p) => self.times(p, *f)?,
+                });
+            }
+            let r = match prod {
+                None => self.sum_out(last, &group)?,
+                Some(p) => self.mul_sum_out(p, last, &group)?,
+            };
+            let sup = self.support_mask(r)?;
+            pool.push((r, sup));
+            i = j;
+        }
+        let mut acc = self.one();
+        for (f, _) in pool {
+            acc = self.times(acc, f)?;
+        }
+        if scale != 1.0 {
+            acc = self.scale(acc, scale)?;
+        }
+        debug_assert!(nv == self.var_count());
+        Ok(acc)
+    }
+}

@@ -1,0 +1,111 @@
+//! The computed table: a direct-mapped, lossy cache of operation results.
+//!
+//! A key holds every parameter that affects a result: an operation code, up to three
+//! node ids, and an extra word (a variable-set id, a scalar's leaf id, ...). Commutative
+//! operations normalise their operands before they get here. The table is cleared at
+//! every garbage collection (node ids are renumbered by compaction) and grows, keeping
+//! its entries, while the node store grows.
+
+#[derive(Clone, Copy)]
+struct Entry {
+    op: u32,
+    a: u32,
+    b: u32,
+    c: u32,
+    r: u32,
+}
+
+const EMPTY: Entry = Entry {
+    op: 0,
+    a: 0,
+    b: 0,
+    c: 0,
+    r: 0,
+};
+
+/// Direct-mapped computed table.
+pub(crate) struct Cache {
+    entries: Vec<Entry>,
+    mask: usize,
+    max_len: usize,
+    pub(crate) lookups: u64,
+    pub(crate) hits: u64,
+}
+
+#[inline]
+fn hash4(op: u32, a: u32, b: u32, c: u32) -> u64 {
+    let x = (u64::from(a) << 32 | u64::from(b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let y = (u64::from(c) << 32 | u64::from(op)).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    let h = x ^ y.rotate_left(29);
+    h ^ (h >> 32)
+}
+
+impl Cache {
+    pub(crate) fn new(len: usize, max_len: usize) -> Self {
+        let len = len.next_power_of_two();
+        Cache {
+            entries: vec![EMPTY; len],
+            mask: len - 1,
+            max_len: max_len.next_power_of_two().max(len),
+            lookups: 0,
+            hits: 0,
+        }
+    }
+
+    /// Number of slots.
+    pub(crate) fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Memory held, in bytes.
+    pub(crate) fn bytes(&self) -> usize {
+        self.entries.len() * std::mem::size_of::<Entry>()
+    }
+
+    #[inline]
+    pub(crate) fn get(&mut self, op: u32, a: u32, b: u32, c: u32) -> Option<u32> {
+        self.lookups += 1;
+        let e = &self.entries[(hash4(op, a, b, c) as usize) & self.mask];
+        if e.op == op && e.a == a && e.b == b && e.c == c {
+            self.hits += 1;
+            Some(e.r)
+        } else {
+            None
+        }
+    }
+
+    #[inline]
+    pub(crate) fn put(&mut self, op: u32, a: u32, b: u32, c: u32, r: u32) {
+        let i = (hash4(op, a, b, c) as usize) & self.mask;
+        self.entries[i] = Entry { op, a, b, c, r };
+    }
+
+    /// Doubles the table (up to its maximum), keeping entries. Returns false when it
+    /// is already at its maximum or the allocation failed (the cache is lossy, so a
+    /// failed growth is harmless).
+    pub(crate) fn grow(&mut self) -> bool {
+        let new_len = self.entries.len() * 2;
+        if new_len > self.max_len {
+            return false;
+        }
+        let mut fresh: Vec<Entry> = Vec::new();
+        if fresh.try_reserve_exact(new_len).is_err() {
+            return false;
+        }
+        fresh.resize(new_len, EMPTY);
+        let mask = new_len - 1;
+        for e in &self.entries {
+            if e.op != 0 {
+                fresh[(hash4(e.op, e.a, e.b, e.c) as usize) & mask] = *e;
+            }
+        }
+        self.entries = fresh;
+        self.mask = mask;
+        true
+    }
+
+    /// Forgets every entry.
+    pub(crate) fn clear(&mut self) {
+        self.entries.fill(EMPTY);
+    }
+}

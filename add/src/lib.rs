@@ -1,0 +1,76 @@
+//! # add: hash-consed algebraic decision diagrams
+//!
+//! An ADD represents a function from assignments of finite-domain variables to
+//! real numbers as a reduced, ordered, shared decision graph. This crate is the
+//! engine under `sperseus`; it knows nothing about POMDPs.
+//!
+//! ```
+//! use add::Manager;
+//! let mut m = Manager::new();
+//! let x = m.new_var("x", 2).unwrap();
+//! let y = m.new_var("y", 3).unwrap();
+//! let fx = m.var_table(x, &[1.0, 2.0]).unwrap();
+//! let fy = m.var_table(y, &[10.0, 20.0, 30.0]).unwrap();
+//! let s = m.plus(fx, fy).unwrap();
+//! assert_eq!(m.eval(s, &[1, 2]).unwrap(), 32.0);
+//! let total = m.sum_out(s, &[x, y]).unwrap();
+//! assert_eq!(m.constant_value(total).unwrap(), Some(129.0));
+//! ```
+//!
+//! ## Design
+//! - **Store.** Internal nodes live in one arena indexed by `u32`; leaves live in
+//!   their own table, hash-consed by the bits of their `f64` value (`-0.0` and `0.0`
+//!   are one leaf; NaN is refused with [`AddError::NaN`]). A node id with the top bit
+//!   set names a leaf. The unique table is a `hashbrown::HashTable` of node ids.
+//! - **Computed table.** A direct-mapped lossy cache whose key holds the operation
+//!   code, the operands and every extra parameter (the interned variable set of an
+//!   abstraction, the leaf id of a scalar). Commutative operands are normalised.
+//! - **Multi-valued variables are native.** A node of a variable with `n` values has
+//!   `n` children (binary nodes keep theirs inline; others in a child pool). We chose
+//!   this over CUDD/SPUDD's binary encoding (ceil(log2 n) bits per variable) because
+//!   the solver's hot operations are per model variable: the expectation under a
+//!   product of per-variable marginals is one weighted sum per node; restricting or
+//!   summing out a variable is one level; and there are no unused codes to mask when
+//!   `n` is not a power of two (a binary encoding must give them a value, and a sum
+//!   over the encoding bits would count them). Binary variables, the common case,
+//!   pay nothing for this: their nodes are as small as in a binary-only engine.
+//! - **Memory.** Garbage collection is explicit: [`Manager::gc`] keeps what is
+//!   reachable from the roots it is given (anything implementing [`Roots`]),
+//!   compacts the arena and renumbers the roots. Handles carry the manager's id and
+//!   its GC epoch, so a handle that was not a root, or that belongs to another
+//!   manager, is refused with an error instead of silently denoting another
+//!   function. There is no user-visible reference counting. Tables grow with
+//!   `try_reserve`; a failed allocation or the configurable node limit
+//!   ([`Manager::set_node_limit`]) is an error value, never an abort. After such an
+//!   error the manager is consistent: collect garbage and retry.
+//! - **No hidden state.** A [`Manager`] owns everything; there are no locks and no
+//!   globals (except a counter that gives each manager its id).
+//!
+//! ## Operations
+//! Pointwise [`BinOp`]s (+ - * / max min) and [`UnaryOp`]s (scalar ops,
+//! thresholds), [`Manager::ite`], [`Manager::restrict`], abstraction
+//! ([`AbstractOp`]: sum / max / min / product over a variable set), the fused
+//! [`Manager::mul_sum_out`] and [`Manager::multiply_sum_out`] (a list of factors
+//! and an elimination order), [`Manager::rename`], [`Manager::eval`],
+//! [`Manager::expectation`] under a product of marginals, leaf statistics, node
+//! counts, [`Manager::approximate`] (merging leaves within epsilon), DOT export and
+//! serde serialisation of node-sharing sets ([`AddTable`]).
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+mod abstraction;
+mod apply;
+mod cache;
+mod dot;
+mod error;
+mod manager;
+mod query;
+mod restrict;
+mod serial;
+pub mod workloads;
+
+pub use abstraction::AbstractOp;
+pub use apply::{BinOp, UnaryOp};
+pub use error::{AddError, AddResult};
+pub use manager::{Add, GcStats, Manager, Roots, Stats, Var, MAX_ARITY};
+pub use serial::{AddTable, TableNode, TableVar};

@@ -1,0 +1,331 @@
+//! Read-only queries (evaluation, expectation, support, sizes, leaves), dense
+//! conversion, leaf maps and approximation.
+
+use hashbrown::HashMap;
+
+use crate::error::{AddError, AddResult};
+use crate::manager::{Add, Manager, Var};
+
+impl Manager {
+    /// The value of `f` at a full assignment (`assignment[v]` is the value of
+    /// variable `v`; entries of variables `f` does not depend on are ignored).
+    pub fn eval(&self, f: Add, assignment: &[usize]) -> AddResult<f64> {
+        let mut id = self.raw(f)?;
+        while !Self::is_leaf(id) {
+            let v = self.level(id);
+            let x = *assignment
+                .get(v as usize)
+                .ok_or_else(|| AddError::Invalid(format!("assignment has no value for variable {v}")))?;
+            let kids = self.kids(id);
+            id = *kids.get(x).ok_or_else(|| AddError::ValueOutOfRange {
+                var: self.vars[v as usize].name.clone(),
+                value: x,
+                arity: kids.len(),
+            })?;
+        }
+        Ok(self.leaf_value(id))
+    }
+
+    /// `E[f]` under a product of per-variable marginals: `marginals[v][j]` is the
+    /// probability that variable `v` has value `j`. One memoised pass over the
+    /// diagram. Variables `f` does not depend on need no marginal (they may be
+    /// given as empty slices).
+    pub fn expectation<M: AsRef<[f64]>>(&mut self, f: Add, marginals: &[M]) -> AddResult<f64> {
+        let id = self.raw(f)?;
+        if Self::is_leaf(id) {
+            return Ok(self.leaf_value(id));
+        }
+        let mut memo: HashMap<u32, f64> = HashMap::new();
+        self.expect_rec(id, marginals, &mut memo)
+    }
+
+    fn expect_rec<M: AsRef<[f64]>>(
+        &self,
+        id: u32,
+        marginals: &[M],
+        memo: &mut HashMap<u32, f64>,
+    ) -> AddResult<f64> {
+        if Self::is_leaf(id) {
+            return Ok(self.leaf_value(id));
+        }
+        if let Some(&x) = memo.get(&id) {
+            return Ok(x);
+        }
+        let v = self.level(id) as usize;
+        let m = marginals
+            .get(v)
+            .map(AsRef::as_ref)
+            .ok_or_else(|| AddError::Invalid(format!("no marginal for variable {v}")))?;
+        let kids = self.kids(id);
+        if m.len() != kids.len() {
+            return Err(AddError::Invalid(format!(
+                "marginal of variable `{}` has {} entries, expected {}",
+                self.vars[v].name,
+                m.len(),
+                kids.len()
+            )));
+        }
+        let mut s = 0.0;
+        for (j, &k) in kids.iter().enumerate() {
+            if m[j] != 0.0 {
+                s += m[j] * self.expect_rec(k, marginals, memo)?;
+            }
+        }
+        memo.insert(id, s);
+        Ok(s)
+    }
+
+    /// The variables `f` depends on, in level order.
+    pub fn support(&mut self, f: Add) -> AddResult<Vec<Var>> {
+        let mask = self.support_mask(f)?;
+        Ok(mask
+            .iter()
+            .enumerate()
+            .filter(|(_, &b)| b)
+            .map(|(i, _)| Var(i as u32))
+            .collect())
+    }
+
+    /// `mask[v]` is true when `f` depends on variable `v`.
+    pub fn support_mask(&mut self, f: Add) -> AddResult<Vec<bool>> {
+        let id = self.raw(f)?;
+        let mut mask = vec![false; self.var_count()];
+        self.new_visit();
+        let mut stack = vec![id];
+        while let Some(x) = stack.pop() {
+            if Self::is_leaf(x) || !self.visit(x) {
+                continue;
+            }
+            mask[self.level(x) as usize] = true;
+            stack.extend_from_slice(self.kids(x));
+        }
+        Ok(mask)
+    }
+
+    /// Visits the internal nodes and leaves reachable from `roots` once each.
+    fn reach(&mut self, roots: &[u32], mut on_node: impl FnMut(&Self, u32)) {
+        self.new_visit();
+        let mut seen_leaf: HashMap<u32, ()> = HashMap::new();
+        let mut stack: Vec<u32> = roots.to_vec();
+        while let Some(x) = stack.pop() {
+            if Self::is_leaf(x) {
+                if seen_leaf.insert(x, ()).is_none() {
+                    on_node(self, x);
+                }
+                continue;
+            }
+            if !self.visit(x) {
+                continue;
+            }
+            on_node(self, x);
+            stack.extend_from_slice(self.kids(x));
+        }
+    }
+
+    /// Number of nodes of `f`: internal nodes plus reachable leaves.
+    pub fn node_count(&mut self, f: Add) -> AddResult<usize> {
+        self.node_count_many(&[f])
+    }
+
+    /// Number of distinct nodes (internal plus leaves) of a set of diagrams.
+    pub fn node_count_many(&mut self, fs: &[Add]) -> AddResult<usize> {
+        let roots = fs.iter().map(|&f| self.raw(f)).collect::<AddResult<Vec<_>>>()?;
+        let mut n = 0;
+        self.reach(&roots, |_, _| n += 1);
+        Ok(n)
+    }
+
+    /// Number of internal (decision) nodes of `f`.
+    pub fn internal_node_count(&mut self, f: Add) -> AddResult<usize> {
+        let root = self.raw(f)?;
+        let mut n = 0;
+        self.reach(&[root], |_, x| {
+            if !Self::is_leaf(x) {
+                n += 1
+            }
+        });
+        Ok(n)
+    }
+
+    /// The distinct leaf values of `f`, sorted ascending.
+    pub fn leaf_values(&mut self, f: Add) -> AddResult<Vec<f64>> {
+        let root = self.raw(f)?;
+        let mut out = Vec::new();
+        self.reach(&[root], |m, x| {
+            if Self::is_leaf(x) {
+                out.push(m.leaf_value(x))
+            }
+        });
+        out.sort_by(f64::total_cmp);
+        Ok(out)
+    }
+
+    /// Number of distinct leaves of `f`.
+    pub fn leaf_count(&mut self, f: Add) -> AddResult<usize> {
+        Ok(self.leaf_values(f)?.len())
+    }
+
+    /// Smallest leaf of `f`.
+    pub fn leaf_min(&mut self, f: Add) -> AddResult<f64> {
+        Ok(self.leaf_values(f)?[0])
+    }
+
+    /// Largest leaf of `f`.
+    pub fn leaf_max(&mut self, f: Add) -> AddResult<f64> {
+        let v = self.leaf_values(f)?;
+        Ok(v[v.len() - 1])
+    }
+
+    /// The top variable of `f` (`None` for a constant).
+    pub fn top_var(&self, f: Add) -> AddResult<Option<Var>> {
+        let id = self.raw(f)?;
+        Ok((!Self::is_leaf(id)).then(|| Var(self.level(id))))
+    }
+
+    /// The children of `f`'s top node, one per value of its variable (empty for a
+    /// constant).
+    pub fn children(&self, f: Add) -> AddResult<Vec<Add>> {
+        let id = self.raw(f)?;
+        if Self::is_leaf(id) {
+            return Ok(Vec::new());
+        }
+        Ok(self.kids(id).iter().map(|&k| self.wrap(k)).collect())
+    }
+
+    /// Replaces every leaf value `x` by `map(x)` (memoised per leaf).
+    pub fn map_leaves(&mut self, f: Add, mut map: impl FnMut(f64) -> f64) -> AddResult<Add> {
+        let id = self.raw(f)?;
+        let mut memo: HashMap<u32, u32> = HashMap::new();
+        let r = self.map_rec(id, &mut map, &mut memo)?;
+        Ok(self.wrap(r))
+    }
+
+    fn map_rec(
+        &mut self,
+        id: u32,
+        map: &mut dyn FnMut(f64) -> f64,
+        memo: &mut HashMap<u32, u32>,
+    ) -> AddResult<u32> {
+        if let Some(&r) = memo.get(&id) {
+            return Ok(r);
+        }
+        let r = if Self::is_leaf(id) {
+            let x = map(self.leaf_value(id));
+            self.leaf(x)?
+        } else {
+            let v = self.level(id);
+            let kids = self.kids(id).to_vec();
+            let mut out = Vec::with_capacity(kids.len());
+            for k in kids {
+                out.push(self.map_rec(k, map, memo)?);
+            }
+            self.mk(v, &out)?
+        };
+        memo.insert(id, r);
+        Ok(r)
+    }
+
+    /// Merges leaves within `eps` (APRICODD-style approximation): leaves are sorted
+    /// and grouped greedily so that every group spans at most `2 * eps`; each leaf
+    /// becomes its group's midpoint, or a `prescribed` value lying within `eps` of
+    /// every member (prescribed values are kept exactly). Returns the new diagram
+    /// and the largest change made to any leaf (at most `eps`).
+    pub fn approximate(&mut self, f: Add, eps: f64, prescribed: &[f64]) -> AddResult<(Add, f64)> {
+        if eps.is_nan() || eps < 0.0 {
+            return Err(AddError::Invalid(format!("approximation tolerance {eps}")));
+        }
+        if eps == 0.0 {
+            return Ok((f, 0.0));
+        }
+        let vals = self.leaf_values(f)?;
+        let mut rep: HashMap<u64, f64> = HashMap::new();
+        let mut err = 0.0f64;
+        let mut i = 0;
+        while i < vals.len() {
+            let lo = vals[i];
+            let mut j = i;
+            while j + 1 < vals.len() && vals[j + 1] - lo <= 2.0 * eps {
+                j += 1;
+            }
+            let hi = vals[j];
+            let mid = lo + (hi - lo) / 2.0;
+            let target = prescribed
+                .iter()
+                .copied()
+                .find(|&p| (p - lo).abs() <= eps && (p - hi).abs() <= eps)
+                .unwrap_or(mid);
+            for &x in &vals[i..=j] {
+                err = err.max((x - target).abs());
+                rep.insert(x.to_bits(), target);
+            }
+            i = j + 1;
+        }
+        let g = self.map_leaves(f, |x| rep[&x.to_bits()])?;
+        Ok((g, err))
+    }
+
+    /// The diagram of a dense table over `vars`: `table` is in row-major order with
+    /// `vars[0]` most significant. Builds bottom-up without intermediate diagrams.
+    pub fn from_dense(&mut self, vars: &[Var], table: &[f64]) -> AddResult<Add> {
+        let mut size = 1usize;
+        for &v in vars {
+            self.check_var(v)?;
+            size = size
+                .checked_mul(self.arity(v))
+                .ok_or_else(|| AddError::Invalid("dense table too large".into()))?;
+        }
+        if table.len() != size {
+            return Err(AddError::Invalid(format!(
+                "dense table has {} entries, expected {size}",
+                table.len()
+            )));
+        }
+        let mut sorted = vars.to_vec();
+        sorted.sort_by_key(|v| v.0);
+        sorted.dedup();
+        if sorted.len() != vars.len() {
+            return Err(AddError::Invalid("repeated variable in dense table".into()));
+        }
+        let r = self.dense_rec(vars, table)?;
+        Ok(self.wrap(r))
+    }
+
+    fn dense_rec(&mut self, vars: &[Var], table: &[f64]) -> AddResult<u32> {
+        if vars.is_empty() {
+            return self.leaf(table[0]);
+        }
+        let v = vars[0];
+        let ar = self.arity(v);
+        let stride = table.len() / ar;
+        let mut kids = Vec::with_capacity(ar);
+        for j in 0..ar {
+            kids.push(self.dense_rec(&vars[1..], &table[j * stride..(j + 1) * stride])?);
+        }
+        self.mux_rec(v.0, &kids)
+    }
+
+    /// The dense table of `f` over `vars` (row-major, `vars[0]` most significant).
+    /// `f` must not depend on other variables.
+    pub fn to_dense(&self, f: Add, vars: &[Var]) -> AddResult<Vec<f64>> {
+        let n = self.var_count();
+        let mut size = 1usize;
+        for &v in vars {
+            self.check_var(v)?;
+            size = size
+                .checked_mul(self.arity(v))
+                .ok_or_else(|| AddError::Invalid("dense table too large".into()))?;
+        }
+        let mut assign = vec![0usize; n];
+        let mut out = Vec::with_capacity(size);
+        for idx in 0..size {
+            let mut rest = idx;
+            for &v in vars.iter().rev() {
+                let ar = self.arity(v);
+                assign[v.index()] = rest % ar;
+                rest /= ar;
+            }
+            out.push(self.eval(f, &assign)?);
+        }
+        Ok(out)
+    }
+}
