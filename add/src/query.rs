@@ -122,6 +122,39 @@ impl Manager {
         }
     }
 
+    /// An assignment (of the variables on one path) leading to a leaf for which
+    /// `pred` holds, if there is one. Useful to explain why a diagram is invalid.
+    pub fn find_path(&self, f: Add, pred: impl Fn(f64) -> bool) -> AddResult<Option<Vec<(Var, usize)>>> {
+        let root = self.raw(f)?;
+        let mut seen: HashMap<u32, ()> = HashMap::new();
+        let mut path = Vec::new();
+        Ok(self.path_rec(root, &pred, &mut seen, &mut path).then_some(path))
+    }
+
+    fn path_rec(
+        &self,
+        id: u32,
+        pred: &dyn Fn(f64) -> bool,
+        seen: &mut HashMap<u32, ()>,
+        path: &mut Vec<(Var, usize)>,
+    ) -> bool {
+        if Self::is_leaf(id) {
+            return pred(self.leaf_value(id));
+        }
+        if seen.insert(id, ()).is_some() {
+            return false;
+        }
+        let v = Var(self.level(id));
+        for (j, &k) in self.kids(id).iter().enumerate() {
+            path.push((v, j));
+            if self.path_rec(k, pred, seen, path) {
+                return true;
+            }
+            path.pop();
+        }
+        false
+    }
+
     /// Number of nodes of `f`: internal nodes plus reachable leaves.
     pub fn node_count(&mut self, f: Add) -> AddResult<usize> {
         self.node_count_many(&[f])

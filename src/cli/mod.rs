@@ -1,0 +1,82 @@
+//! The command-line interface (`sperseus ...`), parsed with clap.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use crate::format::Diagnostic;
+use crate::info::Info;
+use crate::model::Model;
+
+/// sperseus: factored POMDP and MDP solver on algebraic decision diagrams.
+#[derive(Debug, Parser)]
+#[command(name = "sperseus", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Load a model file and summarise it: variables, actions, diagram sizes, warnings.
+    Info {
+        /// The model file (SPUDD or Symbolic Perseus dialect).
+        model: PathBuf,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Loads a model, printing its diagnostics (rendered with the source line) on failure.
+pub fn load_model(path: &std::path::Path) -> Result<Model, ExitCode> {
+    match Model::load(path) {
+        Ok(m) => Ok(m),
+        Err(d) => {
+            eprint!("{}", render(&d));
+            Err(ExitCode::from(2))
+        }
+    }
+}
+
+fn render(d: &Diagnostic) -> String {
+    let mut s = d.render();
+    if !s.ends_with('\n') {
+        s.push('\n');
+    }
+    s
+}
+
+/// Runs a parsed command line; returns the process exit code.
+pub fn run(cli: Cli) -> ExitCode {
+    match cli.command {
+        Command::Info { model, json } => {
+            let mut m = match load_model(&model) {
+                Ok(m) => m,
+                Err(code) => return code,
+            };
+            if !json {
+                for w in &m.warnings {
+                    eprint!("{}", render(w));
+                }
+            }
+            match Info::of(&mut m) {
+                Ok(info) => {
+                    if json {
+                        println!("{}", serde_json::to_string(&info).expect("serialisable"));
+                    } else {
+                        print!("{}", info.to_text());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,16 @@
+//! # sperseus
+//!
+//! A solver for factored POMDPs and MDPs on algebraic decision diagrams, in the
+//! spirit of Symbolic Perseus (Poupart 2005) and SPUDD (Hoey et al. 1999).
+//!
+//! - [`format`]: reading SPUDD and Symbolic Perseus model files (both dialects), with
+//!   errors that name the file, line and column.
+//! - [`model`]: the compiled factored model: one ADD per CPT, observation function
+//!   and expected reward, in one [`add::Manager`].
+//! - [`info`]: the summary printed by `sperseus info`.
+pub mod cli;
+pub mod format;
+pub mod info;
+pub mod model;
+
+pub use model::Model;

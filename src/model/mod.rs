@@ -1,0 +1,218 @@
+//! The factored model: variables, per-action CPT, observation and reward ADDs, the
+//! initial belief, discount, tolerance and horizon, all in one [`Manager`].
+//!
+//! Variable order in the manager: for each state variable in declaration order, its
+//! current copy then its next-step (primed) copy; then the observation variables
+//! (which only exist in their primed form).
+
+mod compile;
+mod fingerprint;
+
+use std::path::Path;
+
+use add::{Add, AddResult, GcStats, Manager, Roots, Var};
+use serde::Serialize;
+
+use crate::format::{self, Diagnostic};
+
+pub use compile::compile;
+
+/// A state variable and its two copies in the manager.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StateVar {
+    /// Name as declared.
+    pub name: String,
+    /// Value names.
+    pub values: Vec<String>,
+    /// The current-step variable.
+    #[serde(skip)]
+    pub var: Var,
+    /// The next-step (primed) variable.
+    #[serde(skip)]
+    pub next: Var,
+}
+
+/// An observation variable (primed: observed after the transition).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ObsVar {
+    /// Name as declared.
+    pub name: String,
+    /// Value names.
+    pub values: Vec<String>,
+    /// Its variable in the manager.
+    #[serde(skip)]
+    pub var: Var,
+}
+
+/// One action's functions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Action {
+    /// Name as declared.
+    pub name: String,
+    /// `cpts[i] = P(s_i' | parents)`, one per state variable.
+    pub cpts: Vec<Add>,
+    /// `obs[j] = P(o_j' | s', s)`, one per observation variable.
+    pub obs: Vec<Add>,
+    /// Expected immediate reward `R_a(s)` over current state variables
+    /// (`reward - cost`, with primed variables summed out under the CPTs).
+    pub reward: Add,
+}
+
+/// A POMDP-IR information-action factor: chosen each step beside the domain action,
+/// it changes only the reward.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IrFactor {
+    /// Name as declared.
+    pub name: String,
+    /// Value names.
+    pub values: Vec<String>,
+    /// `rewards[v] = -cost_v(s)`, one per value.
+    pub rewards: Vec<Add>,
+}
+
+/// A compiled factored MDP or POMDP.
+pub struct Model {
+    /// The file it was read from.
+    pub file: String,
+    /// The manager that owns every diagram of the model.
+    pub mgr: Manager,
+    /// State variables in declaration order.
+    pub state_vars: Vec<StateVar>,
+    /// Observation variables in declaration order (empty for an MDP).
+    pub obs_vars: Vec<ObsVar>,
+    /// Actions in declaration order.
+    pub actions: Vec<Action>,
+    /// Information-reward factors (POMDP-IR).
+    pub ir_factors: Vec<IrFactor>,
+    /// The initial belief: a joint distribution over current state variables.
+    pub init: Add,
+    /// Extra initial beliefs given as `adjunct init...` (name, distribution).
+    pub extra_inits: Vec<(String, Add)>,
+    /// Other adjuncts (name, diagram).
+    pub adjuncts: Vec<(String, Add)>,
+    /// Discount factor in (0, 1].
+    pub discount: f64,
+    /// Convergence tolerance (the file's or the default of format.md).
+    pub tolerance: f64,
+    /// Whether the file gave the tolerance.
+    pub tolerance_given: bool,
+    /// Finite horizon, if the file gives one.
+    pub horizon: Option<u32>,
+    /// Non-fatal diagnostics of loading.
+    pub warnings: Vec<Diagnostic>,
+    /// A stable hash of the compiled model (names, discount, horizon, diagrams).
+    pub fingerprint: String,
+}
+
+impl Model {
+    /// Reads, parses and compiles a model file.
+    pub fn load(path: &Path) -> Result<Model, Diagnostic> {
+        let ast = format::parse_file(path)?;
+        compile(&ast)
+    }
+
+    /// Parses and compiles a model held in memory (`file` names it in diagnostics).
+    pub fn from_bytes(file: &str, text: &[u8]) -> Result<Model, Diagnostic> {
+        let ast = format::parse_str(file, text)?;
+        compile(&ast)
+    }
+
+    /// True when the model has observation variables.
+    pub fn is_pomdp(&self) -> bool {
+        !self.obs_vars.is_empty()
+    }
+
+    /// Number of states (the product of the state domain sizes), saturating.
+    pub fn state_count(&self) -> u128 {
+        product(self.state_vars.iter().map(|v| v.values.len()))
+    }
+
+    /// Number of joint observations, saturating.
+    pub fn joint_observation_count(&self) -> u128 {
+        product(self.obs_vars.iter().map(|v| v.values.len()))
+    }
+
+    /// The current-step variables.
+    pub fn current_vars(&self) -> Vec<Var> {
+        self.state_vars.iter().map(|v| v.var).collect()
+    }
+
+    /// The next-step variables.
+    pub fn next_vars(&self) -> Vec<Var> {
+        self.state_vars.iter().map(|v| v.next).collect()
+    }
+
+    /// The observation variables.
+    pub fn observation_vars(&self) -> Vec<Var> {
+        self.obs_vars.iter().map(|v| v.var).collect()
+    }
+
+    /// Pairs (current, next) for priming a diagram.
+    pub fn prime_map(&self) -> Vec<(Var, Var)> {
+        self.state_vars.iter().map(|v| (v.var, v.next)).collect()
+    }
+
+    /// Pairs (next, current) for unpriming a diagram.
+    pub fn unprime_map(&self) -> Vec<(Var, Var)> {
+        self.state_vars.iter().map(|v| (v.next, v.var)).collect()
+    }
+
+    /// Index of the action called `name`.
+    pub fn action_index(&self, name: &str) -> Option<usize> {
+        self.actions.iter().position(|a| a.name == name)
+    }
+
+    /// Collects garbage in the model's manager, keeping the model's diagrams and
+    /// the caller's `extra` roots (which are renumbered in place).
+    pub fn gc(&mut self, extra: &mut dyn Roots) -> AddResult<GcStats> {
+        let Model {
+            mgr,
+            actions,
+            ir_factors,
+            init,
+            extra_inits,
+            adjuncts,
+            ..
+        } = self;
+        let mut own = ModelRoots {
+            actions,
+            ir_factors,
+            init,
+            extra_inits,
+            adjuncts,
+        };
+        mgr.gc(&mut (&mut own, extra))
+    }
+}
+
+struct ModelRoots<'a> {
+    actions: &'a mut Vec<Action>,
+    ir_factors: &'a mut Vec<IrFactor>,
+    init: &'a mut Add,
+    extra_inits: &'a mut Vec<(String, Add)>,
+    adjuncts: &'a mut Vec<(String, Add)>,
+}
+
+impl Roots for ModelRoots<'_> {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        for a in self.actions.iter_mut() {
+            a.cpts.for_each_root(f);
+            a.obs.for_each_root(f);
+            f(&mut a.reward);
+        }
+        for ir in self.ir_factors.iter_mut() {
+            ir.rewards.for_each_root(f);
+        }
+        f(self.init);
+        for (_, x) in self.extra_inits.iter_mut() {
+            f(x);
+        }
+        for (_, x) in self.adjuncts.iter_mut() {
+            f(x);
+        }
+    }
+}
+
+fn product(sizes: impl Iterator<Item = usize>) -> u128 {
+    sizes.fold(1u128, |acc, n| acc.saturating_mul(n as u128))
+}
