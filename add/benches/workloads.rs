@@ -8,7 +8,9 @@ fn benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("add");
     g.sample_size(10);
     g.bench_function("W1 wsum n=96 (one rep)", |b| b.iter(|| w1(96).unwrap()));
-    g.bench_function("W2 maxplus n=24 k=16 500 rounds", |b| b.iter(|| w2(24, 16, 500).unwrap()));
+    g.bench_function("W2 maxplus n=24 k=16 500 rounds", |b| {
+        b.iter(|| w2(24, 16, 500).unwrap())
+    });
     g.bench_function("W3 sysadmin n=10", |b| b.iter(|| w3(10, 10, true).unwrap()));
     g.bench_function("W3 sysadmin n=12", |b| b.iter(|| w3(12, 10, true).unwrap()));
     g.bench_function("W4 matmul k=7 (product)", |b| {

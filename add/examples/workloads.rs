@@ -55,16 +55,25 @@ fn main() {
             for _ in 0..reps {
                 last = Some(w1(n).expect("W1"));
             }
-            (json!({"n": n, "reps": reps}), serde_json::to_value(last).unwrap())
+            (
+                json!({"n": n, "reps": reps}),
+                serde_json::to_value(last).unwrap(),
+            )
         }
         "W2" => {
             let n = n.unwrap_or(24);
             let k = k.unwrap_or(16);
-            (json!({"n": n, "k": k, "rounds": 500}), serde_json::to_value(w2(n, k, 500).expect("W2")).unwrap())
+            (
+                json!({"n": n, "k": k, "rounds": 500}),
+                serde_json::to_value(w2(n, k, 500).expect("W2")).unwrap(),
+            )
         }
         "W3" => {
             let n = n.unwrap_or(10);
-            (json!({"n": n, "iterations": 10, "fused": true}), serde_json::to_value(w3(n, 10, true).expect("W3")).unwrap())
+            (
+                json!({"n": n, "iterations": 10, "fused": true}),
+                serde_json::to_value(w3(n, 10, true).expect("W3")).unwrap(),
+            )
         }
         "W4" => {
             let k = k.unwrap_or(7);
@@ -87,7 +96,10 @@ fn main() {
         }
         "W5" => {
             let k = k.unwrap_or(10);
-            (json!({"k": k, "squarings": 8}), serde_json::to_value(w5(k, 8).expect("W5")).unwrap())
+            (
+                json!({"k": k, "squarings": 8}),
+                serde_json::to_value(w5(k, 8).expect("W5")).unwrap(),
+            )
         }
         other => {
             eprintln!("unknown workload `{other}` (W1..W5)");

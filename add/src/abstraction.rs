@@ -93,7 +93,14 @@ impl Manager {
         Ok(r)
     }
 
-    fn abs_top(&mut self, op: AbstractOp, f: u32, set: u32, vs: &[u32], pos: usize) -> AddResult<u32> {
+    fn abs_top(
+        &mut self,
+        op: AbstractOp,
+        f: u32,
+        set: u32,
+        vs: &[u32],
+        pos: usize,
+    ) -> AddResult<u32> {
         let lv = self.level(f);
         let mut p = pos;
         while p < vs.len() && vs[p] < lv {
@@ -112,7 +119,14 @@ impl Manager {
     }
 
     /// `vs[p] >= level(f)`, `f` internal.
-    fn abs_core(&mut self, op: AbstractOp, f: u32, set: u32, vs: &[u32], p: usize) -> AddResult<u32> {
+    fn abs_core(
+        &mut self,
+        op: AbstractOp,
+        f: u32,
+        set: u32,
+        vs: &[u32],
+        p: usize,
+    ) -> AddResult<u32> {
         let code = op.code();
         if let Some(r) = self.cache.get(code, f, set, 0) {
             return Ok(r);

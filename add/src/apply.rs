@@ -1,5 +1,7 @@
 //! Pointwise operations: binary apply, scalar and unary operations, `ite`, thresholds.
 
+use hashbrown::HashMap;
+
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, ONE, ZERO};
 
@@ -10,7 +12,7 @@ pub enum BinOp {
     Plus,
     /// `f - g`
     Minus,
-    /// `f * g`
+    /// `f * g`, with `0 * x = 0` for every `x`, infinities included
     Times,
     /// `f / g` (division by zero gives an infinity; `0/0` is [`AddError::NaN`])
     Divide,
@@ -44,6 +46,8 @@ impl BinOp {
         match self {
             BinOp::Plus => a + b,
             BinOp::Minus => a - b,
+            // 0 annihilates, also against infinities (see the crate docs).
+            BinOp::Times if a == 0.0 || b == 0.0 => 0.0,
             BinOp::Times => a * b,
             BinOp::Divide => a / b,
             BinOp::Max => a.max(b),
@@ -57,7 +61,7 @@ impl BinOp {
 pub enum UnaryOp {
     /// `f + c`
     AddConst(f64),
-    /// `f * c`
+    /// `f * c` (with `0 * x = 0`, as for [`BinOp::Times`])
     MulConst(f64),
     /// `max(f, c)`
     MaxConst(f64),
@@ -104,6 +108,7 @@ impl UnaryOp {
         let ind = |b: bool| if b { 1.0 } else { 0.0 };
         match self {
             UnaryOp::AddConst(c) => x + c,
+            UnaryOp::MulConst(c) if x == 0.0 || c == 0.0 => 0.0,
             UnaryOp::MulConst(c) => x * c,
             UnaryOp::MaxConst(c) => x.max(c),
             UnaryOp::MinConst(c) => x.min(c),
@@ -149,7 +154,9 @@ impl Manager {
     pub fn indicator(&mut self, v: Var, value: usize) -> AddResult<Add> {
         self.check_value(v, value)?;
         let ar = self.arity(v);
-        let kids: Vec<u32> = (0..ar).map(|j| if j == value { ONE } else { ZERO }).collect();
+        let kids: Vec<u32> = (0..ar)
+            .map(|j| if j == value { ONE } else { ZERO })
+            .collect();
         let id = self.mk(v.0, &kids)?;
         Ok(self.wrap(id))
     }
@@ -241,15 +248,7 @@ impl Manager {
                     None
                 }
             }
-            BinOp::Minus => {
-                if g == ZERO {
-                    Some(f)
-                } else if f == g {
-                    Some(ZERO)
-                } else {
-                    None
-                }
-            }
+            BinOp::Minus => (g == ZERO).then_some(f),
             BinOp::Times => {
                 if f == ZERO || g == ZERO {
                     Some(ZERO)
@@ -401,7 +400,11 @@ impl Manager {
 
     /// Builds `[v == j] -> kids[j]` for arbitrary children.
     pub(crate) fn mux_rec(&mut self, v: u32, kids: &[u32]) -> AddResult<u32> {
-        let top = kids.iter().map(|&k| self.level(k)).min().unwrap_or(u32::MAX);
+        let top = kids
+            .iter()
+            .map(|&k| self.level(k))
+            .min()
+            .unwrap_or(u32::MAX);
         if v < top {
             return self.mk(v, kids);
         }
@@ -428,17 +431,42 @@ impl Manager {
             self.cache.put(OP_MUX, kids[0], kids[1], v, r);
             return Ok(r);
         }
-        // Many values: the sum over j of [v == j] * kids[j], by cached applies.
-        let ar = kids.len();
-        let mut acc = ZERO;
-        for (j, &k) in kids.iter().enumerate() {
-            let mut ind = vec![ZERO; ar];
-            ind[j] = ONE;
-            let ind = self.mk(v, &ind)?;
-            let term = self.apply_rec(BinOp::Times, ind, k)?;
-            acc = self.apply_rec(BinOp::Plus, acc, term)?;
+        // Many values: split on the top variable, memoised on the children.
+        let mut memo: HashMap<Vec<u32>, u32> = HashMap::new();
+        self.mux_split(v, kids.to_vec(), &mut memo)
+    }
+
+    fn mux_split(
+        &mut self,
+        v: u32,
+        kids: Vec<u32>,
+        memo: &mut HashMap<Vec<u32>, u32>,
+    ) -> AddResult<u32> {
+        let top = kids
+            .iter()
+            .map(|&k| self.level(k))
+            .min()
+            .unwrap_or(u32::MAX);
+        if v <= top {
+            let sub: Vec<u32> = kids
+                .iter()
+                .enumerate()
+                .map(|(j, &k)| self.cof(k, v, j))
+                .collect();
+            return self.mk(v, &sub);
         }
-        Ok(acc)
+        if let Some(&r) = memo.get(&kids) {
+            return Ok(r);
+        }
+        let ar = self.arity_of_level(top);
+        let mut out = Vec::with_capacity(ar);
+        for i in 0..ar {
+            let sub: Vec<u32> = kids.iter().map(|&k| self.cof(k, top, i)).collect();
+            out.push(self.mux_split(v, sub, memo)?);
+        }
+        let r = self.mk(top, &out)?;
+        memo.insert(kids, r);
+        Ok(r)
     }
 }
 

@@ -12,6 +12,16 @@ impl Manager {
     /// labelled with variable names, edges with value names, leaves with values;
     /// shared nodes are drawn once.
     pub fn to_dot(&self, roots: &[(&str, Add)]) -> AddResult<String> {
+        self.to_dot_with(roots, &|x| x.to_string())
+    }
+
+    /// [`to_dot`](Self::to_dot) with leaf labels chosen by `leaf_label` (e.g.
+    /// action names for a policy whose leaves are action indices).
+    pub fn to_dot_with(
+        &self,
+        roots: &[(&str, Add)],
+        leaf_label: &dyn Fn(f64) -> String,
+    ) -> AddResult<String> {
         let mut ids: Vec<(String, u32)> = Vec::new();
         for (name, f) in roots {
             ids.push((name.to_string(), self.raw(*f)?));
@@ -29,12 +39,18 @@ impl Manager {
                 continue;
             }
             if Self::is_leaf(x) {
-                let _ = writeln!(out, "  {} [label=\"{}\", shape=box];", node_name(x), self.leaf_value(x));
+                let label = escape(&leaf_label(self.leaf_value(x)));
+                let _ = writeln!(out, "  {} [label=\"{label}\", shape=box];", node_name(x));
                 continue;
             }
             let v = self.level(x) as usize;
             let info = &self.vars[v];
-            let _ = writeln!(out, "  {} [label=\"{}\", shape=ellipse];", node_name(x), escape(&info.name));
+            let _ = writeln!(
+                out,
+                "  {} [label=\"{}\", shape=ellipse];",
+                node_name(x),
+                escape(&info.name)
+            );
             // Group values that lead to the same child into one edge.
             let kids = self.kids(x);
             let mut edges: Vec<(u32, Vec<&str>)> = Vec::new();
@@ -45,7 +61,13 @@ impl Manager {
                 }
             }
             for (k, labels) in edges {
-                let _ = writeln!(out, "  {} -> {} [label=\"{}\"];", node_name(x), node_name(k), escape(&labels.join(",")));
+                let _ = writeln!(
+                    out,
+                    "  {} -> {} [label=\"{}\"];",
+                    node_name(x),
+                    node_name(k),
+                    escape(&labels.join(","))
+                );
                 stack.push(k);
             }
         }

@@ -43,6 +43,11 @@
 //!   `try_reserve`; a failed allocation or the configurable node limit
 //!   ([`Manager::set_node_limit`]) is an error value, never an abort. After such an
 //!   error the manager is consistent: collect garbage and retry.
+//! - **Arithmetic.** Leaves are IEEE doubles; infinities are allowed, NaN never.
+//!   Products follow the measure-theory convention `0 * x = 0` for every `x`
+//!   (infinities included), both at leaves and in the zero shortcut of products and
+//!   of the fused multiply-and-sum-out, so results never depend on which path an
+//!   operation takes. Every other NaN (`inf - inf`, `0 / 0`) is an error.
 //! - **No hidden state.** A [`Manager`] owns everything; there are no locks and no
 //!   globals (except a counter that gives each manager its id).
 //!

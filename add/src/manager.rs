@@ -339,7 +339,10 @@ impl Manager {
         let bits = value.to_bits();
         let h = hash_leaf(bits);
         let leaves = &self.leaves;
-        if let Some(&i) = self.leaf_table.find(h, |&i| leaves[i as usize].to_bits() == bits) {
+        if let Some(&i) = self
+            .leaf_table
+            .find(h, |&i| leaves[i as usize].to_bits() == bits)
+        {
             return Ok(LEAF | i);
         }
         if self.leaves.len() + self.nodes.len() >= self.node_limit {
@@ -466,7 +469,10 @@ impl Manager {
             }
             let off = self.pool.len() as u32;
             self.pool.extend_from_slice(kids);
-            Node { var, kids: [off, 0] }
+            Node {
+                var,
+                kids: [off, 0],
+            }
         };
         {
             let (nodes, pool, vars) = (&self.nodes, &self.pool, &self.vars);

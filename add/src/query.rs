@@ -13,9 +13,9 @@ impl Manager {
         let mut id = self.raw(f)?;
         while !Self::is_leaf(id) {
             let v = self.level(id);
-            let x = *assignment
-                .get(v as usize)
-                .ok_or_else(|| AddError::Invalid(format!("assignment has no value for variable {v}")))?;
+            let x = *assignment.get(v as usize).ok_or_else(|| {
+                AddError::Invalid(format!("assignment has no value for variable {v}"))
+            })?;
             let kids = self.kids(id);
             id = *kids.get(x).ok_or_else(|| AddError::ValueOutOfRange {
                 var: self.vars[v as usize].name.clone(),
@@ -124,11 +124,17 @@ impl Manager {
 
     /// An assignment (of the variables on one path) leading to a leaf for which
     /// `pred` holds, if there is one. Useful to explain why a diagram is invalid.
-    pub fn find_path(&self, f: Add, pred: impl Fn(f64) -> bool) -> AddResult<Option<Vec<(Var, usize)>>> {
+    pub fn find_path(
+        &self,
+        f: Add,
+        pred: impl Fn(f64) -> bool,
+    ) -> AddResult<Option<Vec<(Var, usize)>>> {
         let root = self.raw(f)?;
         let mut seen: HashMap<u32, ()> = HashMap::new();
         let mut path = Vec::new();
-        Ok(self.path_rec(root, &pred, &mut seen, &mut path).then_some(path))
+        Ok(self
+            .path_rec(root, &pred, &mut seen, &mut path)
+            .then_some(path))
     }
 
     fn path_rec(
@@ -162,7 +168,10 @@ impl Manager {
 
     /// Number of distinct nodes (internal plus leaves) of a set of diagrams.
     pub fn node_count_many(&mut self, fs: &[Add]) -> AddResult<usize> {
-        let roots = fs.iter().map(|&f| self.raw(f)).collect::<AddResult<Vec<_>>>()?;
+        let roots = fs
+            .iter()
+            .map(|&f| self.raw(f))
+            .collect::<AddResult<Vec<_>>>()?;
         let mut n = 0;
         self.reach(&roots, |_, _| n += 1);
         Ok(n)
@@ -260,19 +269,37 @@ impl Manager {
 
     /// Merges leaves within `eps` (APRICODD-style approximation): leaves are sorted
     /// and grouped greedily so that every group spans at most `2 * eps`; each leaf
-    /// becomes its group's midpoint, or a `prescribed` value lying within `eps` of
-    /// every member (prescribed values are kept exactly). Returns the new diagram
-    /// and the largest change made to any leaf (at most `eps`).
+    /// becomes its group's midpoint. Leaves within `eps` of a `prescribed` value
+    /// become that value instead (so prescribed values are kept exactly, as 0 in
+    /// Symbolic Perseus). Returns the new diagram and the largest change made to any
+    /// leaf (at most `eps`).
     pub fn approximate(&mut self, f: Add, eps: f64, prescribed: &[f64]) -> AddResult<(Add, f64)> {
         if eps.is_nan() || eps < 0.0 {
             return Err(AddError::Invalid(format!("approximation tolerance {eps}")));
         }
+        let vals = self.leaf_values(f)?;
         if eps == 0.0 {
             return Ok((f, 0.0));
         }
-        let vals = self.leaf_values(f)?;
         let mut rep: HashMap<u64, f64> = HashMap::new();
         let mut err = 0.0f64;
+        // Leaves within eps of a prescribed value snap to it (the nearest one).
+        let mut rest = Vec::with_capacity(vals.len());
+        for &x in &vals {
+            let near = prescribed
+                .iter()
+                .copied()
+                .filter(|p| (p - x).abs() <= eps)
+                .min_by(|a, b| (a - x).abs().total_cmp(&(b - x).abs()));
+            match near {
+                Some(p) => {
+                    err = err.max((x - p).abs());
+                    rep.insert(x.to_bits(), p);
+                }
+                None => rest.push(x),
+            }
+        }
+        let vals = rest;
         let mut i = 0;
         while i < vals.len() {
             let lo = vals[i];
@@ -281,12 +308,7 @@ impl Manager {
                 j += 1;
             }
             let hi = vals[j];
-            let mid = lo + (hi - lo) / 2.0;
-            let target = prescribed
-                .iter()
-                .copied()
-                .find(|&p| (p - lo).abs() <= eps && (p - hi).abs() <= eps)
-                .unwrap_or(mid);
+            let target = lo + (hi - lo) / 2.0;
             for &x in &vals[i..=j] {
                 err = err.max((x - target).abs());
                 rep.insert(x.to_bits(), target);

@@ -75,7 +75,9 @@ impl Manager {
         let len = targets.len();
         targets.dedup();
         if targets.len() != len {
-            return Err(AddError::Invalid("renaming is not injective on the support".into()));
+            return Err(AddError::Invalid(
+                "renaming is not injective on the support".into(),
+            ));
         }
         let mut memo = HashMap::new();
         let r = self.rename_rec(a, &map, &mut memo)?;

@@ -44,10 +44,17 @@ pub struct AddTable {
 impl Manager {
     /// Exports `fs` into one table whose nodes they share.
     pub fn export(&self, fs: &[Add]) -> AddResult<AddTable> {
-        let roots_raw = fs.iter().map(|&f| self.raw(f)).collect::<AddResult<Vec<_>>>()?;
+        let roots_raw = fs
+            .iter()
+            .map(|&f| self.raw(f))
+            .collect::<AddResult<Vec<_>>>()?;
         let mut index: HashMap<u32, u32> = HashMap::new();
         let mut var_index: HashMap<u32, u32> = HashMap::new();
-        let mut table = AddTable { vars: Vec::new(), nodes: Vec::new(), roots: Vec::new() };
+        let mut table = AddTable {
+            vars: Vec::new(),
+            nodes: Vec::new(),
+            roots: Vec::new(),
+        };
         for &r in &roots_raw {
             // Iterative post-order.
             let mut stack: Vec<(u32, bool)> = vec![(r, false)];
@@ -91,9 +98,9 @@ impl Manager {
     pub fn import(&mut self, table: &AddTable) -> AddResult<Vec<Add>> {
         let mut vars = Vec::with_capacity(table.vars.len());
         for tv in &table.vars {
-            let v = self
-                .find_var(&tv.name)
-                .ok_or_else(|| AddError::Invalid(format!("unknown variable `{}` in table", tv.name)))?;
+            let v = self.find_var(&tv.name).ok_or_else(|| {
+                AddError::Invalid(format!("unknown variable `{}` in table", tv.name))
+            })?;
             if self.arity(v) != tv.arity {
                 return Err(AddError::Invalid(format!(
                     "variable `{}` has {} values, the table says {}",
@@ -109,16 +116,22 @@ impl Manager {
             let id = match n {
                 TableNode::Leaf(x) => self.leaf(*x)?,
                 TableNode::Node(vi, kids) => {
-                    let v = *vars
-                        .get(*vi as usize)
-                        .ok_or_else(|| AddError::Invalid(format!("node {i}: bad variable index {vi}")))?;
+                    let v = *vars.get(*vi as usize).ok_or_else(|| {
+                        AddError::Invalid(format!("node {i}: bad variable index {vi}"))
+                    })?;
                     if kids.len() != self.arity(v) {
-                        return Err(AddError::Invalid(format!("node {i}: {} children, expected {}", kids.len(), self.arity(v))));
+                        return Err(AddError::Invalid(format!(
+                            "node {i}: {} children, expected {}",
+                            kids.len(),
+                            self.arity(v)
+                        )));
                     }
                     let mut ks = Vec::with_capacity(kids.len());
                     for &k in kids {
                         if k as usize >= i {
-                            return Err(AddError::Invalid(format!("node {i}: child {k} is not an earlier entry")));
+                            return Err(AddError::Invalid(format!(
+                                "node {i}: child {k} is not an earlier entry"
+                            )));
                         }
                         ks.push(ids[k as usize]);
                     }

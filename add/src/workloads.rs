@@ -150,8 +150,14 @@ pub fn w3(n: usize, iterations: usize, fused: bool) -> AddResult<W3Result> {
         x.push(m.new_var(&format!("x{i}"), 2)?);
         xp.push(m.new_var(&format!("x{i}'"), 2)?);
     }
-    let ind: Vec<Add> = x.iter().map(|&v| m.indicator(v, 1)).collect::<AddResult<_>>()?;
-    let indp: Vec<Add> = xp.iter().map(|&v| m.indicator(v, 1)).collect::<AddResult<_>>()?;
+    let ind: Vec<Add> = x
+        .iter()
+        .map(|&v| m.indicator(v, 1))
+        .collect::<AddResult<_>>()?;
+    let indp: Vec<Add> = xp
+        .iter()
+        .map(|&v| m.indicator(v, 1))
+        .collect::<AddResult<_>>()?;
     let c0875 = m.constant(0.875)?;
     let c05 = m.constant(0.5)?;
     let c0125 = m.constant(0.125)?;
@@ -238,6 +244,7 @@ fn xyz_vars(m: &mut Manager, k: usize) -> AddResult<(Vec<Var>, Vec<Var>, Vec<Var
 /// Builds the matrix `dense` (row-major, `2^k x 2^k`) over row bits `rv` and column
 /// bits `cv` (bit 0 most significant), recursing row bit then column bit.
 fn matrix(m: &mut Manager, rv: &[Var], cv: &[Var], dense: &[f64], k: usize) -> AddResult<Add> {
+    #[allow(clippy::too_many_arguments)]
     fn rec(
         m: &mut Manager,
         rv: &[Var],

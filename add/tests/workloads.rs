@@ -14,13 +14,20 @@ fn w2_maxplus_fingerprint() {
     let r = w2(24, 16, 500).unwrap();
     assert_eq!(r.sum_max_sizes, 4_111_144);
     assert_eq!(r.sum_plus_sizes, 760_558);
-    assert!((r.mean_operand_size - 582.6).abs() < 0.05, "{}", r.mean_operand_size);
+    assert!(
+        (r.mean_operand_size - 582.6).abs() < 0.05,
+        "{}",
+        r.mean_operand_size
+    );
 }
 
 #[test]
 fn w3_sysadmin_n10_fingerprint() {
     let r = w3(10, 10, false).unwrap();
-    assert_eq!(r.sizes, vec![266, 948, 1243, 1259, 1266, 1289, 1286, 1286, 1284, 1260]);
+    assert_eq!(
+        r.sizes,
+        vec![266, 948, 1243, 1259, 1266, 1289, 1286, 1286, 1284, 1260]
+    );
     assert_eq!(r.leaves, 249);
     assert_eq!(r.largest_intermediate, 6142);
     assert_eq!(r.v_all_up, 49.54976188739944);
