@@ -1,0 +1,80 @@
+//! Reading model files: the SPUDD and Symbolic Perseus dialects (one grammar, see
+//! `../shared/spec/format.md`), from bytes to a resolved [`ModelAst`] with spans.
+//!
+//! Pipeline: [`lexer::lex`] (tokens, interned names) → [`parser::parse`] (unresolved
+//! [`parser::RawModel`]) → [`resolve::resolve`] (names to indices, checks). Every failure is a
+//! [`Diagnostic`] with file, line, column, the source line and a caret; nothing panics on any input.
+
+pub mod ast;
+pub mod diagnostic;
+pub mod lexer;
+pub mod parser;
+pub mod resolve;
+
+#[cfg(test)]
+mod tests;
+
+pub use ast::{
+    ActionAst, AdjunctAst, Expr, ExprKind, IrActionAst, ModelAst, ModelSpans, NamedDd, VarDecl,
+    VarKind, VarRef,
+};
+pub use diagnostic::{Diagnostic, ErrorKind, FormatError, Severity, Source, Span};
+
+use std::path::Path;
+
+/// Parses and resolves a model file held in memory. `file_name` is only used in diagnostics.
+///
+/// The work runs on a helper thread with a large stack ([`PARSE_STACK_BYTES`]) so that nesting up to
+/// [`parser::MAX_DEPTH`] is safe even in debug builds; if that thread cannot be created, it runs on the
+/// caller's thread.
+pub fn parse_str(file_name: &str, text: &[u8]) -> Result<ModelAst, Diagnostic> {
+    std::thread::scope(|s| {
+        match std::thread::Builder::new()
+            .name("sperseus-parse".into())
+            .stack_size(PARSE_STACK_BYTES)
+            .spawn_scoped(s, || parse_here(file_name, text))
+        {
+            Ok(h) => match h.join() {
+                Ok(r) => r,
+                Err(payload) => std::panic::resume_unwind(payload),
+            },
+            Err(_) => parse_here(file_name, text),
+        }
+    })
+}
+
+/// Stack size of the parsing thread used by [`parse_str`].
+pub const PARSE_STACK_BYTES: usize = 256 << 20;
+
+/// [`parse_str`] on the caller's thread (needs a few KB of stack per nesting level in debug builds).
+pub fn parse_here(file_name: &str, text: &[u8]) -> Result<ModelAst, Diagnostic> {
+    let src = Source {
+        file: file_name,
+        text,
+    };
+    let mut interner = lexer::Interner::new();
+    let toks = lexer::lex(&src, &mut interner)?;
+    let raw = parser::parse(&src, &toks, &mut interner)?;
+    drop(toks);
+    resolve::resolve(&src, &interner, &raw)
+}
+
+/// Reads and parses a model file; an I/O failure becomes a [`Diagnostic`] of kind [`ErrorKind::Io`].
+pub fn parse_file(path: &Path) -> Result<ModelAst, Diagnostic> {
+    let name = path.display().to_string();
+    match std::fs::read(path) {
+        Ok(bytes) => parse_str(&name, &bytes),
+        Err(e) => Err(Diagnostic {
+            severity: Severity::Error,
+            kind: ErrorKind::Io,
+            file: name.into(),
+            line: 1,
+            column: 1,
+            span: Span::default(),
+            message: format!("cannot read file: {e}").into(),
+            label: "expected a readable model file".into(),
+            notes: Vec::new(),
+            source_line: "".into(),
+        }),
+    }
+}
