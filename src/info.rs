@@ -87,8 +87,16 @@ impl Info {
         let mut actions = Vec::with_capacity(model.actions.len());
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for a in &model.actions {
-            let cpt_nodes = a.cpts.iter().map(|&f| m.node_count(f)).collect::<Result<_, _>>()?;
-            let observation_nodes = a.obs.iter().map(|&f| m.node_count(f)).collect::<Result<_, _>>()?;
+            let cpt_nodes = a
+                .cpts
+                .iter()
+                .map(|&f| m.node_count(f))
+                .collect::<Result<_, _>>()?;
+            let observation_nodes = a
+                .obs
+                .iter()
+                .map(|&f| m.node_count(f))
+                .collect::<Result<_, _>>()?;
             let mut all = a.cpts.clone();
             all.extend_from_slice(&a.obs);
             all.push(a.reward);
@@ -109,7 +117,11 @@ impl Info {
                 Ok(IrSummary {
                     name: f.name.clone(),
                     values: f.values.clone(),
-                    reward_nodes: f.rewards.iter().map(|&r| m.node_count(r)).collect::<Result<_, _>>()?,
+                    reward_nodes: f
+                        .rewards
+                        .iter()
+                        .map(|&r| m.node_count(r))
+                        .collect::<Result<_, _>>()?,
                 })
             })
             .collect::<add::AddResult<Vec<_>>>()?;
@@ -128,13 +140,19 @@ impl Info {
             state_vars: model
                 .state_vars
                 .iter()
-                .map(|v| VarSummary { name: v.name.clone(), values: v.values.clone() })
+                .map(|v| VarSummary {
+                    name: v.name.clone(),
+                    values: v.values.clone(),
+                })
                 .collect(),
             states,
             observation_vars: model
                 .obs_vars
                 .iter()
-                .map(|v| VarSummary { name: v.name.clone(), values: v.values.clone() })
+                .map(|v| VarSummary {
+                    name: v.name.clone(),
+                    values: v.values.clone(),
+                })
                 .collect(),
             joint_observations,
             actions,
@@ -158,9 +176,20 @@ impl Info {
     pub fn to_text(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "{} ({})", self.file, self.kind);
-        let _ = writeln!(s, "  states: {} over {} variables", self.states, self.state_vars.len());
+        let _ = writeln!(
+            s,
+            "  states: {} over {} variables",
+            self.states,
+            self.state_vars.len()
+        );
         for v in &self.state_vars {
-            let _ = writeln!(s, "    {} ({}): {}", v.name, v.values.len(), v.values.join(" "));
+            let _ = writeln!(
+                s,
+                "    {} ({}): {}",
+                v.name,
+                v.values.len(),
+                v.values.join(" ")
+            );
         }
         if !self.observation_vars.is_empty() {
             let _ = writeln!(
@@ -170,7 +199,13 @@ impl Info {
                 self.observation_vars.len()
             );
             for v in &self.observation_vars {
-                let _ = writeln!(s, "    {} ({}): {}", v.name, v.values.len(), v.values.join(" "));
+                let _ = writeln!(
+                    s,
+                    "    {} ({}): {}",
+                    v.name,
+                    v.values.len(),
+                    v.values.join(" ")
+                );
             }
         }
         let _ = writeln!(s, "  actions: {}", self.actions.len());
@@ -199,9 +234,17 @@ impl Info {
             s,
             "  tolerance: {}{}",
             self.tolerance,
-            if self.tolerance_given { "" } else { " (default)" }
+            if self.tolerance_given {
+                ""
+            } else {
+                " (default)"
+            }
         );
-        let _ = writeln!(s, "  expected reward range: [{}, {}]", self.reward_range.0, self.reward_range.1);
+        let _ = writeln!(
+            s,
+            "  expected reward range: [{}, {}]",
+            self.reward_range.0, self.reward_range.1
+        );
         let _ = writeln!(s, "  fingerprint: {}", self.fingerprint);
         if self.warnings.is_empty() {
             let _ = writeln!(s, "  warnings: none");

@@ -8,9 +8,13 @@
 //! - [`model`]: the compiled factored model: one ADD per CPT, observation function
 //!   and expected reward, in one [`add::Manager`].
 //! - [`info`]: the summary printed by `sperseus info`.
+//! - [`solve`]: symbolic value iteration (SPUDD) and the shared Bellman backup.
+//! - [`policy`]: the portable policy file (RON), its summary and DOT export.
 pub mod cli;
 pub mod format;
 pub mod info;
 pub mod model;
+pub mod policy;
+pub mod solve;
 
 pub use model::Model;

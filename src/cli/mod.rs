@@ -5,6 +5,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod solve;
+
 use crate::format::Diagnostic;
 use crate::info::Info;
 use crate::model::Model;
@@ -28,6 +30,27 @@ pub enum Command {
         /// Print one JSON object instead of text.
         #[arg(long)]
         json: bool,
+    },
+    /// Solve a model: SPUDD value iteration for MDPs.
+    Solve(solve::SolveArgs),
+    /// Inspect a policy file.
+    Policy {
+        /// What to do with the policy.
+        #[command(subcommand)]
+        action: PolicyCommand,
+    },
+}
+
+/// `sperseus policy ...`.
+#[derive(Debug, Subcommand)]
+pub enum PolicyCommand {
+    /// Print a readable summary of a policy file.
+    Show {
+        /// The policy file.
+        policy: PathBuf,
+        /// Also write Graphviz files (value, policy or vectors) into this folder.
+        #[arg(long)]
+        dot: Option<PathBuf>,
     },
 }
 
@@ -53,6 +76,33 @@ fn render(d: &Diagnostic) -> String {
 /// Runs a parsed command line; returns the process exit code.
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
+        Command::Solve(args) => solve::run(args),
+        Command::Policy {
+            action: PolicyCommand::Show { policy, dot },
+        } => {
+            let p = match crate::policy::PolicyFile::read(&policy) {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            print!("{}", crate::policy::show(&p));
+            if let Some(dir) = dot {
+                match crate::policy::write_dot(&p, &dir) {
+                    Ok(files) => {
+                        for f in files {
+                            println!("wrote {}", f.display());
+                        }
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::FAILURE;
+                    }
+                }
+            }
+            ExitCode::SUCCESS
+        }
         Command::Info { model, json } => {
             let mut m = match load_model(&model) {
                 Ok(m) => m,

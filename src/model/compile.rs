@@ -5,7 +5,9 @@
 use add::{Add, AddError, Manager, Var};
 
 use super::{Action, IrFactor, Model, ObsVar, StateVar};
-use crate::format::{Diagnostic, ErrorKind, Expr, ExprKind, ModelAst, Severity, Span, VarKind, VarRef};
+use crate::format::{
+    Diagnostic, ErrorKind, Expr, ExprKind, ModelAst, Severity, Span, VarKind, VarRef,
+};
 
 /// Probabilities must sum to 1 within this bound (format.md).
 const SUM_TOLERANCE: f64 = 1e-6;
@@ -23,8 +25,15 @@ struct Ctx<'a> {
 type R<T> = Result<T, Diagnostic>;
 
 impl Ctx<'_> {
-    fn err(&self, kind: ErrorKind, span: Span, message: impl Into<String>, label: impl Into<String>) -> Diagnostic {
-        self.ast.diagnostic(Severity::Error, kind, span, message, label)
+    fn err(
+        &self,
+        kind: ErrorKind,
+        span: Span,
+        message: impl Into<String>,
+        label: impl Into<String>,
+    ) -> Diagnostic {
+        self.ast
+            .diagnostic(Severity::Error, kind, span, message, label)
     }
 
     fn add_err(&self, e: AddError, span: Span) -> Diagnostic {
@@ -88,7 +97,9 @@ impl Ctx<'_> {
                 let (cur, next) = (self.state[*i].var, self.state[*i].next);
                 let n = self.mgr.arity(cur);
                 (|| {
-                    let kids = (0..n).map(|j| self.mgr.indicator(next, j)).collect::<Result<Vec<_>, _>>()?;
+                    let kids = (0..n)
+                        .map(|j| self.mgr.indicator(next, j))
+                        .collect::<Result<Vec<_>, _>>()?;
                     self.mgr.decision(cur, &kids)
                 })()
             }
@@ -116,7 +127,12 @@ impl Ctx<'_> {
         }
         match acc {
             Some(a) => Ok(Ok(a)),
-            None => Err(self.err(ErrorKind::Semantic, span, "empty operator", "expected at least one diagram")),
+            None => Err(self.err(
+                ErrorKind::Semantic,
+                span,
+                "empty operator",
+                "expected at least one diagram",
+            )),
         }
     }
 
@@ -152,21 +168,40 @@ impl Ctx<'_> {
 
     /// Checks that `f >= 0` and that it sums to 1 over `var` (or divides by the sum
     /// when `unnormalized`). `what` names the function in messages.
-    fn check_distribution(&mut self, f: Add, var: Var, unnormalized: bool, span: Span, what: &str) -> R<Add> {
+    fn check_distribution(
+        &mut self,
+        f: Add,
+        var: Var,
+        unnormalized: bool,
+        span: Span,
+        what: &str,
+    ) -> R<Add> {
         let m = &mut self.mgr;
         let min = m.leaf_min(f).map_err(|e| self.add_err(e, span))?;
         if min < 0.0 {
-            let path = self.mgr.find_path(f, |x| x < 0.0).map_err(|e| self.add_err(e, span))?;
+            let path = self
+                .mgr
+                .find_path(f, |x| x < 0.0)
+                .map_err(|e| self.add_err(e, span))?;
             return Err(self.err(
                 ErrorKind::NegativeProbability,
                 span,
-                format!("{what} has the negative probability {min} at {}", self.describe(&path.unwrap_or_default())),
+                format!(
+                    "{what} has the negative probability {min} at {}",
+                    self.describe(&path.unwrap_or_default())
+                ),
                 "expected probabilities in [0, 1]",
             ));
         }
-        let sum = self.mgr.sum_out(f, &[var]).map_err(|e| self.add_err(e, span))?;
+        let sum = self
+            .mgr
+            .sum_out(f, &[var])
+            .map_err(|e| self.add_err(e, span))?;
         if unnormalized {
-            let zero = self.mgr.find_path(sum, |x| x == 0.0).map_err(|e| self.add_err(e, span))?;
+            let zero = self
+                .mgr
+                .find_path(sum, |x| x == 0.0)
+                .map_err(|e| self.add_err(e, span))?;
             let mut f = f;
             let mut sum = sum;
             if let Some(path) = zero {
@@ -210,7 +245,11 @@ impl Ctx<'_> {
             };
             let s = self.mgr.eval(sum, &assignment).unwrap_or(f64::NAN);
             let max_ = self.mgr.leaf_max(f).map_err(|e| self.add_err(e, span))?;
-            let more = if max_ > 1.0 { format!(" (it has the probability {max_} > 1)") } else { String::new() };
+            let more = if max_ > 1.0 {
+                format!(" (it has the probability {max_} > 1)")
+            } else {
+                String::new()
+            };
             return Err(self.err(
                 ErrorKind::NotNormalized,
                 span,
@@ -241,11 +280,17 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
     let mut state = Vec::with_capacity(ast.state_vars.len());
     for d in &ast.state_vars {
         let values: Vec<&str> = d.values.iter().map(String::as_str).collect();
-        let r = mgr
-            .new_var_with_values(&d.name, &values)
-            .and_then(|var| mgr.new_var_with_values(&format!("{}'", d.name), &values).map(|next| (var, next)));
+        let r = mgr.new_var_with_values(&d.name, &values).and_then(|var| {
+            mgr.new_var_with_values(&format!("{}'", d.name), &values)
+                .map(|next| (var, next))
+        });
         match r {
-            Ok((var, next)) => state.push(StateVar { name: d.name.clone(), values: d.values.clone(), var, next }),
+            Ok((var, next)) => state.push(StateVar {
+                name: d.name.clone(),
+                values: d.values.clone(),
+                var,
+                next,
+            }),
             Err(e) => {
                 ctx_err = Some((e, d.span));
                 break;
@@ -257,7 +302,11 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         for d in &ast.obs_vars {
             let values: Vec<&str> = d.values.iter().map(String::as_str).collect();
             match mgr.new_var_with_values(&format!("{}'", d.name), &values) {
-                Ok(var) => obs.push(ObsVar { name: d.name.clone(), values: d.values.clone(), var }),
+                Ok(var) => obs.push(ObsVar {
+                    name: d.name.clone(),
+                    values: d.values.clone(),
+                    var,
+                }),
                 Err(e) => {
                     ctx_err = Some((e, d.span));
                     break;
@@ -275,7 +324,12 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         warnings: Vec::new(),
     };
     if let Some((e, span)) = ctx_err {
-        return Err(ctx.err(ErrorKind::DuplicateVariable, span, format!("cannot declare this variable: {e}"), "here"));
+        return Err(ctx.err(
+            ErrorKind::DuplicateVariable,
+            span,
+            format!("cannot declare this variable: {e}"),
+            "here",
+        ));
     }
     // Named diagrams are compiled on first use (in file order for the rest).
     for i in 0..ast.dds.len() {
@@ -296,7 +350,10 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         let mut cpts = Vec::with_capacity(a.cpts.len());
         for (i, e) in a.cpts.iter().enumerate() {
             let f = ctx.compile(e)?;
-            let what = format!("the CPT of `{}` in action `{}`", ast.state_vars[i].name, a.name);
+            let what = format!(
+                "the CPT of `{}` in action `{}`",
+                ast.state_vars[i].name, a.name
+            );
             let f = ctx.check_distribution(f, next_vars[i], a.unnormalized, e.span, &what)?;
             cpts.push(f);
         }
@@ -305,7 +362,10 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         for (j, e) in a.observe.iter().enumerate() {
             let f = ctx.compile(e)?;
             let f = rename_current_obs(&mut ctx, f, e.span)?;
-            let what = format!("the observation function of `{}` in action `{}`", ast.obs_vars[j].name, a.name);
+            let what = format!(
+                "the observation function of `{}` in action `{}`",
+                ast.obs_vars[j].name, a.name
+            );
             let f = ctx.check_distribution(f, obs_vars[j], a.unnormalized, e.span, &what)?;
             obs_fns.push(f);
         }
@@ -320,10 +380,18 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
             r = ctx.mgr.minus(r, cf).map_err(|e| ctx.add_err(e, c.span))?;
         }
         if let Some(n) = a.numeric_cost {
-            r = ctx.mgr.add_const(r, -n.abs()).map_err(|e| ctx.add_err(e, span))?;
+            r = ctx
+                .mgr
+                .add_const(r, -n.abs())
+                .map_err(|e| ctx.add_err(e, span))?;
         }
         let r = expected_reward(&mut ctx, r, &cpts, &next_vars, span)?;
-        actions.push(Action { name: a.name.clone(), cpts, obs: obs_fns, reward: r });
+        actions.push(Action {
+            name: a.name.clone(),
+            cpts,
+            obs: obs_fns,
+            reward: r,
+        });
     }
 
     let mut ir_factors = Vec::with_capacity(ast.ir_actions.len());
@@ -331,19 +399,36 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         let mut rewards = Vec::with_capacity(ir.costs.len());
         for c in &ir.costs {
             let f = ctx.compile(c)?;
-            let f = ctx.mgr.unary(add::UnaryOp::Neg, f).map_err(|e| ctx.add_err(e, c.span))?;
-            let sup = ctx.mgr.support_mask(f).map_err(|e| ctx.add_err(e, c.span))?;
-            if next_vars.iter().chain(obs_vars.iter()).any(|v| sup[v.index()]) {
+            let f = ctx
+                .mgr
+                .unary(add::UnaryOp::Neg, f)
+                .map_err(|e| ctx.add_err(e, c.span))?;
+            let sup = ctx
+                .mgr
+                .support_mask(f)
+                .map_err(|e| ctx.add_err(e, c.span))?;
+            if next_vars
+                .iter()
+                .chain(obs_vars.iter())
+                .any(|v| sup[v.index()])
+            {
                 return Err(ctx.err(
                     ErrorKind::Semantic,
                     c.span,
-                    format!("the cost of information action `{}` mentions a next-step variable", ir.name),
+                    format!(
+                        "the cost of information action `{}` mentions a next-step variable",
+                        ir.name
+                    ),
                     "expected a function of the current state",
                 ));
             }
             rewards.push(f);
         }
-        ir_factors.push(IrFactor { name: ir.name.clone(), values: ir.values.clone(), rewards });
+        ir_factors.push(IrFactor {
+            name: ir.name.clone(),
+            values: ir.values.clone(),
+            rewards,
+        });
     }
 
     let init_span = ast.spans.init.unwrap_or_default();
@@ -362,7 +447,13 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
     for adj in &ast.adjunct_decls {
         let f = ctx.compile(&adj.expr)?;
         if adj.name.starts_with("init") {
-            let b = belief_from(&mut ctx, f, &cur_vars, adj.expr.span, &format!("adjunct `{}`", adj.name))?;
+            let b = belief_from(
+                &mut ctx,
+                f,
+                &cur_vars,
+                adj.expr.span,
+                &format!("adjunct `{}`", adj.name),
+            )?;
             extra_inits.push((adj.name.clone(), b));
         } else {
             adjuncts.push((adj.name.clone(), f));
@@ -372,8 +463,14 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
     // Default tolerance: 1e-5 * (Rmax - Rmin) / (1 - min(0.95, discount)).
     let (mut rmin, mut rmax) = (f64::INFINITY, f64::NEG_INFINITY);
     for a in &actions {
-        let lo = ctx.mgr.leaf_min(a.reward).map_err(|e| ctx.add_err(e, init_span))?;
-        let hi = ctx.mgr.leaf_max(a.reward).map_err(|e| ctx.add_err(e, init_span))?;
+        let lo = ctx
+            .mgr
+            .leaf_min(a.reward)
+            .map_err(|e| ctx.add_err(e, init_span))?;
+        let hi = ctx
+            .mgr
+            .leaf_max(a.reward)
+            .map_err(|e| ctx.add_err(e, init_span))?;
         rmin = rmin.min(lo);
         rmax = rmax.max(hi);
     }
@@ -422,7 +519,10 @@ fn check_acyclic(ctx: &mut Ctx, cpts: &[Add], next: &[Var], a: &crate::format::A
     let n = cpts.len();
     let mut deps: Vec<Vec<usize>> = Vec::with_capacity(n);
     for (i, &f) in cpts.iter().enumerate() {
-        let sup = ctx.mgr.support_mask(f).map_err(|e| ctx.add_err(e, a.span))?;
+        let sup = ctx
+            .mgr
+            .support_mask(f)
+            .map_err(|e| ctx.add_err(e, a.span))?;
         deps.push((0..n).filter(|&k| k != i && sup[next[k].index()]).collect());
     }
     // Depth-first search for a cycle.
@@ -481,7 +581,10 @@ fn expected_reward(ctx: &mut Ctx, r: Add, cpts: &[Add], next: &[Var], span: Span
             continue;
         }
         needed[i] = true;
-        let s = ctx.mgr.support_mask(cpts[i]).map_err(|e| ctx.add_err(e, span))?;
+        let s = ctx
+            .mgr
+            .support_mask(cpts[i])
+            .map_err(|e| ctx.add_err(e, span))?;
         for k in 0..n {
             if !needed[k] && s[next[k].index()] {
                 work.push(k);
@@ -496,7 +599,9 @@ fn expected_reward(ctx: &mut Ctx, r: Add, cpts: &[Add], next: &[Var], span: Span
             order.push(next[i]);
         }
     }
-    ctx.mgr.multiply_sum_out(&factors, &order).map_err(|e| ctx.add_err(e, span))
+    ctx.mgr
+        .multiply_sum_out(&factors, &order)
+        .map_err(|e| ctx.add_err(e, span))
 }
 
 /// Normalises a belief over the current state variables (primed references are
@@ -505,7 +610,12 @@ fn belief_from(ctx: &mut Ctx, f: Add, cur: &[Var], span: Span, what: &str) -> R<
     let sup = ctx.mgr.support_mask(f).map_err(|e| ctx.add_err(e, span))?;
     let mut f = f;
     if ctx.state.iter().any(|s| sup[s.next.index()]) {
-        let pairs: Vec<(Var, Var)> = ctx.state.iter().filter(|s| !sup[s.var.index()]).map(|s| (s.next, s.var)).collect();
+        let pairs: Vec<(Var, Var)> = ctx
+            .state
+            .iter()
+            .filter(|s| !sup[s.var.index()])
+            .map(|s| (s.next, s.var))
+            .collect();
         if pairs.len() < ctx.state.iter().filter(|s| sup[s.next.index()]).count() {
             return Err(ctx.err(
                 ErrorKind::Semantic,
@@ -514,7 +624,10 @@ fn belief_from(ctx: &mut Ctx, f: Add, cur: &[Var], span: Span, what: &str) -> R<
                 "expected a distribution over the state variables",
             ));
         }
-        f = ctx.mgr.rename(f, &pairs).map_err(|e| ctx.add_err(e, span))?;
+        f = ctx
+            .mgr
+            .rename(f, &pairs)
+            .map_err(|e| ctx.add_err(e, span))?;
     }
     if ctx.obs.iter().any(|o| sup[o.var.index()]) {
         return Err(ctx.err(
@@ -534,8 +647,12 @@ fn belief_from(ctx: &mut Ctx, f: Add, cur: &[Var], span: Span, what: &str) -> R<
         ));
     }
     let total = ctx.mgr.sum_out(f, cur).map_err(|e| ctx.add_err(e, span))?;
-    let t = ctx.mgr.constant_value(total).map_err(|e| ctx.add_err(e, span))?.unwrap_or(0.0);
-    if !(t > 0.0) || !t.is_finite() {
+    let t = ctx
+        .mgr
+        .constant_value(total)
+        .map_err(|e| ctx.add_err(e, span))?
+        .unwrap_or(0.0);
+    if t.is_nan() || t <= 0.0 || !t.is_finite() {
         return Err(ctx.err(
             ErrorKind::NotNormalized,
             span,

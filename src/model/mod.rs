@@ -107,14 +107,38 @@ pub struct Model {
 impl Model {
     /// Reads, parses and compiles a model file.
     pub fn load(path: &Path) -> Result<Model, Diagnostic> {
-        let ast = format::parse_file(path)?;
-        compile(&ast)
+        let name = path.display().to_string();
+        match std::fs::read(path) {
+            Ok(bytes) => Self::from_bytes(&name, &bytes),
+            Err(e) => Err(Diagnostic::new(
+                format::Severity::Error,
+                format::ErrorKind::Io,
+                &name,
+                b"",
+                format::Span::default(),
+                format!("cannot read file: {e}"),
+                "expected a readable model file",
+            )),
+        }
     }
 
     /// Parses and compiles a model held in memory (`file` names it in diagnostics).
+    /// Parsing and compilation run on a thread with a large stack, so deeply
+    /// nested diagrams (up to the parser's depth limit) cannot overflow it.
     pub fn from_bytes(file: &str, text: &[u8]) -> Result<Model, Diagnostic> {
-        let ast = format::parse_str(file, text)?;
-        compile(&ast)
+        let run = || format::parse_here(file, text).and_then(|ast| compile(&ast));
+        std::thread::scope(|s| {
+            match std::thread::Builder::new()
+                .stack_size(STACK_BYTES)
+                .spawn_scoped(s, run)
+            {
+                Ok(h) => match h.join() {
+                    Ok(r) => r,
+                    Err(panic) => std::panic::resume_unwind(panic),
+                },
+                Err(_) => format::parse_here(file, text).and_then(|ast| compile(&ast)),
+            }
+        })
     }
 
     /// True when the model has observation variables.
@@ -212,6 +236,9 @@ impl Roots for ModelRoots<'_> {
         }
     }
 }
+
+/// Stack of the loading thread.
+const STACK_BYTES: usize = 256 << 20;
 
 fn product(sizes: impl Iterator<Item = usize>) -> u128 {
     sizes.fold(1u128, |acc, n| acc.saturating_mul(n as u128))

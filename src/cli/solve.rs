@@ -1,0 +1,220 @@
+//! `sperseus solve`: options, progress display, policy and report output.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::model::Model;
+use crate::policy::PolicyFile;
+use crate::solve::mdp::{self, MdpOptions, MdpSolution};
+use crate::solve::{peak_memory_bytes, Limits, ProgressEvent, Report, StopFlag};
+
+/// Options of `sperseus solve`.
+#[derive(Debug, Args)]
+pub struct SolveArgs {
+    /// The model file.
+    pub model: PathBuf,
+    /// Where to write the policy (written atomically).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Write a JSON summary of the solve to this file.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// No progress display.
+    #[arg(short, long)]
+    pub quiet: bool,
+    /// Stop after this many seconds (the best policy so far is written).
+    #[arg(long)]
+    pub time_limit: Option<f64>,
+    /// Stop after this many iterations.
+    #[arg(long)]
+    pub iterations: Option<u64>,
+    /// Convergence tolerance (default: the file's, else format.md's default).
+    #[arg(long)]
+    pub tolerance: Option<f64>,
+    /// Override the file's discount factor (a warning is printed).
+    #[arg(long)]
+    pub discount: Option<f64>,
+    /// Override the file's horizon (0: solve as an infinite-horizon problem).
+    #[arg(long)]
+    pub horizon: Option<u32>,
+    /// MDPs: merge value leaves within this distance after each backup (APRICODD).
+    #[arg(long)]
+    pub max_error: Option<f64>,
+}
+
+impl SolveArgs {
+    fn options_list(&self) -> Vec<(String, String)> {
+        let mut v = Vec::new();
+        let mut put = |k: &str, x: Option<String>| {
+            if let Some(x) = x {
+                v.push((k.to_string(), x));
+            }
+        };
+        put("time_limit", self.time_limit.map(|x| x.to_string()));
+        put("iterations", self.iterations.map(|x| x.to_string()));
+        put("tolerance", self.tolerance.map(|x| x.to_string()));
+        put("discount", self.discount.map(|x| x.to_string()));
+        put("horizon", self.horizon.map(|x| x.to_string()));
+        put("max_error", self.max_error.map(|x| x.to_string()));
+        v
+    }
+}
+
+/// A spinner on a terminal, nothing otherwise (or with `--quiet`).
+pub struct Progress {
+    bar: Option<ProgressBar>,
+}
+
+impl Progress {
+    /// A display for a solve.
+    pub fn new(quiet: bool) -> Self {
+        if quiet {
+            return Progress { bar: None };
+        }
+        let bar = ProgressBar::new_spinner();
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                .expect("valid template"),
+        );
+        bar.enable_steady_tick(Duration::from_millis(200));
+        Progress { bar: Some(bar) }
+    }
+
+    /// Shows an event.
+    pub fn show(&self, e: &ProgressEvent) {
+        if let Some(b) = &self.bar {
+            b.set_message(format!(
+                "iteration {}  error {:.3e}  value {} nodes  policy {}  {:.1}s {}",
+                e.iteration, e.bellman_error, e.value_nodes, e.policy_nodes, e.elapsed, e.note
+            ));
+        }
+    }
+
+    /// Removes the display.
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+/// The report of an MDP solution.
+pub fn mdp_report(model: &mut Model, sol: &MdpSolution, seconds: f64) -> add::AddResult<Report> {
+    let (v, p) = sol.steps[0];
+    let cur = model.current_vars();
+    let states = model.state_count() as f64;
+    let m = &mut model.mgr;
+    let init_value = m.mul_sum_out(model.init, v, &cur)?;
+    let total = m.sum_out(v, &cur)?;
+    Ok(Report {
+        iterations: sol.iterations,
+        bellman_error: sol.bellman_error,
+        value_nodes: m.node_count(v)?,
+        policy_nodes: m.node_count(p)?,
+        initial_value: m.constant_value(init_value)?.unwrap_or(f64::NAN),
+        value_min: m.leaf_min(v)?,
+        value_max: m.leaf_max(v)?,
+        value_mean: m.constant_value(total)?.unwrap_or(f64::NAN) / states,
+        seconds,
+        peak_memory_bytes: peak_memory_bytes(),
+        converged: sol.converged(),
+        stop_reason: sol.stop_reason.describe().to_string(),
+        error_bound: sol.error_bound,
+        discount: sol.discount,
+        horizon: sol.horizon,
+        vectors: None,
+        vector_nodes: None,
+        belief_points: None,
+    })
+}
+
+/// Runs `sperseus solve`.
+pub fn run(args: SolveArgs) -> ExitCode {
+    let mut model = match super::load_model(&args.model) {
+        Ok(m) => m,
+        Err(code) => return code,
+    };
+    if let Some(g) = args.discount {
+        if g != model.discount {
+            eprintln!(
+                "warning: solving with discount {g} instead of the file's {}",
+                model.discount
+            );
+        }
+    }
+    let stop = StopFlag::new();
+    stop.install_ctrlc();
+    let limits = Limits {
+        time_limit: args.time_limit.map(Duration::from_secs_f64),
+        max_iterations: args.iterations,
+        stop,
+    };
+    if model.is_pomdp() {
+        eprintln!(
+            "error: {} is a POMDP; this build solves MDPs only (POMDP solving is not implemented yet)",
+            args.model.display()
+        );
+        return ExitCode::from(2);
+    }
+    let opts = MdpOptions {
+        discount: args.discount,
+        horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
+        tolerance: args.tolerance,
+        max_error: args.max_error,
+    };
+    let progress = Progress::new(args.quiet);
+    let start = std::time::Instant::now();
+    let result = mdp::solve(&mut model, &opts, &limits, &mut |e| progress.show(e));
+    progress.finish();
+    let sol = match result {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    let file = match PolicyFile::from_mdp(&model, &sol, args.options_list()) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if let Err(e) = file.write(&args.output) {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    let report = match mdp_report(&mut model, &sol, seconds) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if let Some(path) = &args.report {
+        let text = serde_json::to_string_pretty(&report).expect("serialisable") + "\n";
+        if let Err(e) = crate::policy::write_atomic(path, text.as_bytes()) {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    if !args.quiet {
+        eprintln!(
+            "{}: {} iterations, Bellman error {:.3e}, value {} nodes, policy {} nodes, V(init) {:.6}, {:.2}s; policy written to {}",
+            report.stop_reason,
+            report.iterations,
+            report.bellman_error,
+            report.value_nodes,
+            report.policy_nodes,
+            report.initial_value,
+            seconds,
+            args.output.display()
+        );
+    }
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,339 @@
+//! The policy file: one versioned format (RON through serde) for MDP and POMDP
+//! policies.
+//!
+//! A file holds the model's variable, value and action names, the fingerprint of
+//! the model it was solved for, how it was solved, one node table
+//! ([`add::AddTable`]) shared by every stored diagram, and the policy itself:
+//! - MDP: per decision step (one step for a stationary policy; `H` steps for a
+//!   finite horizon, `steps[0]` being the first decision, with `H` steps to go) a
+//!   value diagram and a policy diagram whose leaves are action indices;
+//! - POMDP: per decision step a set of alpha vectors, each a diagram over current
+//!   state variables tagged with its action, its information-action choices and
+//!   its observation strategy (which vector of the next step each observation
+//!   leads to).
+//!
+//! Diagrams are referenced by their root index in the shared table. Files are
+//! written atomically (a temporary file in the same folder, then a rename), so a
+//! reader never sees a half-written policy.
+
+mod show;
+
+use std::io::Write;
+use std::path::Path;
+
+use add::{Add, AddTable};
+use serde::{Deserialize, Serialize};
+
+use crate::model::Model;
+
+pub use show::{show, write_dot};
+
+/// The `format` field of every policy file.
+pub const FORMAT: &str = "sperseus-policy";
+/// The current version of the format.
+pub const VERSION: u32 = 1;
+
+/// A named variable with its values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NamedVar {
+    /// Name as in the model file.
+    pub name: String,
+    /// Values as in the model file.
+    pub values: Vec<String>,
+}
+
+/// What the policy was solved for.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelHeader {
+    /// The model file as given to the solver.
+    pub file: String,
+    /// The model's fingerprint (see `Model::fingerprint`).
+    pub fingerprint: String,
+    /// State variables.
+    pub state_vars: Vec<NamedVar>,
+    /// Observation variables (empty for an MDP).
+    pub obs_vars: Vec<NamedVar>,
+    /// Action names; action indices in the policy refer to this list.
+    pub actions: Vec<String>,
+    /// Information-reward factors (POMDP-IR).
+    pub ir_factors: Vec<NamedVar>,
+    /// The discount used by the solver.
+    pub discount: f64,
+    /// The horizon used by the solver (`None`: infinite).
+    pub horizon: Option<u32>,
+}
+
+impl ModelHeader {
+    /// The header of a model, with the discount and horizon actually solved for.
+    pub fn of(model: &Model, discount: f64, horizon: Option<u32>) -> ModelHeader {
+        ModelHeader {
+            file: model.file.clone(),
+            fingerprint: model.fingerprint.clone(),
+            state_vars: model
+                .state_vars
+                .iter()
+                .map(|v| NamedVar {
+                    name: v.name.clone(),
+                    values: v.values.clone(),
+                })
+                .collect(),
+            obs_vars: model
+                .obs_vars
+                .iter()
+                .map(|v| NamedVar {
+                    name: v.name.clone(),
+                    values: v.values.clone(),
+                })
+                .collect(),
+            actions: model.actions.iter().map(|a| a.name.clone()).collect(),
+            ir_factors: model
+                .ir_factors
+                .iter()
+                .map(|f| NamedVar {
+                    name: f.name.clone(),
+                    values: f.values.clone(),
+                })
+                .collect(),
+            discount,
+            horizon,
+        }
+    }
+}
+
+/// How the policy was computed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SolverInfo {
+    /// `spudd` (symbolic value iteration) or `perseus` (symbolic Perseus).
+    pub algorithm: String,
+    /// Iterations (backups) performed.
+    pub iterations: u64,
+    /// The last Bellman error (sup-norm change of the value), if known.
+    pub bellman_error: Option<f64>,
+    /// Whether the stopping criterion was met (false: stopped by a limit or by
+    /// the user; the policy is the best one so far).
+    pub converged: bool,
+    /// Why the solver stopped.
+    pub stop_reason: String,
+    /// A bound on the distance of the value to the optimum, when known.
+    pub error_bound: Option<f64>,
+    /// Options as given (for reproducibility), as `name=value` pairs.
+    pub options: Vec<(String, String)>,
+}
+
+/// One step of an MDP policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MdpStep {
+    /// Root of the value diagram (over current state variables).
+    pub value: u32,
+    /// Root of the policy diagram (leaves: action indices).
+    pub policy: u32,
+}
+
+/// One alpha vector of a POMDP policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AlphaVector {
+    /// Root of the vector's diagram (over current state variables).
+    pub root: u32,
+    /// The action to take where this vector is maximal.
+    pub action: usize,
+    /// The value chosen for each information-reward factor.
+    pub ir: Vec<usize>,
+    /// Observation strategy: a diagram over observation variables whose leaves
+    /// are indices of vectors of the next step's set (the policy graph).
+    pub strategy: Option<u32>,
+}
+
+/// The policy proper.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum PolicyBody {
+    /// A (possibly non-stationary) MDP policy.
+    Mdp {
+        /// One entry for a stationary policy; otherwise `steps[t]` is decision `t`.
+        steps: Vec<MdpStep>,
+    },
+    /// A POMDP value function as alpha vectors.
+    Pomdp {
+        /// One set for a stationary policy; otherwise `steps[t]` is decision `t`.
+        steps: Vec<Vec<AlphaVector>>,
+    },
+}
+
+/// A policy file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolicyFile {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// Format version, [`VERSION`].
+    pub version: u32,
+    /// The model the policy was solved for.
+    pub model: ModelHeader,
+    /// How it was solved.
+    pub solver: SolverInfo,
+    /// Every stored diagram, over one shared node table.
+    pub table: AddTable,
+    /// The policy.
+    pub body: PolicyBody,
+}
+
+/// Errors reading or writing policies.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a valid policy file.
+    #[error("{path}: not a valid sperseus policy file: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The policy was solved for another model.
+    #[error("the policy was solved for model {expected} ({file}), not for this model ({actual})")]
+    WrongModel {
+        /// Fingerprint in the policy.
+        expected: String,
+        /// The policy's model file.
+        file: String,
+        /// Fingerprint of the given model.
+        actual: String,
+    },
+    /// A diagram could not be rebuilt.
+    #[error("policy diagram: {0}")]
+    Add(#[from] add::AddError),
+}
+
+impl PolicyFile {
+    /// Serialises to RON text (the node table one node per line).
+    pub fn to_ron(&self) -> String {
+        let cfg = ron::ser::PrettyConfig::new()
+            .depth_limit(3)
+            .indentor(" ".to_string());
+        ron::ser::to_string_pretty(self, cfg).expect("policy files are serialisable")
+    }
+
+    /// Parses RON text.
+    pub fn from_ron(path: &str, text: &str) -> Result<PolicyFile, PolicyError> {
+        let p: PolicyFile = ron::from_str(text).map_err(|e| PolicyError::Parse {
+            path: path.to_string(),
+            message: e.to_string(),
+        })?;
+        if p.format != FORMAT {
+            return Err(PolicyError::Parse {
+                path: path.to_string(),
+                message: format!("format is `{}`, expected `{FORMAT}`", p.format),
+            });
+        }
+        if p.version != VERSION {
+            return Err(PolicyError::Parse {
+                path: path.to_string(),
+                message: format!(
+                    "version {} is not supported (this build reads version {VERSION})",
+                    p.version
+                ),
+            });
+        }
+        Ok(p)
+    }
+
+    /// Reads a policy file.
+    pub fn read(path: &Path) -> Result<PolicyFile, PolicyError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_ron(&path.display().to_string(), &text)
+    }
+
+    /// Writes the file atomically: to a temporary file in the same folder, synced,
+    /// then renamed over `path`.
+    pub fn write(&self, path: &Path) -> Result<(), PolicyError> {
+        write_atomic(path, self.to_ron().as_bytes())
+    }
+
+    /// Checks that the policy was solved for `model`.
+    pub fn check_model(&self, model: &Model) -> Result<(), PolicyError> {
+        if self.model.fingerprint != model.fingerprint {
+            return Err(PolicyError::WrongModel {
+                expected: self.model.fingerprint.clone(),
+                file: self.model.file.clone(),
+                actual: model.fingerprint.clone(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Rebuilds every stored diagram in `model`'s manager, in table-root order.
+    pub fn diagrams(&self, model: &mut Model) -> Result<Vec<Add>, PolicyError> {
+        Ok(model.mgr.import(&self.table)?)
+    }
+}
+
+/// Writes `bytes` to `path` atomically.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
+    let io = |source| PolicyError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "policy".into());
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(io)?;
+        f.write_all(bytes).map_err(io)?;
+        f.sync_all().map_err(io)?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })
+}
+
+impl PolicyFile {
+    /// The policy file of an MDP solution.
+    pub fn from_mdp(
+        model: &Model,
+        sol: &crate::solve::mdp::MdpSolution,
+        options: Vec<(String, String)>,
+    ) -> Result<PolicyFile, PolicyError> {
+        let mut roots = Vec::with_capacity(sol.steps.len() * 2);
+        let mut steps = Vec::with_capacity(sol.steps.len());
+        for (i, &(v, p)) in sol.steps.iter().enumerate() {
+            roots.push(v);
+            roots.push(p);
+            steps.push(MdpStep {
+                value: (2 * i) as u32,
+                policy: (2 * i + 1) as u32,
+            });
+        }
+        let table = model.mgr.export(&roots)?;
+        Ok(PolicyFile {
+            format: FORMAT.to_string(),
+            version: VERSION,
+            model: ModelHeader::of(model, sol.discount, sol.horizon),
+            solver: SolverInfo {
+                algorithm: "spudd".to_string(),
+                iterations: sol.iterations,
+                bellman_error: sol.bellman_error.is_finite().then_some(sol.bellman_error),
+                converged: sol.converged(),
+                stop_reason: sol.stop_reason.describe().to_string(),
+                error_bound: sol.error_bound,
+                options,
+            },
+            table,
+            body: PolicyBody::Mdp { steps },
+        })
+    }
+}

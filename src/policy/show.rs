@@ -1,0 +1,212 @@
+//! `sperseus policy show`: a readable summary of a policy file, and Graphviz export.
+
+use std::fmt::Write;
+use std::path::Path;
+
+use add::{AddTable, Manager, TableNode};
+
+use super::{PolicyBody, PolicyError, PolicyFile};
+
+/// Number of distinct table entries reachable from `root` (internal nodes plus
+/// leaves, as `Manager::node_count`).
+pub fn table_node_count(table: &AddTable, root: u32) -> usize {
+    let mut seen = vec![false; table.nodes.len()];
+    let mut stack = vec![root as usize];
+    let mut n = 0;
+    while let Some(i) = stack.pop() {
+        if i >= seen.len() || seen[i] {
+            continue;
+        }
+        seen[i] = true;
+        n += 1;
+        if let TableNode::Node(_, kids) = &table.nodes[i] {
+            stack.extend(kids.iter().map(|&k| k as usize));
+        }
+    }
+    n
+}
+
+/// The readable summary.
+pub fn show(p: &PolicyFile) -> String {
+    let mut s = String::new();
+    let h = &p.model;
+    let _ = writeln!(
+        s,
+        "policy for {} (model fingerprint {})",
+        h.file, h.fingerprint
+    );
+    let _ = writeln!(
+        s,
+        "  {} state variables, {} observation variables, {} actions{}",
+        h.state_vars.len(),
+        h.obs_vars.len(),
+        h.actions.len(),
+        if h.ir_factors.is_empty() {
+            String::new()
+        } else {
+            format!(", {} IR factors", h.ir_factors.len())
+        }
+    );
+    let _ = writeln!(
+        s,
+        "  discount {}, horizon {}",
+        h.discount,
+        h.horizon.map_or("infinite".to_string(), |x| x.to_string())
+    );
+    let sv = &p.solver;
+    let _ = writeln!(
+        s,
+        "  solver {}: {} iterations, {}{}",
+        sv.algorithm,
+        sv.iterations,
+        if sv.converged {
+            "converged"
+        } else {
+            "not converged"
+        },
+        format_args!(" ({})", sv.stop_reason)
+    );
+    if let Some(e) = sv.bellman_error {
+        let _ = writeln!(s, "  final Bellman error {e:.6e}");
+    }
+    if let Some(e) = sv.error_bound {
+        let _ = writeln!(s, "  error bound {e:.6e}");
+    }
+    let _ = writeln!(s, "  shared node table: {} entries", p.table.nodes.len());
+    match &p.body {
+        PolicyBody::Mdp { steps } => {
+            let _ = writeln!(
+                s,
+                "  MDP policy, {} step(s){}",
+                steps.len(),
+                if steps.len() == 1 {
+                    " (stationary)"
+                } else {
+                    ""
+                }
+            );
+            for (t, st) in steps.iter().enumerate().take(5) {
+                let _ = writeln!(
+                    s,
+                    "    step {t}: value {} nodes, policy {} nodes",
+                    table_node_count(&p.table, p.table.roots[st.value as usize]),
+                    table_node_count(&p.table, p.table.roots[st.policy as usize])
+                );
+            }
+            if steps.len() > 5 {
+                let _ = writeln!(s, "    ... {} more steps", steps.len() - 5);
+            }
+        }
+        PolicyBody::Pomdp { steps } => {
+            let _ = writeln!(s, "  POMDP policy, {} vector set(s)", steps.len());
+            for (t, set) in steps.iter().enumerate().take(5) {
+                let nodes: usize = set
+                    .iter()
+                    .map(|v| table_node_count(&p.table, p.table.roots[v.root as usize]))
+                    .sum();
+                let mut counts = vec![0usize; h.actions.len()];
+                for v in set {
+                    if let Some(c) = counts.get_mut(v.action) {
+                        *c += 1;
+                    }
+                }
+                let acts: Vec<String> = counts
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &c)| c > 0)
+                    .map(|(a, c)| format!("{} x{c}", h.actions[a]))
+                    .collect();
+                let _ = writeln!(
+                    s,
+                    "    step {t}: {} vectors ({nodes} nodes): {}",
+                    set.len(),
+                    acts.join(", ")
+                );
+            }
+            if steps.len() > 5 {
+                let _ = writeln!(s, "    ... {} more steps", steps.len() - 5);
+            }
+        }
+    }
+    s
+}
+
+/// Writes Graphviz files into `dir`: for an MDP `value.dot` and `policy.dot`
+/// (per step `value-T.dot`, `policy-T.dot` when non-stationary); for a POMDP
+/// `vectors.dot` (per step `vectors-T.dot`). Returns the files written.
+pub fn write_dot(p: &PolicyFile, dir: &Path) -> Result<Vec<std::path::PathBuf>, PolicyError> {
+    std::fs::create_dir_all(dir).map_err(|source| PolicyError::Io {
+        path: dir.display().to_string(),
+        source,
+    })?;
+    let mut m = Manager::new();
+    for v in &p.model.state_vars {
+        let values: Vec<&str> = v.values.iter().map(String::as_str).collect();
+        m.new_var_with_values(&v.name, &values)?;
+    }
+    for v in &p.model.obs_vars {
+        let values: Vec<&str> = v.values.iter().map(String::as_str).collect();
+        m.new_var_with_values(&format!("{}'", v.name), &values)?;
+    }
+    let roots = m.import(&p.table)?;
+    let actions = p.model.actions.clone();
+    let action_label = move |x: f64| {
+        let i = x as usize;
+        if x >= 0.0 && (i as f64) == x && i < actions.len() {
+            actions[i].clone()
+        } else {
+            x.to_string()
+        }
+    };
+    let mut written = Vec::new();
+    let mut emit = |name: String, text: String| -> Result<(), PolicyError> {
+        let path = dir.join(name);
+        super::write_atomic(&path, text.as_bytes())?;
+        written.push(path);
+        Ok(())
+    };
+    match &p.body {
+        PolicyBody::Mdp { steps } => {
+            for (t, st) in steps.iter().enumerate() {
+                let suffix = if steps.len() == 1 {
+                    String::new()
+                } else {
+                    format!("-{t}")
+                };
+                let v = roots[st.value as usize];
+                let pol = roots[st.policy as usize];
+                emit(format!("value{suffix}.dot"), m.to_dot(&[("value", v)])?)?;
+                emit(
+                    format!("policy{suffix}.dot"),
+                    m.to_dot_with(&[("policy", pol)], &action_label)?,
+                )?;
+            }
+        }
+        PolicyBody::Pomdp { steps } => {
+            for (t, set) in steps.iter().enumerate() {
+                let suffix = if steps.len() == 1 {
+                    String::new()
+                } else {
+                    format!("-{t}")
+                };
+                let names: Vec<String> = set
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| {
+                        format!(
+                            "alpha {i}: {}",
+                            p.model.actions.get(v.action).map_or("?", String::as_str)
+                        )
+                    })
+                    .collect();
+                let rs: Vec<(&str, add::Add)> = set
+                    .iter()
+                    .zip(&names)
+                    .map(|(v, n)| (n.as_str(), roots[v.root as usize]))
+                    .collect();
+                emit(format!("vectors{suffix}.dot"), m.to_dot(&rs)?)?;
+            }
+        }
+    }
+    Ok(written)
+}

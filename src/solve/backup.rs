@@ -1,0 +1,92 @@
+//! The symbolic Bellman backup shared by the MDP solver and QMDP:
+//! `Q_a = R_a + gamma * sum_{x'} prod_i P_a(x_i' | ...) * V(x')`.
+
+use add::{Add, AddResult, Var};
+
+use crate::model::Model;
+
+/// `sum_{x'} prod_i P_a(x_i' | ...) * next(x')` for a function `next` of the
+/// next-step variables (and possibly current ones). Only the CPTs of next-step
+/// variables that `next` mentions, and transitively their synchronic parents, take
+/// part (the others sum to 1); variables are eliminated one at a time by the fused
+/// multiply-and-sum-out, from the bottom of the variable order up.
+pub fn regress(model: &mut Model, action: usize, next: Add) -> AddResult<Add> {
+    regress_with(model, &model.actions[action].cpts.clone(), next)
+}
+
+/// [`regress`] with explicit CPTs (one per state variable).
+pub fn regress_with(model: &mut Model, cpts: &[Add], next: Add) -> AddResult<Add> {
+    let n = model.state_vars.len();
+    let next_vars: Vec<Var> = model.state_vars.iter().map(|v| v.next).collect();
+    let sup = model.mgr.support_mask(next)?;
+    let mut needed = vec![false; n];
+    let mut work: Vec<usize> = (0..n).filter(|&i| sup[next_vars[i].index()]).collect();
+    if work.is_empty() {
+        return Ok(next);
+    }
+    while let Some(i) = work.pop() {
+        if needed[i] {
+            continue;
+        }
+        needed[i] = true;
+        let s = model.mgr.support_mask(cpts[i])?;
+        for k in 0..n {
+            if !needed[k] && s[next_vars[k].index()] {
+                work.push(k);
+            }
+        }
+    }
+    let mut factors = vec![next];
+    let mut order = Vec::new();
+    for i in (0..n).rev() {
+        if needed[i] {
+            factors.push(cpts[i]);
+            order.push(next_vars[i]);
+        }
+    }
+    model.mgr.multiply_sum_out(&factors, &order)
+}
+
+/// `Q_a = R_a + gamma * regress(a, V')` where `v_next` is V over next-step
+/// variables.
+pub fn q_function(model: &mut Model, action: usize, v_next: Add, gamma: f64) -> AddResult<Add> {
+    let r = model.actions[action].reward;
+    let e = regress(model, action, v_next)?;
+    let e = model.mgr.scale(e, gamma)?;
+    model.mgr.plus(r, e)
+}
+
+/// Q-values closer than this (relative to the value scale) count as ties.
+pub const TIE_TOLERANCE: f64 = 1e-12;
+
+/// One full backup: the new value `max_a Q_a` and the greedy policy (leaves are
+/// action indices; ties go to the last-declared action, as in SPUDD). Q-values
+/// within [`TIE_TOLERANCE`] times the value scale are ties, so that rounding
+/// differences in the last bit do not decide between equally good actions.
+pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
+    let prime = model.prime_map();
+    let vp = model.mgr.rename(v, &prime)?;
+    let scale = model
+        .mgr
+        .leaf_max(v)?
+        .abs()
+        .max(model.mgr.leaf_min(v)?.abs())
+        .max(1.0);
+    let eps = TIE_TOLERANCE * scale;
+    let mut best: Option<(Add, Add)> = None;
+    for a in 0..model.actions.len() {
+        let q = q_function(model, a, vp, gamma)?;
+        let m = &mut model.mgr;
+        best = Some(match best {
+            None => (q, m.constant(a as f64)?),
+            Some((bv, bp)) => {
+                let diff = m.minus(q, bv)?;
+                let wins = m.threshold(diff, -eps)?;
+                let idx = m.constant(a as f64)?;
+                let pol = m.ite(wins, idx, bp)?;
+                (m.max(bv, q)?, pol)
+            }
+        });
+    }
+    Ok(best.expect("a model has at least one action"))
+}

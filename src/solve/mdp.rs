@@ -1,0 +1,285 @@
+//! SPUDD-style symbolic value iteration.
+//!
+//! Infinite horizon (SPUDD semantics): starting from `V_0 = 0`, back up until the
+//! sup-norm change is at most the tolerance, then do one more sweep for the policy;
+//! ties go to the last-declared action. With a horizon (always when the discount is
+//! 1), exactly `H` backups from `V_0 = 0`, keeping the policy of every step to go
+//! (a non-stationary policy). `max_error` merges value leaves within that distance
+//! after every backup (APRICODD); the reported error bound accounts for it.
+
+use add::{Add, AddError};
+
+use super::backup::bellman;
+use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
+use crate::model::Model;
+
+/// Options of the MDP solver.
+#[derive(Clone, Debug, Default)]
+pub struct MdpOptions {
+    /// Override the file's discount.
+    pub discount: Option<f64>,
+    /// Override the file's horizon (`Some(None)`: solve as infinite horizon).
+    pub horizon: Option<Option<u32>>,
+    /// Override the file's tolerance.
+    pub tolerance: Option<f64>,
+    /// Merge value leaves within this distance after each backup.
+    pub max_error: Option<f64>,
+}
+
+/// The result of value iteration.
+#[derive(Clone, Debug)]
+pub struct MdpSolution {
+    /// `(value, policy)` per decision step: one for a stationary policy, else
+    /// `steps[t]` for decision `t` (with `H - t` steps to go).
+    pub steps: Vec<(Add, Add)>,
+    /// Iterations: for a converged infinite-horizon solve, the backups until the
+    /// change was within tolerance (SPUDD's count; the policy sweep after them is
+    /// not counted); otherwise the backups performed.
+    pub iterations: u64,
+    /// Sup-norm change of the last backup.
+    pub bellman_error: f64,
+    /// Whether the solve converged (or did all its backups).
+    pub stop_reason: StopReason,
+    /// Bound on the sup-norm distance of the value to the optimum.
+    pub error_bound: Option<f64>,
+    /// Discount used.
+    pub discount: f64,
+    /// Horizon used.
+    pub horizon: Option<u32>,
+    /// Tolerance used.
+    pub tolerance: f64,
+}
+
+impl MdpSolution {
+    /// Whether the stopping criterion was met.
+    pub fn converged(&self) -> bool {
+        matches!(
+            self.stop_reason,
+            StopReason::Converged | StopReason::HorizonReached
+        )
+    }
+}
+
+/// `max |f - g|`.
+fn sup_distance(model: &mut Model, f: Add, g: Add) -> Result<f64, AddError> {
+    let d = model.mgr.minus(f, g)?;
+    let lo = model.mgr.leaf_min(d)?;
+    let hi = model.mgr.leaf_max(d)?;
+    Ok(lo.abs().max(hi.abs()))
+}
+
+/// Runs value iteration on `model` (its observations, if any, are ignored: this
+/// also computes the QMDP bound of a POMDP).
+pub fn solve(
+    model: &mut Model,
+    opts: &MdpOptions,
+    limits: &Limits,
+    progress: &mut dyn FnMut(&ProgressEvent),
+) -> Result<MdpSolution, SolveError> {
+    let gamma = opts.discount.unwrap_or(model.discount);
+    if !(gamma > 0.0 && gamma <= 1.0) {
+        return Err(SolveError::Options(format!(
+            "discount {gamma} is not in (0, 1]"
+        )));
+    }
+    let horizon = opts.horizon.unwrap_or(model.horizon);
+    if gamma >= 1.0 && horizon.is_none() {
+        return Err(SolveError::Options(
+            "discount 1 needs a finite horizon (give --horizon H or --discount G < 1)".into(),
+        ));
+    }
+    let tolerance = opts.tolerance.unwrap_or(model.tolerance);
+    let delta = opts.max_error.unwrap_or(0.0);
+    if delta < 0.0 || delta.is_nan() {
+        return Err(SolveError::Options(format!(
+            "--max-error {delta} must be >= 0"
+        )));
+    }
+    let clock = Clock::start(limits.clone());
+    match horizon {
+        Some(h) => finite(model, gamma, h, delta, tolerance, &clock, progress),
+        None => infinite(model, gamma, tolerance, delta, &clock, progress),
+    }
+}
+
+struct Sweep {
+    value: Add,
+    policy: Add,
+    change: f64,
+    approx: f64,
+}
+
+/// One backup of `v` with optional leaf merging; `None` when stopped.
+fn sweep(model: &mut Model, v: Add, gamma: f64, delta: f64) -> Result<Sweep, AddError> {
+    let (mut nv, pol) = bellman(model, v, gamma)?;
+    let change = sup_distance(model, nv, v)?;
+    let mut approx = 0.0;
+    if delta > 0.0 {
+        let (a, e) = model.mgr.approximate(nv, delta, &[])?;
+        nv = a;
+        approx = e;
+    }
+    Ok(Sweep {
+        value: nv,
+        policy: pol,
+        change,
+        approx,
+    })
+}
+
+fn event(
+    model: &mut Model,
+    it: u64,
+    err: f64,
+    v: Add,
+    p: Add,
+    clock: &Clock,
+    note: String,
+) -> ProgressEvent {
+    ProgressEvent {
+        iteration: it,
+        bellman_error: err,
+        value_nodes: model.mgr.node_count(v).unwrap_or(0),
+        policy_nodes: model.mgr.node_count(p).unwrap_or(0),
+        elapsed: clock.elapsed(),
+        note,
+    }
+}
+
+fn infinite(
+    model: &mut Model,
+    gamma: f64,
+    tolerance: f64,
+    delta: f64,
+    clock: &Clock,
+    progress: &mut dyn FnMut(&ProgressEvent),
+) -> Result<MdpSolution, SolveError> {
+    let mut v = model.mgr.zero();
+    let mut pol = model.mgr.zero();
+    let mut it = 0u64;
+    let mut err = f64::INFINITY;
+    let mut max_approx = 0.0f64;
+    let mut reason = None;
+    while reason.is_none() {
+        if let Some(r) = clock.interrupted() {
+            reason = Some(r);
+            break;
+        }
+        if clock.out_of_iterations(it) {
+            reason = Some(StopReason::IterationLimit);
+            break;
+        }
+        let s = sweep(model, v, gamma, delta)?;
+        it += 1;
+        v = s.value;
+        pol = s.policy;
+        err = s.change;
+        max_approx = max_approx.max(s.approx);
+        let ev = event(model, it, err, v, pol, clock, String::new());
+        progress(&ev);
+        if err <= tolerance {
+            // One more sweep for the policy (SPUDD).
+            let s = sweep(model, v, gamma, delta)?;
+            it += 1;
+            v = s.value;
+            pol = s.policy;
+            err = s.change;
+            max_approx = max_approx.max(s.approx);
+            let ev = event(model, it, err, v, pol, clock, "policy sweep".into());
+            progress(&ev);
+            reason = Some(StopReason::Converged);
+        }
+        model.gc(&mut (&mut v, &mut pol))?;
+    }
+    // ||V - V*|| <= (gamma * change + delta) / (1 - gamma).
+    let bound =
+        (err.is_finite() && gamma < 1.0).then(|| (gamma * err + max_approx) / (1.0 - gamma));
+    // Like SPUDD, count the iterations to convergence, not the policy sweep.
+    let reason = reason.unwrap_or(StopReason::Converged);
+    let iterations = if reason == StopReason::Converged {
+        it - 1
+    } else {
+        it
+    };
+    Ok(MdpSolution {
+        steps: vec![(v, pol)],
+        iterations,
+        bellman_error: err,
+        stop_reason: reason,
+        error_bound: bound,
+        discount: gamma,
+        horizon: None,
+        tolerance,
+    })
+}
+
+fn finite(
+    model: &mut Model,
+    gamma: f64,
+    h: u32,
+    delta: f64,
+    tolerance: f64,
+    clock: &Clock,
+    progress: &mut dyn FnMut(&ProgressEvent),
+) -> Result<MdpSolution, SolveError> {
+    // by_togo[k-1] = (V_k, pi_k): k steps to go.
+    let mut by_togo: Vec<(Add, Add)> = Vec::with_capacity(h as usize);
+    let mut v = model.mgr.zero();
+    let mut err = f64::INFINITY;
+    let mut total_approx = 0.0;
+    let mut reason = StopReason::HorizonReached;
+    for k in 1..=h {
+        if let Some(r) = clock.interrupted() {
+            reason = r;
+            break;
+        }
+        if clock.out_of_iterations(u64::from(k - 1)) {
+            reason = StopReason::IterationLimit;
+            break;
+        }
+        let s = sweep(model, v, gamma, delta)?;
+        v = s.value;
+        err = s.change;
+        total_approx += s.approx * gamma.powi(0);
+        by_togo.push((s.value, s.policy));
+        let ev = event(
+            model,
+            u64::from(k),
+            err,
+            s.value,
+            s.policy,
+            clock,
+            format!("{k} of {h} steps to go"),
+        );
+        progress(&ev);
+        model.gc(&mut (&mut v, &mut by_togo))?;
+    }
+    let done = by_togo.len();
+    if done == 0 {
+        let zero = model.mgr.zero();
+        by_togo.push((zero, zero));
+    }
+    // Decision t has H - t steps to go; missing long horizons reuse the longest
+    // policy computed (a receding-horizon fallback when interrupted).
+    let longest = *by_togo.last().expect("non-empty");
+    let steps: Vec<(Add, Add)> = (0..h as usize)
+        .map(|t| {
+            let togo = h as usize - t;
+            if togo <= by_togo.len() {
+                by_togo[togo - 1]
+            } else {
+                longest
+            }
+        })
+        .collect();
+    Ok(MdpSolution {
+        steps,
+        iterations: done as u64,
+        bellman_error: err,
+        stop_reason: reason,
+        error_bound: (reason == StopReason::HorizonReached).then_some(total_approx),
+        discount: gamma,
+        horizon: Some(h),
+        tolerance,
+    })
+}

@@ -1,0 +1,106 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// `../shared/models` if present; prints a skip note and returns `None` otherwise.
+pub fn corpus() -> Option<PathBuf> {
+    let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/models"));
+    if p.is_dir() {
+        Some(p)
+    } else {
+        println!("skipped: ../shared/models not found");
+        None
+    }
+}
+
+/// A project model from `spudd_models/`.
+pub fn project_model(name: &str) -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/spudd_models")).join(name)
+}
+
+/// Every assignment of variables with the given domain sizes, last fastest.
+pub fn assignments(sizes: &[usize]) -> Vec<Vec<usize>> {
+    let mut out = vec![vec![]];
+    for &n in sizes {
+        let mut next = Vec::with_capacity(out.len() * n);
+        for a in &out {
+            for j in 0..n {
+                let mut b = a.clone();
+                b.push(j);
+                next.push(b);
+            }
+        }
+        out = next;
+    }
+    out
+}
+
+/// A decision diagram as SPUDD writes it in its `.dot` output.
+pub struct SpuddDot {
+    labels: std::collections::HashMap<String, String>,
+    edges: std::collections::HashMap<String, Vec<(String, String)>>,
+    root: String,
+}
+
+impl SpuddDot {
+    /// Parses SPUDD's dot output (node lines `"aN" [label="var"]`, leaf lines
+    /// `"aN" [label = " value value "]` or `[label = "action "]`, edge lines
+    /// `"aN" -> "aM" [label = "value"]`).
+    pub fn parse(text: &str) -> SpuddDot {
+        let mut labels = std::collections::HashMap::new();
+        let mut edges: std::collections::HashMap<String, Vec<(String, String)>> =
+            Default::default();
+        let mut targets = std::collections::HashSet::new();
+        let quoted = |s: &str| -> Vec<String> {
+            s.split('"')
+                .skip(1)
+                .step_by(2)
+                .map(str::to_string)
+                .collect()
+        };
+        for line in text.lines() {
+            if line.contains("->") {
+                let q = quoted(line);
+                edges
+                    .entry(q[0].clone())
+                    .or_default()
+                    .push((q[2].trim().to_string(), q[1].clone()));
+                targets.insert(q[1].clone());
+            } else if line.contains("label") && line.contains("\"a") {
+                let q = quoted(line);
+                let id = q.iter().find(|s| s.starts_with('a')).unwrap().clone();
+                labels.insert(id, q.last().unwrap().trim().to_string());
+            }
+        }
+        let root = labels
+            .keys()
+            .find(|k| !targets.contains(*k))
+            .expect("a root")
+            .clone();
+        SpuddDot {
+            labels,
+            edges,
+            root,
+        }
+    }
+
+    /// The leaf label reached by `value_of(var) -> value name`.
+    pub fn eval(&self, value_of: &dyn Fn(&str) -> String) -> String {
+        let mut node = self.root.clone();
+        loop {
+            match self.edges.get(&node) {
+                None => return self.labels[&node].clone(),
+                Some(out) => {
+                    let v = value_of(&self.labels[&node]);
+                    node = out
+                        .iter()
+                        .find(|(val, _)| *val == v)
+                        .unwrap_or_else(|| panic!("no edge {v} from {node}"))
+                        .1
+                        .clone();
+                }
+            }
+        }
+    }
+}
