@@ -8,7 +8,9 @@
 //! per value), also left to right.
 
 use crate::apply::BinOp;
-use crate::error::AddResult;
+use hashbrown::HashMap;
+
+use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, Var, ZERO};
 
 /// How a variable is eliminated.
@@ -158,6 +160,113 @@ impl Manager {
         };
         self.cache.put(code, f, set, 0, r);
         Ok(r)
+    }
+
+    /// `sum_{x in vars} (prod_{v in vars} w_v(x_v)) f(x, rest)`: sums out `vars`
+    /// weighted by per-variable weights (`weights[v][j]` for value `j` of variable
+    /// `v`, indexed by variable index; e.g. the marginals of a factored belief),
+    /// leaving a diagram over the other variables. A variable of `vars` that `f`
+    /// does not depend on contributes the sum of its weights. Memoised per call
+    /// (weights are not part of computed-table keys).
+    pub fn weighted_sum_out<M: AsRef<[f64]>>(
+        &mut self,
+        f: Add,
+        vars: &[Var],
+        weights: &[M],
+    ) -> AddResult<Add> {
+        let a = self.raw(f)?;
+        let (_, vs) = self.intern_set(vars)?;
+        let mut w: Vec<Option<&[f64]>> = vec![None; self.var_count()];
+        for &v in &vs {
+            let m = weights
+                .get(v as usize)
+                .map(AsRef::as_ref)
+                .ok_or_else(|| AddError::Invalid(format!("no weights for variable {v}")))?;
+            if m.len() != self.arity_of_level(v) {
+                return Err(AddError::Invalid(format!(
+                    "weights of variable `{}` have {} entries, expected {}",
+                    self.vars[v as usize].name,
+                    m.len(),
+                    self.arity_of_level(v)
+                )));
+            }
+            w[v as usize] = Some(m);
+        }
+        let totals: Vec<f64> = w
+            .iter()
+            .map(|m| m.map_or(1.0, |m| m.iter().sum()))
+            .collect();
+        let mut memo: HashMap<u32, u32> = HashMap::new();
+        let r = self.wso_top(a, &vs, 0, &w, &totals, &mut memo)?;
+        Ok(self.wrap(r))
+    }
+
+    fn wso_top(
+        &mut self,
+        f: u32,
+        vs: &[u32],
+        pos: usize,
+        w: &[Option<&[f64]>],
+        totals: &[f64],
+        memo: &mut HashMap<u32, u32>,
+    ) -> AddResult<u32> {
+        let lv = self.level(f);
+        let mut p = pos;
+        let mut scale = 1.0;
+        while p < vs.len() && vs[p] < lv {
+            scale *= totals[vs[p] as usize];
+            p += 1;
+        }
+        let r = if p < vs.len() {
+            if let Some(&r) = memo.get(&f) {
+                r
+            } else {
+                let r = self.wso_core(f, vs, p, w, totals, memo)?;
+                memo.insert(f, r);
+                r
+            }
+        } else {
+            f
+        };
+        if scale != 1.0 {
+            self.unary_scale(r, scale)
+        } else {
+            Ok(r)
+        }
+    }
+
+    fn wso_core(
+        &mut self,
+        f: u32,
+        vs: &[u32],
+        p: usize,
+        w: &[Option<&[f64]>],
+        totals: &[f64],
+        memo: &mut HashMap<u32, u32>,
+    ) -> AddResult<u32> {
+        let lv = self.level(f);
+        let ar = self.arity_of_level(lv);
+        if vs[p] == lv {
+            let m = w[lv as usize].expect("weights of a summed variable");
+            let mut acc = ZERO;
+            for (j, &mj) in m.iter().enumerate().take(ar) {
+                if mj == 0.0 {
+                    continue;
+                }
+                let kj = self.cof(f, lv, j);
+                let rj = self.wso_top(kj, vs, p + 1, w, totals, memo)?;
+                let t = self.unary_scale(rj, mj)?;
+                acc = self.apply_rec(BinOp::Plus, acc, t)?;
+            }
+            Ok(acc)
+        } else {
+            let kids = self.kids(f).to_vec();
+            let mut out = Vec::with_capacity(ar);
+            for k in kids {
+                out.push(self.wso_top(k, vs, p, w, totals, memo)?);
+            }
+            self.mk(lv, &out)
+        }
     }
 
     /// Fused `sum_{vars} f * g`, without building the product.

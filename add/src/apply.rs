@@ -322,6 +322,17 @@ impl Manager {
         self.unary(UnaryOp::GreaterEq(t), f)
     }
 
+    /// `f * c` on raw ids (cached like [`UnaryOp::MulConst`]).
+    pub(crate) fn unary_scale(&mut self, f: u32, c: f64) -> AddResult<u32> {
+        if c == 1.0 {
+            return Ok(f);
+        }
+        let op = UnaryOp::MulConst(c);
+        let (code, _) = op.code_and_param();
+        let p = self.leaf(c)?;
+        self.unary_rec(op, code, p, f)
+    }
+
     fn unary_rec(&mut self, op: UnaryOp, code: u32, p: u32, f: u32) -> AddResult<u32> {
         if Self::is_leaf(f) {
             let v = op.eval(self.leaf_value(f));

@@ -66,6 +66,7 @@
 mod abstraction;
 mod apply;
 mod cache;
+mod combine;
 mod dot;
 mod error;
 mod manager;
@@ -76,6 +77,7 @@ pub mod workloads;
 
 pub use abstraction::AbstractOp;
 pub use apply::{BinOp, UnaryOp};
+pub use combine::FrontierPlan;
 pub use error::{AddError, AddResult};
 pub use manager::{Add, GcStats, Manager, Roots, Stats, Var, MAX_ARITY};
 pub use serial::{AddTable, TableNode, TableVar};

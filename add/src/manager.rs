@@ -634,7 +634,14 @@ impl Manager {
         }
         // New node ids: children precede parents, so one forward pass suffices.
         let mut node_map = vec![u32::MAX; self.nodes.len()];
+        // Keep room for about what the last cycle used, so that a solver's next
+        // iteration does not regrow (and rehash) its tables from scratch.
+        let live_count = live.iter().filter(|&&b| b).count();
+        let room = live_count.max(self.nodes.len() / 2);
         let mut new_nodes: Vec<Node> = Vec::new();
+        new_nodes
+            .try_reserve(room)
+            .map_err(|_| AddError::OutOfMemory { what: "node" })?;
         let mut new_pool: Vec<u32> = Vec::new();
         let remap = |id: u32, node_map: &[u32]| -> u32 {
             if Self::is_leaf(id) {
@@ -669,14 +676,27 @@ impl Manager {
             new_nodes.push(node);
         }
         // Rebuild the tables.
-        let mut unique = HashTable::with_capacity(new_nodes.len());
+        let mut unique = HashTable::new();
+        unique
+            .try_reserve(room, |&x| {
+                Self::node_hash(&new_nodes, &new_pool, &self.vars, x)
+            })
+            .map_err(|_| AddError::OutOfMemory { what: "unique" })?;
         for id in 0..new_nodes.len() as u32 {
             let h = Self::node_hash(&new_nodes, &new_pool, &self.vars, id);
             unique.insert_unique(h, id, |&x| {
                 Self::node_hash(&new_nodes, &new_pool, &self.vars, x)
             });
         }
-        let mut leaf_table = HashTable::with_capacity(new_leaves.len());
+        let leaf_room = new_leaves.len().max(self.leaves.len() / 2);
+        let mut leaf_table = HashTable::new();
+        {
+            let nl = &new_leaves;
+            leaf_table
+                .try_reserve(leaf_room, |&x: &u32| hash_leaf(nl[x as usize].to_bits()))
+                .map_err(|_| AddError::OutOfMemory { what: "leaf" })?;
+        }
+        new_leaves.reserve(leaf_room.saturating_sub(new_leaves.len()));
         for (i, v) in new_leaves.iter().enumerate() {
             let leaves = &new_leaves;
             leaf_table.insert_unique(hash_leaf(v.to_bits()), i as u32, |&x| {

@@ -319,6 +319,41 @@ impl Manager {
         Ok((g, err))
     }
 
+    /// Merges leaves within `eps` downwards: leaves are sorted and grouped greedily
+    /// so that every group spans at most `eps`, and each leaf becomes its group's
+    /// smallest value. The result is never above `f` (so an approximated lower
+    /// bound stays a lower bound) and at most `eps` below it. Returns the new
+    /// diagram and the largest change made.
+    pub fn approximate_down(&mut self, f: Add, eps: f64) -> AddResult<(Add, f64)> {
+        if eps.is_nan() || eps < 0.0 {
+            return Err(AddError::Invalid(format!("approximation tolerance {eps}")));
+        }
+        let vals = self.leaf_values(f)?;
+        if eps == 0.0 || vals.len() < 2 {
+            return Ok((f, 0.0));
+        }
+        let mut rep: HashMap<u64, f64> = HashMap::new();
+        let mut err = 0.0f64;
+        let mut i = 0;
+        while i < vals.len() {
+            let lo = vals[i];
+            let mut j = i;
+            while j + 1 < vals.len() && vals[j + 1] - lo <= eps {
+                j += 1;
+            }
+            for &x in &vals[i..=j] {
+                err = err.max(x - lo);
+                rep.insert(x.to_bits(), lo);
+            }
+            i = j + 1;
+        }
+        if err == 0.0 {
+            return Ok((f, 0.0));
+        }
+        let g = self.map_leaves(f, |x| rep[&x.to_bits()])?;
+        Ok((g, err))
+    }
+
     /// The diagram of a dense table over `vars`: `table` is in row-major order with
     /// `vars[0]` most significant. Builds bottom-up without intermediate diagrams.
     pub fn from_dense(&mut self, vars: &[Var], table: &[f64]) -> AddResult<Add> {
