@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::model::Model;
 use crate::policy::PolicyFile;
 use crate::solve::mdp::{self, MdpOptions, MdpSolution};
+use crate::solve::perseus::{self, PerseusOptions, PerseusSolution};
 use crate::solve::{peak_memory_bytes, Limits, ProgressEvent, Report, StopFlag};
 
 /// Options of `sperseus solve`.
@@ -44,6 +45,30 @@ pub struct SolveArgs {
     /// MDPs: merge value leaves within this distance after each backup (APRICODD).
     #[arg(long)]
     pub max_error: Option<f64>,
+    /// POMDPs: seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// POMDPs: belief-sampling rounds.
+    #[arg(long)]
+    pub rounds: Option<usize>,
+    /// POMDPs: belief points per round.
+    #[arg(long)]
+    pub beliefs: Option<usize>,
+    /// POMDPs: most alpha vectors per set.
+    #[arg(long)]
+    pub max_vectors: Option<usize>,
+    /// POMDPs: steps of a belief-sampling episode.
+    #[arg(long)]
+    pub episode_length: Option<usize>,
+    /// POMDPs: probability of a random action while sampling beliefs.
+    #[arg(long)]
+    pub explore: Option<f64>,
+    /// Worker threads (the solver is single-threaded for now; only 1 is used).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// POMDPs: continue from the vectors of this policy file.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
 }
 
 impl SolveArgs {
@@ -60,6 +85,12 @@ impl SolveArgs {
         put("discount", self.discount.map(|x| x.to_string()));
         put("horizon", self.horizon.map(|x| x.to_string()));
         put("max_error", self.max_error.map(|x| x.to_string()));
+        put("seed", Some(self.seed.to_string()));
+        put("rounds", self.rounds.map(|x| x.to_string()));
+        put("beliefs", self.beliefs.map(|x| x.to_string()));
+        put("max_vectors", self.max_vectors.map(|x| x.to_string()));
+        put("episode_length", self.episode_length.map(|x| x.to_string()));
+        put("explore", self.explore.map(|x| x.to_string()));
         v
     }
 }
@@ -154,11 +185,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
         stop,
     };
     if model.is_pomdp() {
-        eprintln!(
-            "error: {} is a POMDP; this build solves MDPs only (POMDP solving is not implemented yet)",
-            args.model.display()
-        );
-        return ExitCode::from(2);
+        return run_pomdp(args, model, limits);
     }
     let opts = MdpOptions {
         discount: args.discount,
@@ -217,4 +244,158 @@ pub fn run(args: SolveArgs) -> ExitCode {
         );
     }
     ExitCode::SUCCESS
+}
+
+/// The report of a POMDP solution.
+pub fn pomdp_report(
+    model: &mut Model,
+    sol: &PerseusSolution,
+    seconds: f64,
+) -> add::AddResult<Report> {
+    let set = &sol.steps[0];
+    let alphas: Vec<add::Add> = set.iter().map(|v| v.alpha).collect();
+    let cur = model.current_vars();
+    let states = model.state_count() as f64;
+    let m = &mut model.mgr;
+    // The value over states: the upper envelope of the vectors.
+    let mut env = alphas[0];
+    for &a in &alphas[1..] {
+        env = m.max(env, a)?;
+    }
+    let total = m.sum_out(env, &cur)?;
+    let vector_nodes = m.node_count_many(&alphas)?;
+    Ok(Report {
+        iterations: sol.iterations,
+        bellman_error: sol.improvement,
+        value_nodes: vector_nodes,
+        policy_nodes: set.len(),
+        initial_value: sol.initial_value,
+        value_min: m.leaf_min(env)?,
+        value_max: m.leaf_max(env)?,
+        value_mean: m.constant_value(total)?.unwrap_or(f64::NAN) / states,
+        seconds,
+        peak_memory_bytes: peak_memory_bytes(),
+        converged: sol.converged(),
+        stop_reason: sol.stop_reason.describe().to_string(),
+        error_bound: None,
+        discount: sol.discount,
+        horizon: sol.horizon,
+        vectors: Some(set.len()),
+        vector_nodes: Some(vector_nodes),
+        belief_points: Some(sol.belief_points),
+    })
+}
+
+fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
+    if args.threads > 1 {
+        eprintln!(
+            "warning: --threads {}: the solver is single-threaded; using 1 thread",
+            args.threads
+        );
+    }
+    let d = PerseusOptions::default();
+    let mut opts = PerseusOptions {
+        seed: args.seed,
+        rounds: args.rounds.unwrap_or(d.rounds),
+        iterations: args.iterations.unwrap_or(d.iterations),
+        beliefs: args.beliefs.unwrap_or(d.beliefs),
+        max_vectors: args.max_vectors.unwrap_or(d.max_vectors),
+        episode_length: args.episode_length.unwrap_or(d.episode_length),
+        explore: args.explore.unwrap_or(d.explore),
+        tolerance: args.tolerance,
+        discount: args.discount,
+        horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
+        ..d
+    };
+    if let Some(path) = &args.resume {
+        let start = PolicyFile::read(path).and_then(|p| p.vectors(&mut model));
+        match start {
+            Ok(v) => opts.start = Some(v),
+            Err(e) => {
+                eprintln!("error: cannot resume from {}: {e}", path.display());
+                return ExitCode::from(2);
+            }
+        }
+    }
+    // The iteration limit is the solver's own budget, not a clock limit.
+    let limits = Limits {
+        max_iterations: None,
+        ..limits
+    };
+    let progress = Progress::new(args.quiet);
+    let start = std::time::Instant::now();
+    let options = args.options_list();
+    let output = args.output.clone();
+    let mut write_error = None;
+    let result = perseus::solve(
+        &mut model,
+        &opts,
+        &limits,
+        &mut |e| progress.show(e),
+        &mut |model, sol| {
+            // Written after every iteration, so an interrupted solve keeps its policy.
+            match PolicyFile::from_perseus(model, sol, options.clone()) {
+                Ok(f) => {
+                    if let Err(e) = f.write_unsynced(&output) {
+                        write_error = Some(e.to_string());
+                    }
+                }
+                Err(e) => write_error = Some(e.to_string()),
+            }
+        },
+    );
+    progress.finish();
+    if let Some(e) = write_error {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    let sol = match result {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    match PolicyFile::from_perseus(&model, &sol, args.options_list())
+        .and_then(|f| f.write(&args.output))
+    {
+        Ok(()) => {}
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let report = match pomdp_report(&mut model, &sol, seconds) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if let Some(path) = &args.report {
+        let text = serde_json::to_string_pretty(&report).expect("serialisable") + "\n";
+        if let Err(e) = crate::policy::write_atomic(path, text.as_bytes()) {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    if !args.quiet {
+        eprintln!(
+            "{}: {} iterations, {} vectors ({} nodes), {} belief points, V(b0) {:.6}, {:.2}s; policy written to {}",
+            report.stop_reason,
+            report.iterations,
+            set_len(&sol),
+            report.value_nodes,
+            sol.belief_points,
+            report.initial_value,
+            seconds,
+            args.output.display()
+        );
+    }
+    ExitCode::SUCCESS
+}
+
+fn set_len(sol: &PerseusSolution) -> usize {
+    sol.steps[0].len()
 }

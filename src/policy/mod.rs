@@ -257,6 +257,13 @@ impl PolicyFile {
         write_atomic(path, self.to_ron().as_bytes())
     }
 
+    /// Like [`write`](Self::write) but without syncing to disk: still atomic for
+    /// readers and against the process being stopped (used after every solver
+    /// iteration, where a sync per iteration would dominate small solves).
+    pub fn write_unsynced(&self, path: &Path) -> Result<(), PolicyError> {
+        write_atomic_with(path, self.to_ron().as_bytes(), false)
+    }
+
     /// Checks that the policy was solved for `model`.
     pub fn check_model(&self, model: &Model) -> Result<(), PolicyError> {
         if self.model.fingerprint != model.fingerprint {
@@ -275,8 +282,12 @@ impl PolicyFile {
     }
 }
 
-/// Writes `bytes` to `path` atomically.
+/// Writes `bytes` to `path` atomically (synced to disk before the rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
+    write_atomic_with(path, bytes, true)
+}
+
+fn write_atomic_with(path: &Path, bytes: &[u8], sync: bool) -> Result<(), PolicyError> {
     let io = |source| PolicyError::Io {
         path: path.display().to_string(),
         source,
@@ -293,7 +304,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
     {
         let mut f = std::fs::File::create(&tmp).map_err(io)?;
         f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
+        if sync {
+            f.sync_all().map_err(io)?;
+        }
     }
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
@@ -335,5 +348,93 @@ impl PolicyFile {
             table,
             body: PolicyBody::Mdp { steps },
         })
+    }
+}
+
+impl PolicyFile {
+    /// The policy file of a POMDP solution.
+    pub fn from_perseus(
+        model: &Model,
+        sol: &crate::solve::perseus::PerseusSolution,
+        options: Vec<(String, String)>,
+    ) -> Result<PolicyFile, PolicyError> {
+        let mut roots: Vec<Add> = Vec::new();
+        let mut steps = Vec::with_capacity(sol.steps.len());
+        for set in &sol.steps {
+            let mut out = Vec::with_capacity(set.len());
+            for v in set {
+                roots.push(v.alpha);
+                let root = (roots.len() - 1) as u32;
+                let strategy = v.strategy.map(|s| {
+                    roots.push(s);
+                    (roots.len() - 1) as u32
+                });
+                out.push(AlphaVector {
+                    root,
+                    action: v.action,
+                    ir: v.ir.clone(),
+                    strategy,
+                });
+            }
+            steps.push(out);
+        }
+        let table = model.mgr.export(&roots)?;
+        Ok(PolicyFile {
+            format: FORMAT.to_string(),
+            version: VERSION,
+            model: ModelHeader::of(model, sol.discount, sol.horizon),
+            solver: SolverInfo {
+                algorithm: "perseus".to_string(),
+                iterations: sol.iterations,
+                bellman_error: sol.improvement.is_finite().then_some(sol.improvement),
+                converged: sol.converged(),
+                stop_reason: sol.stop_reason.describe().to_string(),
+                error_bound: None,
+                options,
+            },
+            table,
+            body: PolicyBody::Pomdp { steps },
+        })
+    }
+
+    /// The alpha vectors of a stationary POMDP policy, re-imported into `model`
+    /// (to resume a solve). Checks the fingerprint.
+    pub fn vectors(
+        &self,
+        model: &mut Model,
+    ) -> Result<Vec<crate::solve::perseus::Vector>, PolicyError> {
+        self.check_model(model)?;
+        let PolicyBody::Pomdp { steps } = &self.body else {
+            return Err(PolicyError::Parse {
+                path: self.model.file.clone(),
+                message: "not a POMDP policy".into(),
+            });
+        };
+        if steps.len() != 1 {
+            return Err(PolicyError::Parse {
+                path: self.model.file.clone(),
+                message: "a finite-horizon policy cannot be resumed".into(),
+            });
+        }
+        let ds = self.diagrams(model)?;
+        let get = |i: u32| {
+            ds.get(i as usize)
+                .copied()
+                .ok_or_else(|| PolicyError::Parse {
+                    path: self.model.file.clone(),
+                    message: format!("diagram index {i} out of range"),
+                })
+        };
+        steps[0]
+            .iter()
+            .map(|v| {
+                Ok(crate::solve::perseus::Vector {
+                    alpha: get(v.root)?,
+                    action: v.action,
+                    ir: v.ir.clone(),
+                    strategy: v.strategy.map(get).transpose()?,
+                })
+            })
+            .collect()
     }
 }

@@ -1,9 +1,12 @@
-//! Solvers: SPUDD-style symbolic value iteration for MDPs ([`mdp`]) and the
-//! Bellman backup they share ([`backup`]), plus what every long solve needs: a stop
+//! Solvers: SPUDD-style symbolic value iteration for MDPs ([`mdp`]), Symbolic
+//! Perseus for POMDPs ([`perseus`], on [`factored`] beliefs), the Bellman backup
+//! they share ([`backup`]), plus what every long solve needs: a stop
 //! flag (Ctrl-C, time limit), progress events and the JSON report.
 
 pub mod backup;
+pub mod factored;
 pub mod mdp;
+pub mod perseus;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -1,0 +1,1063 @@
+//! Symbolic Perseus: randomised point-based value iteration on ADD alpha vectors
+//! over factored belief points.
+//!
+//! What differs from the reference implementation (solver.md):
+//! - **No joint-observation enumeration.** For every action `a` and vector `k`
+//!   of the current set the back-projection `g_ak(s, o) = sum_{s'} T_a O_a
+//!   alpha_k(s')` is computed once per iteration, symbolically in the
+//!   observation variables. At a belief point, `h_ak(o) = E_b[g_ak(., o)]` is one
+//!   weighted sum-out (an ADD over observation variables); the observation
+//!   strategy is their pointwise argmax, `Q(b, a)` sums the pointwise max over
+//!   observations, and the new vector is `R_a + gamma * sum_o sum_k [sigma(o) = k]
+//!   g_ak`, an exact symbolic backup. The cost scales with the diagrams, not with
+//!   the product of observation domains.
+//! - **The value function carries over** between rounds, and each iteration keeps
+//!   the Perseus guarantee `V_{n+1}(b) >= V_n(b)` at every point (a point whose
+//!   backup does not improve it keeps its old best vector).
+//! - **A stated stopping rule**: a round ends when the largest improvement over
+//!   the points stays below the tolerance for `patience` iterations; the solve
+//!   ends after `rounds` rounds, `iterations` iterations in all, or the time limit.
+//! - **Finite horizon**: one vector set per step to go, all points backed up at
+//!   every step.
+//! - **Vectors stay lower bounds**: leaf merging rounds down
+//!   ([`add::Manager::approximate_down`]), so every vector is below the value of
+//!   the conditional plan it stands for and `V(b0)` never overestimates.
+//! - Every random choice comes from one seeded generator.
+
+use std::time::Instant;
+
+use add::{Add, AddResult, Roots, Var};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+use super::factored::{sample_state, sample_step, sampling_order, FactoredBelief};
+use super::mdp::{self, MdpOptions};
+use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
+use crate::model::Model;
+
+/// Options of the POMDP solver (defaults: the reference's, see `Default`).
+#[derive(Clone, Debug)]
+pub struct PerseusOptions {
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Belief-sampling rounds.
+    pub rounds: usize,
+    /// Perseus iterations in all (over every round).
+    pub iterations: u64,
+    /// Belief points per round.
+    pub beliefs: usize,
+    /// Most alpha vectors kept per set.
+    pub max_vectors: usize,
+    /// Steps of a sampling episode.
+    pub episode_length: usize,
+    /// Probability of a uniformly random action while sampling.
+    pub explore: f64,
+    /// Probability that a sampling episode follows the QMDP policy at a sampled
+    /// true state (otherwise the current alpha-vector policy).
+    pub qmdp_episodes: f64,
+    /// Improvement threshold of the stopping rule (default: the model's).
+    pub tolerance: Option<f64>,
+    /// Iterations without improvement above the tolerance that end a round.
+    pub patience: u64,
+    /// Override the discount.
+    pub discount: Option<f64>,
+    /// Override the horizon (`Some(None)`: infinite).
+    pub horizon: Option<Option<u32>>,
+    /// Leaf-merging tolerance for new vectors, relative to the value range
+    /// (`0` disables merging).
+    pub merge: f64,
+    /// Vectors to start from (a resumed policy) instead of pure strategies.
+    pub start: Option<Vec<Vector>>,
+}
+
+impl Default for PerseusOptions {
+    fn default() -> Self {
+        PerseusOptions {
+            seed: 1,
+            rounds: 5,
+            iterations: 150,
+            beliefs: 100,
+            max_vectors: 100,
+            episode_length: 50,
+            explore: 0.4,
+            qmdp_episodes: 0.5,
+            tolerance: None,
+            patience: 5,
+            discount: None,
+            horizon: None,
+            merge: 1e-6,
+            start: None,
+        }
+    }
+}
+
+/// An alpha vector with its action, IR choices and observation strategy.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Vector {
+    /// The vector: a function of current state variables.
+    pub alpha: Add,
+    /// The action it prescribes.
+    pub action: usize,
+    /// The value chosen for each IR factor.
+    pub ir: Vec<usize>,
+    /// Observation strategy over observation variables: leaves index the next
+    /// step's set (the previous iteration's, for a stationary policy).
+    pub strategy: Option<Add>,
+}
+
+impl Roots for Vector {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        f(&mut self.alpha);
+        self.strategy.for_each_root(f);
+    }
+}
+
+/// The result of a POMDP solve.
+#[derive(Clone, Debug)]
+pub struct PerseusSolution {
+    /// One vector set (stationary), or one per decision step (`steps[t]` with
+    /// `H - t` steps to go).
+    pub steps: Vec<Vec<Vector>>,
+    /// Iterations (infinite horizon) or backed-up steps (finite) performed.
+    pub iterations: u64,
+    /// Largest improvement at a point in the last iteration.
+    pub improvement: f64,
+    /// Why the solve stopped.
+    pub stop_reason: StopReason,
+    /// `V(b0)`, exact: `max_k sum_s b0(s) alpha_k(s)` with the joint initial belief.
+    pub initial_value: f64,
+    /// Belief points in the last round.
+    pub belief_points: usize,
+    /// Discount used.
+    pub discount: f64,
+    /// Horizon used.
+    pub horizon: Option<u32>,
+}
+
+impl PerseusSolution {
+    /// Whether the stopping rule (or the horizon) ended the solve.
+    pub fn converged(&self) -> bool {
+        matches!(
+            self.stop_reason,
+            StopReason::Converged | StopReason::HorizonReached
+        )
+    }
+}
+
+/// Exact `V(b0)` of a vector set.
+pub fn initial_value(model: &mut Model, vectors: &[Vector]) -> AddResult<f64> {
+    let cur = model.current_vars();
+    let mut best = f64::NEG_INFINITY;
+    for v in vectors {
+        let x = model.mgr.mul_sum_out(model.init, v.alpha, &cur)?;
+        best = best.max(model.mgr.constant_value(x)?.unwrap_or(f64::NEG_INFINITY));
+    }
+    Ok(best)
+}
+
+/// Time spent in the solver's phases (printed with `SPERSEUS_PROFILE=1`).
+#[derive(Default, Debug)]
+struct Timers {
+    projections: f64,
+    projected: u64,
+    backups: u64,
+    strategy: f64,
+    new_vectors: f64,
+    sampling: f64,
+    pure: f64,
+    qmdp: f64,
+    evaluation: f64,
+}
+
+thread_local! {
+    static TIMERS: std::cell::RefCell<Timers> = std::cell::RefCell::new(Timers::default());
+}
+
+fn timed<T>(which: fn(&mut Timers) -> &mut f64, f: impl FnOnce() -> T) -> T {
+    let t = Instant::now();
+    let r = f();
+    let e = t.elapsed().as_secs_f64();
+    TIMERS.with(|x| *which(&mut x.borrow_mut()) += e);
+    r
+}
+
+struct Ctx<'a> {
+    /// QMDP Q-functions (upper bounds on the true Q-values) used to skip actions
+    /// that cannot win a backup; empty for finite horizons.
+    qmdp_q: Vec<Add>,
+    gamma: f64,
+    cur: Vec<Var>,
+    obs: Vec<Var>,
+    merge_eps: f64,
+    opts: &'a PerseusOptions,
+}
+
+/// IR choices at a belief: per factor the value of largest expected reward, with
+/// the sum of those expectations and the summed reward diagram.
+fn best_ir(model: &mut Model, b: &FactoredBelief) -> AddResult<(Vec<usize>, f64, Option<Add>)> {
+    let mut choice = Vec::with_capacity(model.ir_factors.len());
+    let mut total = 0.0;
+    let mut diagram: Option<Add> = None;
+    for f in 0..model.ir_factors.len() {
+        let rewards = model.ir_factors[f].rewards.clone();
+        let mut best = (0usize, f64::NEG_INFINITY);
+        for (v, &r) in rewards.iter().enumerate() {
+            let e = b.expect(model, r)?;
+            if e > best.1 {
+                best = (v, e);
+            }
+        }
+        choice.push(best.0);
+        total += best.1;
+        let r = rewards[best.0];
+        diagram = Some(match diagram {
+            None => r,
+            Some(d) => model.mgr.plus(d, r)?,
+        });
+    }
+    Ok((choice, total, diagram))
+}
+
+/// Back-projections `g_ak(s, o)`, computed on demand and kept across iterations
+/// for vectors that survive (keyed by action and vector diagram).
+pub(crate) struct Projections {
+    entries: Vec<(usize, Add, Add)>,
+    /// Compiled frontiers of the entries (rebuilt after every garbage collection).
+    plans: Vec<Option<Option<add::FrontierPlan>>>,
+    index: std::collections::HashMap<(usize, Add), usize>,
+}
+
+impl Roots for Projections {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        for (_, a, g) in &mut self.entries {
+            f(a);
+            f(g);
+        }
+    }
+}
+
+impl Projections {
+    fn new() -> Self {
+        Projections {
+            entries: Vec::new(),
+            plans: Vec::new(),
+            index: Default::default(),
+        }
+    }
+
+    /// `h(o) = E_b[g_a(alpha)(., o)]` as a linear combination of diagrams over the
+    /// observation variables.
+    fn combination(
+        &mut self,
+        model: &mut Model,
+        ctx: &Ctx,
+        a: usize,
+        alpha: Add,
+        b: &FactoredBelief,
+    ) -> AddResult<Vec<(Add, f64)>> {
+        let g = self.get(model, a, alpha)?;
+        let i = self.index[&(a, alpha)];
+        if self.plans[i].is_none() {
+            self.plans[i] = Some(model.mgr.frontier_plan(g, &ctx.cur)?);
+        }
+        match &self.plans[i] {
+            Some(Some(plan)) => Ok(plan.combination(b.weights())),
+            _ => h_combination(model, ctx, g, b),
+        }
+    }
+
+    fn get(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
+        if let Some(&i) = self.index.get(&(a, alpha)) {
+            return Ok(self.entries[i].2);
+        }
+        let g = timed(|t| &mut t.projections, || project(model, a, alpha))?;
+        TIMERS.with(|x| x.borrow_mut().projected += 1);
+        self.index.insert((a, alpha), self.entries.len());
+        self.entries.push((a, alpha, g));
+        self.plans.push(None);
+        Ok(g)
+    }
+
+    /// Forgets projections of vectors not in `keep`, and rebuilds the index (after
+    /// a garbage collection renumbered the handles).
+    fn retain(&mut self, keep: &[Vector]) {
+        let alive: std::collections::HashSet<Add> = keep.iter().map(|v| v.alpha).collect();
+        self.entries.retain(|(_, a, _)| alive.contains(a));
+        self.plans = vec![None; self.entries.len()];
+        self.index = self
+            .entries
+            .iter()
+            .enumerate()
+            .map(|(i, &(a, al, _))| ((a, al), i))
+            .collect();
+    }
+}
+
+/// `sum_{s'} prod_i T_a(s_i'|..) prod_j O_a(o_j|s', s) alpha(s')`, a function of
+/// current state and observation variables.
+fn project(model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
+    let prime = model.prime_map();
+    let ap = model.mgr.rename(alpha, &prime)?;
+    let mut factors = vec![ap];
+    factors.extend_from_slice(&model.actions[a].obs);
+    // CPTs of next variables the factors mention (and their synchronic parents).
+    let next = model.next_vars();
+    let n = next.len();
+    let mut needed = vec![false; n];
+    let mut work = Vec::new();
+    for &f in &factors {
+        let sup = model.mgr.support_mask(f)?;
+        work.extend((0..n).filter(|&i| sup[next[i].index()]));
+    }
+    while let Some(i) = work.pop() {
+        if needed[i] {
+            continue;
+        }
+        needed[i] = true;
+        let sup = model.mgr.support_mask(model.actions[a].cpts[i])?;
+        work.extend((0..n).filter(|&k| !needed[k] && sup[next[k].index()]));
+    }
+    let mut order = Vec::new();
+    let forward = std::env::var_os("SPERSEUS_FORWARD").is_some();
+    for k in 0..n {
+        let i = if forward { k } else { n - 1 - k };
+        if needed[i] {
+            factors.push(model.actions[a].cpts[i]);
+            order.push(next[i]);
+        }
+    }
+    model.mgr.multiply_sum_out(&factors, &order)
+}
+
+/// `h(o) = E_b[g(., o)]` as a linear combination of diagrams over observation
+/// variables (the weighted frontier of `g` below the state variables).
+fn h_combination(
+    model: &mut Model,
+    ctx: &Ctx,
+    g: Add,
+    b: &FactoredBelief,
+) -> AddResult<Vec<(Add, f64)>> {
+    match model.mgr.weighted_frontier(g, &ctx.cur, b.weights())? {
+        Some(c) => Ok(c),
+        None => Ok(vec![(
+            model.mgr.weighted_sum_out(g, &ctx.cur, b.weights())?,
+            1.0,
+        )]),
+    }
+}
+
+/// The point backup at `b` against the vector set `set` (with projections `proj`).
+fn backup(
+    model: &mut Model,
+    ctx: &Ctx,
+    b: &FactoredBelief,
+    set: &[Vector],
+    proj: &mut Projections,
+) -> AddResult<(Vector, f64)> {
+    let (ir_choice, ir_value, ir_diagram) = best_ir(model, b)?;
+    let mut best: Option<(f64, usize, Add)> = None;
+    // Actions in decreasing order of their QMDP upper bound; an action whose bound
+    // is below the best Q-value found cannot win and is skipped (exact pruning).
+    let na = model.actions.len();
+    let mut order: Vec<(usize, f64)> = Vec::with_capacity(na);
+    for a in 0..na {
+        let ub = match ctx.qmdp_q.get(a) {
+            Some(&q) => b.expect(model, q)? + ir_value,
+            None => f64::INFINITY,
+        };
+        order.push((a, ub));
+    }
+    order.sort_by(|x, y| y.1.total_cmp(&x.1));
+    for (a, ub) in order {
+        if let Some((bq, _, _)) = &best {
+            if ub < *bq - 1e-9 * bq.abs().max(1.0) {
+                continue;
+            }
+        }
+        let r = model.actions[a].reward;
+        let mut q = b.expect(model, r)? + ir_value;
+        let mut combos = Vec::with_capacity(set.len());
+        for v in set {
+            combos.push(proj.combination(model, ctx, a, v.alpha, b)?);
+        }
+        let sigma = if combos.is_empty() {
+            model.mgr.zero()
+        } else {
+            let (sum, sigma) = timed(
+                |t| &mut t.strategy,
+                || model.mgr.sum_of_max_combination(&combos, &ctx.obs),
+            )?;
+            q += ctx.gamma * sum;
+            sigma
+        };
+        if best
+            .as_ref()
+            .is_none_or(|(bq, ba, _)| q > *bq || (q == *bq && a < *ba))
+        {
+            best = Some((q, a, sigma));
+        }
+    }
+    let (q, a, sigma) = best.expect("at least one action");
+    // alpha = R_a + IR + gamma * sum_o sum_k [sigma(o) = k] g_ak(s, o)
+    let t_new = Instant::now();
+    TIMERS.with(|x| x.borrow_mut().backups += 1);
+    let mut acc = model.mgr.zero();
+    let used = model.mgr.leaf_values(sigma)?;
+    for k in used {
+        let k = k as usize;
+        let g = proj.get(model, a, set[k].alpha)?;
+        let m = &mut model.mgr;
+        let ind = m.unary(add::UnaryOp::Equal(k as f64), sigma)?;
+        let t = m.times(ind, g)?;
+        acc = m.plus(acc, t)?;
+    }
+    let m = &mut model.mgr;
+    let future = m.sum_out(acc, &ctx.obs)?;
+    let future = m.scale(future, ctx.gamma)?;
+    let mut alpha = m.plus(model.actions[a].reward, future)?;
+    if let Some(d) = ir_diagram {
+        alpha = model.mgr.plus(alpha, d)?;
+    }
+    if ctx.merge_eps > 0.0 {
+        alpha = model.mgr.approximate_down(alpha, ctx.merge_eps)?.0;
+    }
+    let strategy = if ctx.obs.is_empty() {
+        None
+    } else {
+        Some(sigma)
+    };
+    TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
+    Ok((
+        Vector {
+            alpha,
+            action: a,
+            ir: ir_choice,
+            strategy,
+        },
+        q,
+    ))
+}
+
+/// Most evaluation sweeps of a pure strategy (every sweep keeps a lower bound;
+/// Perseus improves them anyway).
+const PURE_ITERATIONS: usize = 20;
+
+/// Pure strategies: for each action the value of always doing it (with the IR
+/// values of best worst case), by iteration from a constant lower bound, so each
+/// iterate is a lower bound of that policy's value. Pointwise-dominated vectors
+/// are dropped.
+fn pure_strategies(
+    model: &mut Model,
+    gamma: f64,
+    tol: f64,
+    clock: &Clock,
+) -> AddResult<Vec<Vector>> {
+    let mut out: Vec<Vector> = Vec::new();
+    let mut ir_choice = Vec::new();
+    let mut ir_sum: Option<Add> = None;
+    for f in 0..model.ir_factors.len() {
+        let rewards = model.ir_factors[f].rewards.clone();
+        let mut best = (0usize, f64::NEG_INFINITY);
+        for (v, &r) in rewards.iter().enumerate() {
+            let lo = model.mgr.leaf_min(r)?;
+            if lo > best.1 {
+                best = (v, lo);
+            }
+        }
+        ir_choice.push(best.0);
+        let r = rewards[best.0];
+        ir_sum = Some(match ir_sum {
+            None => r,
+            Some(s) => model.mgr.plus(s, r)?,
+        });
+    }
+    for a in 0..model.actions.len() {
+        let mut r = model.actions[a].reward;
+        if let Some(s) = ir_sum {
+            r = model.mgr.plus(r, s)?;
+        }
+        let lo = model.mgr.leaf_min(r)?;
+        let mut v = model.mgr.constant(lo / (1.0 - gamma))?;
+        let prime = model.prime_map();
+        for _ in 0..PURE_ITERATIONS {
+            if clock.interrupted().is_some() {
+                break;
+            }
+            let vp = model.mgr.rename(v, &prime)?;
+            let e = super::backup::regress(model, a, vp)?;
+            let e = model.mgr.scale(e, gamma)?;
+            let nv = model.mgr.plus(r, e)?;
+            let d = model.mgr.minus(nv, v)?;
+            let change = model
+                .mgr
+                .leaf_max(d)?
+                .abs()
+                .max(model.mgr.leaf_min(d)?.abs());
+            v = nv;
+            if change <= tol {
+                break;
+            }
+        }
+        out.push(Vector {
+            alpha: v,
+            action: a,
+            ir: ir_choice.clone(),
+            strategy: None,
+        });
+    }
+    // Drop pointwise-dominated vectors.
+    let mut keep = vec![true; out.len()];
+    for i in 0..out.len() {
+        for j in 0..out.len() {
+            if i != j && keep[j] && keep[i] {
+                let d = model.mgr.minus(out[i].alpha, out[j].alpha)?;
+                if model.mgr.leaf_max(d)? <= 0.0 && (out[i].alpha != out[j].alpha || i > j) {
+                    keep[i] = false;
+                }
+            }
+        }
+    }
+    Ok(out
+        .into_iter()
+        .zip(keep)
+        .filter(|(_, k)| *k)
+        .map(|(v, _)| v)
+        .collect())
+}
+
+/// Best vector index at a belief and its value.
+fn best_at(model: &mut Model, b: &FactoredBelief, set: &[Vector]) -> AddResult<(usize, f64)> {
+    let mut best = (0usize, f64::NEG_INFINITY);
+    for (k, v) in set.iter().enumerate() {
+        let x = b.expect(model, v.alpha)?;
+        if x > best.1 {
+            best = (k, x);
+        }
+    }
+    Ok(best)
+}
+
+/// Samples belief points by simulation from the initial belief.
+#[allow(clippy::too_many_arguments)]
+fn sample_beliefs(
+    model: &mut Model,
+    rng: &mut StdRng,
+    b0: &FactoredBelief,
+    set: Option<&[Vector]>,
+    qmdp: &[Add],
+    opts: &PerseusOptions,
+    episode_length: usize,
+    clock: &Clock,
+) -> AddResult<Vec<FactoredBelief>> {
+    let mut points = vec![b0.clone()];
+    let orders = (0..model.actions.len())
+        .map(|a| sampling_order(model, a))
+        .collect::<AddResult<Vec<_>>>()?;
+    let na = model.actions.len();
+    let far =
+        |points: &[FactoredBelief], b: &FactoredBelief| points.iter().all(|p| p.distance(b) > 1e-3);
+    let mut episodes = 0;
+    while points.len() < opts.beliefs
+        && episodes < 20 * opts.beliefs.max(1)
+        && clock.interrupted().is_none()
+    {
+        episodes += 1;
+        let follow_qmdp = set.is_none() || rng.gen::<f64>() < opts.qmdp_episodes;
+        let mut s = sample_state(rng, b0);
+        let mut b = b0.clone();
+        for t in 0..episode_length {
+            let a = if rng.gen::<f64>() < opts.explore {
+                rng.gen_range(0..na)
+            } else if follow_qmdp {
+                let pol = qmdp[t.min(qmdp.len() - 1)];
+                let mut assign = vec![0usize; model.mgr.var_count()];
+                for (i, sv) in model.state_vars.iter().enumerate() {
+                    assign[sv.var.index()] = s[i];
+                }
+                model.mgr.eval(pol, &assign)? as usize
+            } else {
+                let set = set.expect("alpha policy");
+                set[best_at(model, &b, set)?.0].action
+            };
+            let (s2, o) = sample_step(model, rng, &s, a, &orders[a])?;
+            let Some((b2, _)) = b.update(model, a, &o)? else {
+                break;
+            };
+            if far(&points, &b2) {
+                points.push(b2.clone());
+            }
+            if follow_qmdp && points.len() < opts.beliefs {
+                let pure = FactoredBelief::point(model, &s2);
+                if far(&points, &pure) {
+                    points.push(pure);
+                }
+            }
+            if points.len() >= opts.beliefs {
+                break;
+            }
+            s = s2;
+            b = b2;
+        }
+    }
+    Ok(points)
+}
+
+/// Runs Symbolic Perseus. `on_iteration` receives every intermediate solution
+/// (to write the policy after each iteration).
+pub fn solve(
+    model: &mut Model,
+    opts: &PerseusOptions,
+    limits: &Limits,
+    progress: &mut dyn FnMut(&ProgressEvent),
+    on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
+) -> Result<PerseusSolution, SolveError> {
+    if !model.is_pomdp() {
+        return Err(SolveError::Options(
+            "the model has no observations: solve it as an MDP".into(),
+        ));
+    }
+    let gamma = opts.discount.unwrap_or(model.discount);
+    if !(gamma > 0.0 && gamma <= 1.0) {
+        return Err(SolveError::Options(format!(
+            "discount {gamma} is not in (0, 1]"
+        )));
+    }
+    let horizon = opts.horizon.unwrap_or(model.horizon);
+    if gamma >= 1.0 && horizon.is_none() {
+        return Err(SolveError::Options(
+            "discount 1 needs a finite horizon (give --horizon H or --discount G < 1)".into(),
+        ));
+    }
+    let tol = opts.tolerance.unwrap_or(model.tolerance);
+    let clock = Clock::start(limits.clone());
+    // QMDP (the MDP solution) guides the sampling.
+    let mdp_opts = MdpOptions {
+        discount: Some(gamma),
+        horizon: Some(horizon),
+        tolerance: Some(tol),
+        max_error: None,
+    };
+    let mdp_sol = timed(
+        |t| &mut t.qmdp,
+        || {
+            mdp::solve(
+                model,
+                &mdp_opts,
+                &Limits {
+                    time_limit: limits.time_limit,
+                    ..Default::default()
+                },
+                &mut |_| {},
+            )
+        },
+    )?;
+    let mut qmdp: Vec<Add> = mdp_sol.steps.iter().map(|s| s.1).collect();
+    // Value range for the merge tolerance.
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &(v, _) in &mdp_sol.steps {
+        lo = lo.min(model.mgr.leaf_min(v)?);
+        hi = hi.max(model.mgr.leaf_max(v)?);
+    }
+    let merge_eps = opts.merge * (hi - lo).abs().max(1e-12);
+    // QMDP Q-functions (infinite horizon only: the MDP's value is a fixed point).
+    let mut qmdp_q = Vec::new();
+    if horizon.is_none() && mdp_sol.converged() {
+        let vp = model.mgr.rename(mdp_sol.steps[0].0, &model.prime_map())?;
+        // The MDP value is within its error bound of V*: add it so Q stays an upper bound.
+        let slack = mdp_sol.error_bound.unwrap_or(0.0);
+        for a in 0..model.actions.len() {
+            let q = super::backup::q_function(model, a, vp, gamma)?;
+            let q = model.mgr.add_const(q, gamma * slack)?;
+            qmdp_q.push(q);
+        }
+    }
+    let mut ctx = Ctx {
+        qmdp_q,
+        gamma,
+        cur: model.current_vars(),
+        obs: model.observation_vars(),
+        merge_eps,
+        opts,
+    };
+    let b0 = FactoredBelief::from_joint(model, model.init)?;
+    let mut rng = StdRng::seed_from_u64(opts.seed);
+    match horizon {
+        Some(h) => finite(
+            model,
+            &mut ctx,
+            h,
+            &b0,
+            &mut rng,
+            &mut qmdp,
+            &clock,
+            progress,
+            on_iteration,
+        ),
+        None => infinite(
+            model,
+            &mut ctx,
+            tol,
+            &b0,
+            &mut rng,
+            &mut qmdp,
+            &clock,
+            progress,
+            on_iteration,
+        ),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn infinite(
+    model: &mut Model,
+    ctx: &mut Ctx,
+    tol: f64,
+    b0: &FactoredBelief,
+    rng: &mut StdRng,
+    qmdp: &mut Vec<Add>,
+    clock: &Clock,
+    progress: &mut dyn FnMut(&ProgressEvent),
+    on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
+) -> Result<PerseusSolution, SolveError> {
+    let opts = ctx.opts;
+    let mut set = match &opts.start {
+        Some(v) if !v.is_empty() => v.clone(),
+        _ => timed(
+            |t| &mut t.pure,
+            || pure_strategies(model, ctx.gamma, tol, clock),
+        )?,
+    };
+    let mut it = 0u64;
+    let mut improvement = f64::INFINITY;
+    let mut reason = StopReason::Converged;
+    let mut points = Vec::new();
+    let mut proj = Projections::new();
+    'rounds: for round in 0..opts.rounds.max(1) {
+        if let Some(r) = clock.interrupted() {
+            reason = r;
+            break;
+        }
+        points = timed(
+            |t| &mut t.sampling,
+            || {
+                sample_beliefs(
+                    model,
+                    rng,
+                    b0,
+                    if round == 0 && opts.start.is_none() {
+                        None
+                    } else {
+                        Some(&set)
+                    },
+                    qmdp,
+                    opts,
+                    opts.episode_length,
+                    clock,
+                )
+            },
+        )?;
+        let rounds_left = (opts.rounds.max(1) - round) as u64;
+        let budget = (opts.iterations.saturating_sub(it)).div_ceil(rounds_left);
+        let mut quiet = 0u64;
+        for _ in 0..budget {
+            if let Some(r) = clock.interrupted() {
+                reason = r;
+                break 'rounds;
+            }
+            let (new_set, imp) = perseus_iteration(model, ctx, &points, &set, rng, &mut proj)?;
+            set = new_set;
+            it += 1;
+            improvement = imp;
+            let sol = PerseusSolution {
+                steps: vec![set.clone()],
+                iterations: it,
+                improvement,
+                stop_reason: StopReason::IterationLimit,
+                initial_value: initial_value(model, &set)?,
+                belief_points: points.len(),
+                discount: ctx.gamma,
+                horizon: None,
+            };
+            let nodes = model
+                .mgr
+                .node_count_many(&set.iter().map(|v| v.alpha).collect::<Vec<_>>())?;
+            progress(&ProgressEvent {
+                iteration: it,
+                bellman_error: improvement,
+                value_nodes: nodes,
+                policy_nodes: set.len(),
+                elapsed: clock.elapsed(),
+                note: format!(
+                    "round {}  vectors {}  V(b0) {:.6}",
+                    round + 1,
+                    set.len(),
+                    sol.initial_value
+                ),
+            });
+            on_iteration(model, &sol);
+            proj.retain(&set);
+            model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut ctx.qmdp_q))?;
+            proj.retain(&set);
+            if improvement < tol {
+                quiet += 1;
+                if quiet >= opts.patience {
+                    break;
+                }
+            } else {
+                quiet = 0;
+            }
+        }
+        if it >= opts.iterations {
+            reason = if improvement < tol {
+                StopReason::Converged
+            } else {
+                StopReason::IterationLimit
+            };
+            break;
+        }
+    }
+    let set = with_strategies(model, ctx, set, &points)?;
+    if std::env::var_os("SPERSEUS_PROFILE").is_some() {
+        TIMERS.with(|x| eprintln!("profile: {:?}, total {:.3}s", x.borrow(), clock.elapsed()));
+    }
+    Ok(PerseusSolution {
+        initial_value: initial_value(model, &set)?,
+        steps: vec![set],
+        iterations: it,
+        improvement,
+        stop_reason: reason,
+        belief_points: points.len(),
+        discount: ctx.gamma,
+        horizon: None,
+    })
+}
+
+/// One Perseus iteration over `points` against `set`. Returns the new set and
+/// the largest improvement at a point.
+fn perseus_iteration(
+    model: &mut Model,
+    ctx: &Ctx,
+    points: &[FactoredBelief],
+    set: &[Vector],
+    rng: &mut StdRng,
+    proj: &mut Projections,
+) -> AddResult<(Vec<Vector>, f64)> {
+    let mut old = Vec::with_capacity(points.len());
+    let t_eval = Instant::now();
+    for b in points {
+        old.push(best_at(model, b, set)?);
+    }
+    TIMERS.with(|x| x.borrow_mut().evaluation += t_eval.elapsed().as_secs_f64());
+    let mut new_set: Vec<Vector> = Vec::new();
+    // cur[i]: value of point i under new_set.
+    let mut cur = vec![f64::NEG_INFINITY; points.len()];
+    let mut todo: Vec<usize> = (0..points.len()).collect();
+    let slack = 1e-12;
+    while !todo.is_empty() {
+        let pick = rng.gen_range(0..todo.len());
+        let i = todo[pick];
+        let (v, _q) = backup(model, ctx, &points[i], set, proj)?;
+        let value = points[i].expect(model, v.alpha)?;
+        let chosen = if value >= old[i].1 - slack {
+            v
+        } else {
+            set[old[i].0].clone()
+        };
+        if !new_set
+            .iter()
+            .any(|x| x.alpha == chosen.alpha && x.action == chosen.action)
+        {
+            if new_set.len() >= ctx.opts.max_vectors {
+                // Full: keep the point's old best vector only if it is needed.
+                if cur[i] < old[i].1 - slack {
+                    new_set.push(set[old[i].0].clone());
+                }
+            } else {
+                new_set.push(chosen);
+            }
+        }
+        let last = new_set.len() - 1;
+        let added = new_set[last].alpha;
+        for &j in &todo {
+            let x = points[j].expect(model, added)?;
+            if x > cur[j] {
+                cur[j] = x;
+            }
+        }
+        todo.retain(|&j| cur[j] < old[j].1 - slack);
+        if cur[i] < old[i].1 - slack {
+            // Cannot happen (the chosen vector covers point i), but never loop.
+            todo.retain(|&j| j != i);
+        }
+    }
+    let imp = (0..points.len())
+        .map(|i| cur[i] - old[i].1)
+        .fold(f64::NEG_INFINITY, f64::max);
+    Ok((new_set, imp.max(0.0)))
+}
+
+/// Recomputes each vector's observation strategy against the final set itself
+/// (at the belief point where it is best), so the stored policy graph refers to
+/// vectors of the stored set.
+fn with_strategies(
+    model: &mut Model,
+    ctx: &Ctx,
+    set: Vec<Vector>,
+    points: &[FactoredBelief],
+) -> AddResult<Vec<Vector>> {
+    if ctx.obs.is_empty() || set.is_empty() {
+        return Ok(set);
+    }
+    let mut witness: Vec<Option<usize>> = vec![None; set.len()];
+    for (i, b) in points.iter().enumerate() {
+        let (k, _) = best_at(model, b, &set)?;
+        witness[k].get_or_insert(i);
+    }
+    let mut proj = Projections::new();
+    let mut out = set.clone();
+    for (k, v) in out.iter_mut().enumerate() {
+        let Some(i) = witness[k] else {
+            v.strategy = None;
+            continue;
+        };
+        let b = &points[i];
+        let mut combos = Vec::with_capacity(set.len());
+        for w in &set {
+            combos.push(proj.combination(model, ctx, v.action, w.alpha, b)?);
+        }
+        v.strategy = Some(model.mgr.sum_of_max_combination(&combos, &ctx.obs)?.1);
+    }
+    Ok(out)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finite(
+    model: &mut Model,
+    ctx: &mut Ctx,
+    h: u32,
+    b0: &FactoredBelief,
+    rng: &mut StdRng,
+    qmdp: &mut Vec<Add>,
+    clock: &Clock,
+    progress: &mut dyn FnMut(&ProgressEvent),
+    on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
+) -> Result<PerseusSolution, SolveError> {
+    let opts = ctx.opts;
+    let mut best: Option<PerseusSolution> = None;
+    let mut it = 0u64;
+    let mut reason = StopReason::HorizonReached;
+    let started = Instant::now();
+    for round in 0..opts.rounds.max(1) {
+        if clock.interrupted().is_some() || it >= opts.iterations {
+            break;
+        }
+        let prev = best.as_ref().map(|b| b.steps[0].clone());
+        let points = sample_beliefs(
+            model,
+            rng,
+            b0,
+            prev.as_deref(),
+            qmdp,
+            opts,
+            opts.episode_length.min(h as usize).max(1),
+            clock,
+        )?;
+        // by_togo[k]: set with k steps to go; 0 steps: the zero vector.
+        let zero = Vector {
+            alpha: model.mgr.zero(),
+            action: 0,
+            ir: vec![0; model.ir_factors.len()],
+            strategy: None,
+        };
+        let mut by_togo: Vec<Vec<Vector>> = vec![vec![zero]];
+        let mut interrupted = None;
+        for k in 1..=h {
+            if let Some(r) = clock.interrupted() {
+                interrupted = Some(r);
+                break;
+            }
+            let prev_set = by_togo[k as usize - 1].clone();
+            let mut proj = Projections::new();
+            let mut set: Vec<Vector> = Vec::new();
+            for b in &points {
+                let (v, _) = backup(model, ctx, b, &prev_set, &mut proj)?;
+                if !set
+                    .iter()
+                    .any(|x| x.alpha == v.alpha && x.action == v.action)
+                {
+                    set.push(v);
+                }
+            }
+            if set.len() > opts.max_vectors {
+                // Keep the vectors that are best at the most points.
+                let mut wins = vec![0usize; set.len()];
+                for b in &points {
+                    wins[best_at(model, b, &set)?.0] += 1;
+                }
+                let mut idx: Vec<usize> = (0..set.len()).collect();
+                idx.sort_by_key(|&i| std::cmp::Reverse(wins[i]));
+                idx.truncate(opts.max_vectors);
+                idx.sort_unstable();
+                set = idx.into_iter().map(|i| set[i].clone()).collect();
+            }
+            it += 1;
+            by_togo.push(set);
+            let v0 = initial_value(model, by_togo.last().expect("set"))?;
+            progress(&ProgressEvent {
+                iteration: it,
+                bellman_error: 0.0,
+                value_nodes: 0,
+                policy_nodes: by_togo.last().map_or(0, Vec::len),
+                elapsed: clock.elapsed(),
+                note: format!("round {}  {k} of {h} steps to go  V(b0) {v0:.6}", round + 1),
+            });
+            let mut roots = (&mut by_togo, &mut *qmdp, &mut best);
+            model.gc(&mut roots)?;
+        }
+        let done = by_togo.len() - 1;
+        // Decision t has h - t steps to go; missing horizons reuse the longest set.
+        let steps: Vec<Vec<Vector>> = (0..h as usize)
+            .map(|t| {
+                let togo = h as usize - t;
+                by_togo[togo.min(done).max(1.min(done))].clone()
+            })
+            .collect();
+        let sol = PerseusSolution {
+            initial_value: initial_value(model, &steps[0])?,
+            steps,
+            iterations: it,
+            improvement: 0.0,
+            stop_reason: interrupted.unwrap_or(StopReason::HorizonReached),
+            belief_points: points.len(),
+            discount: ctx.gamma,
+            horizon: Some(h),
+        };
+        if let Some(r) = interrupted {
+            reason = r;
+        }
+        let better = best
+            .as_ref()
+            .is_none_or(|b| sol.initial_value > b.initial_value || !b.converged());
+        if better && (done as u32 == h || best.is_none()) {
+            on_iteration(model, &sol);
+            best = Some(sol);
+        }
+        if interrupted.is_some() {
+            break;
+        }
+    }
+    let _ = started;
+    let mut sol =
+        best.ok_or_else(|| SolveError::Options("stopped before the first backup".into()))?;
+    if reason != StopReason::HorizonReached {
+        sol.stop_reason = reason;
+    }
+    sol.iterations = it;
+    Ok(sol)
+}
+
+impl Roots for PerseusSolution {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        self.steps.for_each_root(f);
+    }
+}
