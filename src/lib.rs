@@ -10,11 +10,17 @@
 //! - [`info`]: the summary printed by `sperseus info`.
 //! - [`solve`]: symbolic value iteration (SPUDD) and the shared Bellman backup.
 //! - [`policy`]: the portable policy file (RON), its summary and DOT export.
+//! - [`belief`]: exact belief tracking (joint ADD beliefs, updates, marginals).
+//! - [`runtime`]: policy execution, the [`runtime::Controller`].
+//! - [`simulate`]: seeded simulation of a policy on its model.
+pub mod belief;
 pub mod cli;
 pub mod format;
 pub mod info;
 pub mod model;
 pub mod policy;
+pub mod runtime;
+pub mod simulate;
 pub mod solve;
 
 pub use model::Model;

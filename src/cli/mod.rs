@@ -5,6 +5,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod evaluate;
+pub mod run;
+pub mod simulate;
 pub mod solve;
 
 use crate::format::Diagnostic;
@@ -39,6 +42,12 @@ pub enum Command {
         #[command(subcommand)]
         action: PolicyCommand,
     },
+    /// Simulate a policy on its model: returns with confidence intervals.
+    Simulate(simulate::SimulateArgs),
+    /// Run a policy online: a decision loop on stdin/stdout.
+    Run(run::RunArgs),
+    /// Compare policies by simulation on common random numbers.
+    Evaluate(evaluate::EvaluateArgs),
 }
 
 /// `sperseus policy ...`.
@@ -128,5 +137,8 @@ pub fn run(cli: Cli) -> ExitCode {
                 }
             }
         }
+        Command::Simulate(args) => simulate::run(args),
+        Command::Run(args) => run::run(args),
+        Command::Evaluate(args) => evaluate::run(args),
     }
 }

@@ -1,0 +1,550 @@
+//! Policy execution: a [`Controller`] holds a model and an imported policy, tracks
+//! the belief exactly ([`crate::belief`]) and chooses actions.
+//!
+//! - **POMDP policies** (alpha vectors): the action is that of the vector with the
+//!   largest `E_b[alpha_k]` in the current step's set (ties: the first vector), with
+//!   the vector's information-action (IR) choices; its value is that expectation.
+//!   [`Controller::observe`] takes one value index per observation variable.
+//! - **MDP policies**: the controller tracks the true state as a point-mass
+//!   belief, and the "observation" passed to [`Controller::observe`] is the next
+//!   state (one value index per state variable). The action is the policy
+//!   diagram's leaf at the state and the value is the value diagram's. When the
+//!   state is not known (after [`Controller::reset`] with an initial belief that is
+//!   not a point mass), the action maximises `E_b[Q_a]`,
+//!   `Q_a(s) = R_a(s) + gamma sum_{s'} T_a(s'|s) V(s')`, which is exact here since
+//!   the state is observed after the first step.
+//! - **Finite horizon** (a policy with several steps, or a header horizon): decision
+//!   `t` uses `steps[t]`; after the horizon's last decision has been observed,
+//!   [`Controller::is_done`] is true and [`Controller::action`] is
+//!   [`ControlError::HorizonEnded`]. A stationary policy (one step) runs forever.
+//!
+//! The controller collects garbage in the model's manager now and then, keeping
+//! the belief and the policy's diagrams; handles the caller made with
+//! [`Controller::model_mut`] do not survive a later [`Controller::observe`].
+//!
+//! ```no_run
+//! use sperseus::{policy::PolicyFile, runtime::Controller, Model};
+//! let model = Model::load("spudd_models/tiger.sp".as_ref()).unwrap();
+//! let policy = PolicyFile::read("tiger.policy".as_ref()).unwrap();
+//! let mut c = Controller::new(model, &policy).unwrap();
+//! c.reset().unwrap();
+//! let d = c.action().unwrap();
+//! println!("do {}", c.model().actions[d.action].name);
+//! c.observe(&[0]).unwrap(); // growl = hearLeft
+//! println!("{:?}", c.belief_marginals().unwrap());
+//! ```
+
+use add::{Add, AddError, Roots};
+
+use crate::belief::{self, Belief, BeliefError};
+use crate::model::Model;
+use crate::policy::{PolicyBody, PolicyError, PolicyFile};
+
+/// What to do now.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decision {
+    /// Action index (into `model.actions`).
+    pub action: usize,
+    /// One value index per information-reward factor (`model.ir_factors`).
+    pub ir: Vec<usize>,
+    /// The policy's value of the belief (POMDP: `E_b[alpha]` of the chosen vector;
+    /// MDP: `V(s)` or `E_b[Q_a]`). NaN when unknown (an overridden action with no
+    /// vector of its own).
+    pub value: f64,
+}
+
+/// Errors of a [`Controller`].
+#[derive(Debug, thiserror::Error)]
+pub enum ControlError {
+    /// The policy cannot be used with the model.
+    #[error("{0}")]
+    Policy(#[from] PolicyError),
+    /// The policy file is inconsistent.
+    #[error("invalid policy: {0}")]
+    BadPolicy(String),
+    /// `action`, `observe` or `act` before `reset`.
+    #[error("no episode is running: reset first")]
+    NotStarted,
+    /// The finite horizon's last decision has been made and observed.
+    #[error("the policy's horizon of {0} decisions has ended: reset to start again")]
+    HorizonEnded(usize),
+    /// An action index out of range.
+    #[error("no action with index {0}")]
+    BadAction(usize),
+    /// A belief operation failed (for example an impossible observation).
+    #[error("{0}")]
+    Belief(#[from] BeliefError),
+    /// A diagram operation failed.
+    #[error("decision diagram: {0}")]
+    Add(#[from] AddError),
+}
+
+/// One alpha vector, imported.
+#[derive(Clone, Debug)]
+struct Vector {
+    alpha: Add,
+    action: usize,
+    ir: Vec<usize>,
+}
+
+/// The imported policy.
+#[derive(Clone, Debug)]
+enum Steps {
+    /// `(value, policy)` per step.
+    Mdp(Vec<(Add, Add)>),
+    /// Alpha vectors per step.
+    Pomdp(Vec<Vec<Vector>>),
+}
+
+impl Roots for Steps {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        match self {
+            Steps::Mdp(s) => {
+                for (v, p) in s {
+                    f(v);
+                    f(p);
+                }
+            }
+            Steps::Pomdp(s) => {
+                for set in s {
+                    for v in set {
+                        f(&mut v.alpha);
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Steps {
+    fn len(&self) -> usize {
+        match self {
+            Steps::Mdp(s) => s.len(),
+            Steps::Pomdp(s) => s.len(),
+        }
+    }
+}
+
+/// Runs a policy: belief tracking and action choice (see the module docs).
+pub struct Controller {
+    model: Model,
+    steps: Steps,
+    horizon: Option<usize>,
+    discount: f64,
+    belief: Option<Belief>,
+    state: Option<Vec<usize>>,
+    t: usize,
+    pending: Option<Decision>,
+    gc_floor: usize,
+}
+
+/// Garbage is collected when the manager holds more than twice the nodes and
+/// leaves left by the last collection plus this many.
+const GC_SLACK: usize = 200_000;
+
+impl Controller {
+    /// Imports `policy` into `model`'s manager after checking that it was solved
+    /// for this model (fingerprint) and that its indices are consistent.
+    pub fn new(mut model: Model, policy: &PolicyFile) -> Result<Controller, ControlError> {
+        policy.check_model(&model)?;
+        let dds = policy.diagrams(&mut model)?;
+        let root = |i: u32| -> Result<Add, ControlError> {
+            dds.get(i as usize).copied().ok_or_else(|| {
+                ControlError::BadPolicy(format!(
+                    "diagram {i} is not in the table ({} roots)",
+                    dds.len()
+                ))
+            })
+        };
+        let steps = match &policy.body {
+            PolicyBody::Mdp { steps } => Steps::Mdp(
+                steps
+                    .iter()
+                    .map(|s| Ok((root(s.value)?, root(s.policy)?)))
+                    .collect::<Result<_, ControlError>>()?,
+            ),
+            PolicyBody::Pomdp { steps } => {
+                let mut out = Vec::with_capacity(steps.len());
+                for (t, set) in steps.iter().enumerate() {
+                    if set.is_empty() {
+                        return Err(ControlError::BadPolicy(format!(
+                            "step {t} has no alpha vectors"
+                        )));
+                    }
+                    let mut vs = Vec::with_capacity(set.len());
+                    for (k, a) in set.iter().enumerate() {
+                        if a.action >= model.actions.len() {
+                            return Err(ControlError::BadPolicy(format!(
+                                "step {t} vector {k}: action {} out of range",
+                                a.action
+                            )));
+                        }
+                        let mut ir = a.ir.clone();
+                        if ir.is_empty() && !model.ir_factors.is_empty() {
+                            ir = vec![usize::MAX; model.ir_factors.len()];
+                        }
+                        if ir.len() != model.ir_factors.len() {
+                            return Err(ControlError::BadPolicy(format!(
+                                "step {t} vector {k}: {} IR choices, the model has {} IR factors",
+                                ir.len(),
+                                model.ir_factors.len()
+                            )));
+                        }
+                        for (x, f) in ir.iter().zip(&model.ir_factors) {
+                            if *x != usize::MAX && *x >= f.values.len() {
+                                return Err(ControlError::BadPolicy(format!(
+                                    "step {t} vector {k}: IR value {x} out of range for `{}`",
+                                    f.name
+                                )));
+                            }
+                        }
+                        vs.push(Vector {
+                            alpha: root(a.root)?,
+                            action: a.action,
+                            ir,
+                        });
+                    }
+                    out.push(vs);
+                }
+                Steps::Pomdp(out)
+            }
+        };
+        if steps.len() == 0 {
+            return Err(ControlError::BadPolicy("the policy has no steps".into()));
+        }
+        let horizon = match policy.model.horizon {
+            Some(h) => Some(h as usize),
+            None if steps.len() > 1 => Some(steps.len()),
+            None => None,
+        };
+        let gc_floor = model.mgr.stats().nodes + model.mgr.stats().leaves;
+        Ok(Controller {
+            discount: policy.model.discount,
+            model,
+            steps,
+            horizon,
+            belief: None,
+            state: None,
+            t: 0,
+            pending: None,
+            gc_floor,
+        })
+    }
+
+    /// The model (read only).
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The model, for computations in its manager. Handles made through it are
+    /// invalidated by the controller's next garbage collection (in `observe`).
+    pub fn model_mut(&mut self) -> &mut Model {
+        &mut self.model
+    }
+
+    /// Gives the model back.
+    pub fn into_model(self) -> Model {
+        self.model
+    }
+
+    /// Whether the policy is an MDP policy (observations are next states).
+    pub fn is_mdp(&self) -> bool {
+        matches!(self.steps, Steps::Mdp(_))
+    }
+
+    /// The number of decisions of a finite-horizon policy (`None`: stationary).
+    pub fn horizon(&self) -> Option<usize> {
+        self.horizon
+    }
+
+    /// Decisions observed so far in this episode (the index of the next decision).
+    pub fn step(&self) -> usize {
+        self.t
+    }
+
+    /// Whether a finite horizon has ended.
+    pub fn is_done(&self) -> bool {
+        self.horizon.is_some_and(|h| self.t >= h)
+    }
+
+    /// Whether an episode is running (`reset` was called).
+    pub fn is_started(&self) -> bool {
+        self.belief.is_some()
+    }
+
+    /// The current belief (`None` before `reset`).
+    pub fn belief(&self) -> Option<Belief> {
+        self.belief
+    }
+
+    /// MDP policies: the tracked state, when known.
+    pub fn state(&self) -> Option<&[usize]> {
+        self.state.as_deref()
+    }
+
+    /// The discount the policy was solved with.
+    pub fn discount(&self) -> f64 {
+        self.discount
+    }
+
+    /// Starts an episode from the model's initial belief (step 0). For an MDP
+    /// policy, the state is known if the initial belief is a point mass.
+    pub fn reset(&mut self) -> Result<(), ControlError> {
+        let b = Belief::initial(&self.model);
+        self.state = if self.is_mdp() {
+            b.as_point(&mut self.model)?
+        } else {
+            None
+        };
+        self.belief = Some(b);
+        self.t = 0;
+        self.pending = None;
+        Ok(())
+    }
+
+    /// Starts an episode at a known state (`state[i]`: value index of state
+    /// variable `i`): a point-mass belief.
+    pub fn reset_to_state(&mut self, state: &[usize]) -> Result<(), ControlError> {
+        let b = Belief::point(&mut self.model, state)?;
+        self.belief = Some(b);
+        self.state = Some(state.to_vec());
+        self.t = 0;
+        self.pending = None;
+        Ok(())
+    }
+
+    /// The decision for the current step: the policy's choice, or the action set
+    /// by [`act`](Self::act). Computed once per step.
+    pub fn action(&mut self) -> Result<Decision, ControlError> {
+        let b = self.belief.ok_or(ControlError::NotStarted)?;
+        if let Some(h) = self.horizon.filter(|&h| self.t >= h) {
+            return Err(ControlError::HorizonEnded(h));
+        }
+        if let Some(d) = &self.pending {
+            return Ok(d.clone());
+        }
+        let d = self.choose(b)?;
+        self.pending = Some(d.clone());
+        Ok(d)
+    }
+
+    /// Overrides the action of the current step. The IR choices and value are
+    /// those of the best vector with that action (POMDP), else the IR values
+    /// maximising their expected reward and `E_b[Q_a]` (MDP) or NaN.
+    pub fn act(&mut self, action: usize) -> Result<Decision, ControlError> {
+        let b = self.belief.ok_or(ControlError::NotStarted)?;
+        if let Some(h) = self.horizon.filter(|&h| self.t >= h) {
+            return Err(ControlError::HorizonEnded(h));
+        }
+        if action >= self.model.actions.len() {
+            return Err(ControlError::BadAction(action));
+        }
+        let t = self.t.min(self.steps.len() - 1);
+        let d = match &self.steps {
+            Steps::Pomdp(s) => {
+                let set = s[t].clone();
+                let mut best: Option<(f64, &Vector)> = None;
+                for v in set.iter().filter(|v| v.action == action) {
+                    let x = belief::value_of(&mut self.model, &b, v.alpha)?;
+                    if best.is_none_or(|(y, _)| x > y) {
+                        best = Some((x, v));
+                    }
+                }
+                match best {
+                    Some((x, v)) => Decision {
+                        action,
+                        ir: self.fill_ir(&b, &v.ir)?,
+                        value: x,
+                    },
+                    None => Decision {
+                        action,
+                        ir: self.fill_ir(&b, &[])?,
+                        value: f64::NAN,
+                    },
+                }
+            }
+            Steps::Mdp(_) => Decision {
+                action,
+                ir: self.fill_ir(&b, &[])?,
+                value: self.mdp_q(&b, action)?,
+            },
+        };
+        self.pending = Some(d.clone());
+        Ok(d)
+    }
+
+    /// Records the outcome of the current step's action and moves to the next
+    /// step. POMDP policies: `values[j]` is the value index of observation
+    /// variable `j`. MDP policies: `values[i]` is the next value of state
+    /// variable `i`. An impossible observation (or transition) is an error and
+    /// leaves the controller unchanged.
+    pub fn observe(&mut self, values: &[usize]) -> Result<(), ControlError> {
+        let d = self.action()?;
+        let b = self.belief.ok_or(ControlError::NotStarted)?;
+        if self.is_mdp() {
+            let p = belief::transition_probability(&mut self.model, &b, d.action, values)?;
+            if p.is_nan() || p <= 0.0 {
+                let s = self
+                    .model
+                    .state_vars
+                    .iter()
+                    .zip(values)
+                    .map(|(v, &x)| format!("{}={}", v.name, v.values[x]))
+                    .collect::<Vec<_>>()
+                    .join(" ");
+                return Err(BeliefError::ImpossibleObservation {
+                    action: self.model.actions[d.action].name.clone(),
+                    observation: format!("(next state) {s}"),
+                }
+                .into());
+            }
+            let nb = Belief::point(&mut self.model, values)?;
+            self.belief = Some(nb);
+            self.state = Some(values.to_vec());
+        } else {
+            let nb = belief::update(&mut self.model, &b, d.action, values)?;
+            self.belief = Some(nb);
+        }
+        self.t += 1;
+        self.pending = None;
+        self.maybe_gc()?;
+        Ok(())
+    }
+
+    /// The marginal of every state variable under the current belief.
+    pub fn belief_marginals(&mut self) -> Result<Vec<Vec<f64>>, ControlError> {
+        let b = self.belief.ok_or(ControlError::NotStarted)?;
+        Ok(belief::marginals(&mut self.model, &b)?)
+    }
+
+    /// Collects garbage now, keeping the belief and the policy.
+    pub fn gc(&mut self) -> Result<(), ControlError> {
+        let st = self.model.gc(&mut (&mut self.belief, &mut self.steps))?;
+        self.gc_floor = st.nodes_after + st.leaves_after;
+        Ok(())
+    }
+
+    fn maybe_gc(&mut self) -> Result<(), ControlError> {
+        let st = self.model.mgr.stats();
+        if st.nodes + st.leaves > 2 * self.gc_floor + GC_SLACK {
+            self.gc()?;
+        }
+        Ok(())
+    }
+
+    fn choose(&mut self, b: Belief) -> Result<Decision, ControlError> {
+        let t = self.t.min(self.steps.len() - 1);
+        match &self.steps {
+            Steps::Pomdp(s) => {
+                let set = &s[t];
+                let mut best = 0;
+                let mut best_v = f64::NEG_INFINITY;
+                for (k, v) in set.iter().enumerate() {
+                    let x = belief::value_of(&mut self.model, &b, v.alpha)?;
+                    if x > best_v {
+                        best_v = x;
+                        best = k;
+                    }
+                }
+                let v = set[best].clone();
+                Ok(Decision {
+                    action: v.action,
+                    ir: self.fill_ir(&b, &v.ir)?,
+                    value: best_v,
+                })
+            }
+            Steps::Mdp(s) => {
+                let (value, policy) = s[t];
+                if let Some(state) = self.state.clone() {
+                    let assign = self.assignment(&state);
+                    let leaf = self.model.mgr.eval(policy, &assign)?;
+                    let a = leaf.round();
+                    if !(a >= 0.0 && a == leaf && (a as usize) < self.model.actions.len()) {
+                        return Err(ControlError::BadPolicy(format!(
+                            "policy leaf {leaf} is not an action index"
+                        )));
+                    }
+                    let v = self.model.mgr.eval(value, &assign)?;
+                    Ok(Decision {
+                        action: a as usize,
+                        ir: self.fill_ir(&b, &[])?,
+                        value: v,
+                    })
+                } else {
+                    let mut best = (0, f64::NEG_INFINITY);
+                    for a in 0..self.model.actions.len() {
+                        let q = self.mdp_q(&b, a)?;
+                        if q > best.1 {
+                            best = (a, q);
+                        }
+                    }
+                    Ok(Decision {
+                        action: best.0,
+                        ir: self.fill_ir(&b, &[])?,
+                        value: best.1,
+                    })
+                }
+            }
+        }
+    }
+
+    /// `E_b[R_a + gamma sum_{s'} T_a V_{t+1}(s')]` for an MDP policy.
+    fn mdp_q(&mut self, b: &Belief, a: usize) -> Result<f64, ControlError> {
+        let Steps::Mdp(s) = &self.steps else {
+            return Ok(f64::NAN);
+        };
+        let next_value = match self.horizon {
+            None => Some(s[0].0),
+            Some(h) if self.t + 1 < h => Some(s[(self.t + 1).min(s.len() - 1)].0),
+            Some(_) => None,
+        };
+        let reward = self.model.actions[a].reward;
+        let r = belief::value_of(&mut self.model, b, reward)?;
+        let Some(v) = next_value else {
+            return Ok(r);
+        };
+        let prime = self.model.prime_map();
+        let vp = self.model.mgr.rename(v, &prime)?;
+        let mut factors = vec![b.dd];
+        factors.extend_from_slice(&self.model.actions[a].cpts);
+        factors.push(vp);
+        let mut order = self.model.current_vars();
+        order.extend(self.model.next_vars());
+        let e = self.model.mgr.multiply_sum_out(&factors, &order)?;
+        let e = self.model.mgr.constant_value(e)?.unwrap_or(f64::NAN);
+        Ok(r + self.discount * e)
+    }
+
+    /// IR choices: the given ones, with missing entries (`usize::MAX`, or all when
+    /// `given` is empty) set to the value of largest expected reward.
+    fn fill_ir(&mut self, b: &Belief, given: &[usize]) -> Result<Vec<usize>, ControlError> {
+        let n = self.model.ir_factors.len();
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            let g = given.get(i).copied().unwrap_or(usize::MAX);
+            if g != usize::MAX {
+                out.push(g);
+                continue;
+            }
+            let rewards = self.model.ir_factors[i].rewards.clone();
+            let mut best = (0, f64::NEG_INFINITY);
+            for (v, r) in rewards.into_iter().enumerate() {
+                let x = belief::value_of(&mut self.model, b, r)?;
+                if x > best.1 {
+                    best = (v, x);
+                }
+            }
+            out.push(best.0);
+        }
+        Ok(out)
+    }
+
+    /// A full manager assignment with the current state variables set.
+    fn assignment(&self, state: &[usize]) -> Vec<usize> {
+        let mut a = vec![0usize; self.model.mgr.var_count()];
+        for (sv, &x) in self.model.state_vars.iter().zip(state) {
+            a[sv.var.index()] = x;
+        }
+        a
+    }
+}
