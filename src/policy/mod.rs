@@ -239,6 +239,10 @@ impl PolicyFile {
                 ),
             });
         }
+        p.validate().map_err(|message| PolicyError::Parse {
+            path: path.to_string(),
+            message,
+        })?;
         Ok(p)
     }
 
@@ -436,5 +440,118 @@ impl PolicyFile {
                 })
             })
             .collect()
+    }
+}
+
+impl PolicyFile {
+    /// Checks the structure: table entries refer only to earlier entries and to
+    /// recorded variables with the recorded number of children, roots and step
+    /// references are in range, MDP policy leaves are action indices, vectors name
+    /// valid actions and IR values, and strategies point into the next step's set.
+    pub fn validate(&self) -> Result<(), String> {
+        use add::TableNode;
+        let t = &self.table;
+        for (i, n) in t.nodes.iter().enumerate() {
+            if let TableNode::Node(v, kids) = n {
+                let var = t
+                    .vars
+                    .get(*v as usize)
+                    .ok_or_else(|| format!("node {i}: variable {v} not recorded"))?;
+                if kids.len() != var.arity {
+                    return Err(format!(
+                        "node {i}: {} children for `{}` with {} values",
+                        kids.len(),
+                        var.name,
+                        var.arity
+                    ));
+                }
+                if let Some(k) = kids.iter().find(|&&k| k as usize >= i) {
+                    return Err(format!("node {i}: child {k} is not an earlier entry"));
+                }
+            }
+        }
+        if let Some(r) = t.roots.iter().find(|&&r| r as usize >= t.nodes.len()) {
+            return Err(format!(
+                "root entry {r} out of range ({} entries)",
+                t.nodes.len()
+            ));
+        }
+        let root = |i: u32, what: &str| -> Result<u32, String> {
+            t.roots.get(i as usize).copied().ok_or_else(|| {
+                format!(
+                    "{what} refers to diagram {i}, but the table holds {}",
+                    t.roots.len()
+                )
+            })
+        };
+        let leaves_of = |entry: u32| -> Vec<f64> {
+            let mut seen = vec![false; t.nodes.len()];
+            let mut out = Vec::new();
+            let mut stack = vec![entry as usize];
+            while let Some(i) = stack.pop() {
+                if std::mem::replace(&mut seen[i], true) {
+                    continue;
+                }
+                match &t.nodes[i] {
+                    TableNode::Leaf(x) => out.push(*x),
+                    TableNode::Node(_, kids) => stack.extend(kids.iter().map(|&k| k as usize)),
+                }
+            }
+            out
+        };
+        let is_index = |x: f64, n: usize| x >= 0.0 && x.fract() == 0.0 && (x as usize) < n;
+        let na = self.model.actions.len();
+        match &self.body {
+            PolicyBody::Mdp { steps } => {
+                if steps.is_empty() {
+                    return Err("no policy steps".into());
+                }
+                for (s, st) in steps.iter().enumerate() {
+                    root(st.value, &format!("step {s} value"))?;
+                    let p = root(st.policy, &format!("step {s} policy"))?;
+                    if let Some(x) = leaves_of(p).into_iter().find(|&x| !is_index(x, na)) {
+                        return Err(format!(
+                            "step {s}: policy leaf {x} is not an action index (0..{na})"
+                        ));
+                    }
+                }
+            }
+            PolicyBody::Pomdp { steps } => {
+                if steps.is_empty() || steps.iter().any(Vec::is_empty) {
+                    return Err("empty vector set".into());
+                }
+                for (s, set) in steps.iter().enumerate() {
+                    let next_len = steps.get(s + 1).map_or(set.len(), Vec::len);
+                    for (k, v) in set.iter().enumerate() {
+                        root(v.root, &format!("step {s} vector {k}"))?;
+                        if v.action >= na {
+                            return Err(format!(
+                                "step {s} vector {k}: action {} out of range",
+                                v.action
+                            ));
+                        }
+                        if v.ir.len() != self.model.ir_factors.len()
+                            || v.ir
+                                .iter()
+                                .zip(&self.model.ir_factors)
+                                .any(|(&x, f)| x >= f.values.len())
+                        {
+                            return Err(format!("step {s} vector {k}: bad IR choices {:?}", v.ir));
+                        }
+                        if let Some(st) = v.strategy {
+                            let e = root(st, &format!("step {s} vector {k} strategy"))?;
+                            if let Some(x) =
+                                leaves_of(e).into_iter().find(|&x| !is_index(x, next_len))
+                            {
+                                return Err(format!(
+                                    "step {s} vector {k}: strategy leaf {x} is not a vector index"
+                                ));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 }

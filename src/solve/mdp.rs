@@ -177,7 +177,15 @@ fn infinite(
         max_approx = max_approx.max(s.approx);
         let ev = event(model, it, err, v, pol, clock, String::new());
         progress(&ev);
-        if err <= tolerance {
+        // With merging, successive changes obey c_{n+1} <= 2 delta + gamma c_n, so
+        // they need not fall below 2 delta / (1 - gamma): stop there (APRICODD);
+        // the reported error bound accounts for it.
+        let threshold = if delta > 0.0 && gamma < 1.0 {
+            tolerance.max(2.0 * delta / (1.0 - gamma) * 1.01)
+        } else {
+            tolerance
+        };
+        if err <= threshold {
             // One more sweep for the policy (SPUDD).
             let s = sweep(model, v, gamma, delta)?;
             it += 1;

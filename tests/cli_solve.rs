@@ -1,0 +1,420 @@
+//! The `sperseus` binary as a child process: `solve` with a JSON report,
+//! `policy show` (with `--dot`), stopping by time limit and by SIGINT (a valid
+//! policy is written either way, never a half-written one), and refusing an
+//! undiscounted infinite-horizon problem.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use sperseus::policy::{PolicyBody, PolicyFile};
+
+const BIN: &str = env!("CARGO_BIN_EXE_sperseus");
+
+/// Discount 1 with a horizon of 3 (an IPPC-style finite-horizon file).
+const TINY_FINITE: &str = "\
+(variables (a on off) (b up down))
+action flip
+  a (a (on (0.9 0.1)) (off (0.6 0.4)))
+  b (b (up (0.5 0.5)) (down (0.2 0.8)))
+endaction
+action wait
+  a (a (on (1.0 0.0)) (off (0.0 1.0)))
+  b (b (up (1.0 0.0)) (down (0.0 1.0)))
+endaction
+reward (a (on (b (up (2.0)) (down (1.0)))) (off (0.0)))
+discount 1.0
+horizon 3
+";
+
+fn temp_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sperseus-cli-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn sperseus(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    let mut c = Command::new(BIN);
+    for a in args {
+        c.arg(a);
+    }
+    c.output().expect("run sperseus")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn assert_success(what: &str, out: &Output) {
+    assert!(
+        out.status.success(),
+        "{what}: {:?}\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+}
+
+/// No temporary file of the atomic write is left in `dir`.
+fn assert_no_temp_files(dir: &Path) {
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        assert!(!name.contains(".tmp"), "temporary file left: {name}");
+    }
+}
+
+#[test]
+fn solve_with_report() {
+    let dir = temp_dir("report");
+    let p = dir.join("machine.policy");
+    let r = dir.join("machine.json");
+    let model = common::project_model("machine.spudd");
+    let out = sperseus(&[&"solve", &model, &"-o", &p, &"--report", &r, &"--quiet"]);
+    assert_success("solve", &out);
+    assert!(
+        out.stderr.is_empty(),
+        "--quiet prints nothing: {}",
+        text(&out.stderr)
+    );
+
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+    let obj = report.as_object().expect("a JSON object");
+    for key in [
+        "iterations",
+        "bellman_error",
+        "value_nodes",
+        "policy_nodes",
+        "initial_value",
+        "value_min",
+        "value_max",
+        "value_mean",
+        "seconds",
+        "peak_memory_bytes",
+    ] {
+        assert!(obj.contains_key(key), "report lacks `{key}`: {report}");
+    }
+    // POMDP-only fields are left out of an MDP report.
+    for key in ["vectors", "vector_nodes", "belief_points"] {
+        assert!(!obj.contains_key(key), "MDP report has `{key}`");
+    }
+    let f = |k: &str| obj[k].as_f64().unwrap_or_else(|| panic!("{k} is a number"));
+    let u = |k: &str| {
+        obj[k]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{k} is an integer"))
+    };
+    assert_eq!(u("iterations"), 49);
+    assert!(f("bellman_error") >= 0.0 && f("bellman_error") <= 0.01);
+    assert_eq!(u("value_nodes"), 10);
+    assert_eq!(u("policy_nodes"), 5);
+    assert!(f("value_min") <= f("value_mean") && f("value_mean") <= f("value_max"));
+    assert!(f("value_min") < f("value_max"));
+    // machine.spudd has no `init`: uniform, so V(init) is the mean over states.
+    assert!((f("initial_value") - f("value_mean")).abs() < 1e-9);
+    assert!(f("seconds") >= 0.0 && f("seconds") < 60.0);
+    assert!(u("peak_memory_bytes") > 0, "VmHWM on Linux");
+    assert_eq!(obj["converged"], serde_json::json!(true));
+    assert_eq!(obj["stop_reason"], serde_json::json!("converged"));
+
+    let file = PolicyFile::read(&p).unwrap();
+    assert!(file.solver.converged);
+    assert_eq!(file.solver.iterations, 49);
+    assert_eq!(file.model.actions, ["run", "oil", "repair"]);
+    let PolicyBody::Mdp { steps } = &file.body else {
+        panic!("an MDP policy");
+    };
+    assert_eq!(steps.len(), 1);
+    // The file and the report agree on the value range.
+    let roots = file.table.roots.clone();
+    let mut leaves = vec![];
+    let mut stack = vec![roots[steps[0].value as usize] as usize];
+    while let Some(i) = stack.pop() {
+        match &file.table.nodes[i] {
+            add::TableNode::Leaf(x) => leaves.push(*x),
+            add::TableNode::Node(_, kids) => stack.extend(kids.iter().map(|&k| k as usize)),
+        }
+    }
+    let lo = leaves.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = leaves.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    // (to 1e-12: serde_json's default float parsing is not exactly round-trip)
+    assert!((lo - f("value_min")).abs() <= 1e-12 * lo.abs().max(1.0));
+    assert!((hi - f("value_max")).abs() <= 1e-12 * hi.abs().max(1.0));
+    assert_no_temp_files(&dir);
+
+    // `policy show` summarises it.
+    let out = sperseus(&[&"policy", &"show", &p]);
+    assert_success("policy show", &out);
+    let s = text(&out.stdout);
+    assert!(s.contains("1 step(s) (stationary)"), "{s}");
+    assert!(s.contains("49 iterations"), "{s}");
+    assert!(s.contains("3 actions"), "{s}");
+    assert!(s.contains(&file.model.fingerprint), "{s}");
+
+    // ... and writes Graphviz files.
+    let dot = dir.join("dot");
+    let out = sperseus(&[&"policy", &"show", &p, &"--dot", &dot]);
+    assert_success("policy show --dot", &out);
+    let value = std::fs::read_to_string(dot.join("value.dot")).unwrap();
+    let policy = std::fs::read_to_string(dot.join("policy.dot")).unwrap();
+    assert!(
+        value.starts_with("digraph") && value.contains("wear"),
+        "{value}"
+    );
+    assert!(policy.starts_with("digraph"), "{policy}");
+    // machine's optimal policy uses all three actions.
+    for a in ["run", "oil", "repair"] {
+        assert!(
+            policy.contains(&format!("\"{a}\"")),
+            "{a} in policy.dot:\n{policy}"
+        );
+    }
+    assert!(text(&out.stdout).contains("policy.dot"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn policy_show_non_stationary() {
+    let dir = temp_dir("finite");
+    let m = dir.join("tiny.spudd");
+    std::fs::write(&m, TINY_FINITE).unwrap();
+    let p = dir.join("tiny.policy");
+    assert_success("solve", &sperseus(&[&"solve", &m, &"-o", &p, &"--quiet"]));
+    let out = sperseus(&[&"policy", &"show", &p, &"--dot", &dir.join("dot")]);
+    assert_success("policy show", &out);
+    let s = text(&out.stdout);
+    assert!(s.contains("3 step(s)") && !s.contains("stationary"), "{s}");
+    assert!(s.contains("horizon 3"), "{s}");
+    for t in 0..3 {
+        for f in [format!("value-{t}.dot"), format!("policy-{t}.dot")] {
+            let d = std::fs::read_to_string(dir.join("dot").join(&f)).unwrap();
+            assert!(d.starts_with("digraph"), "{f}");
+        }
+    }
+    // 1 step to go: every action ties, `wait` (declared last) wins.
+    let last = std::fs::read_to_string(dir.join("dot/policy-2.dot")).unwrap();
+    assert!(
+        last.contains("\"wait\"") && !last.contains("\"flip\""),
+        "{last}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn discount_one_infinite_horizon_is_refused() {
+    let dir = temp_dir("refuse");
+    let m = dir.join("tiny.spudd");
+    std::fs::write(&m, TINY_FINITE).unwrap();
+    let p = dir.join("never.policy");
+    let out = sperseus(&[&"solve", &m, &"-o", &p, &"--horizon", &"0", &"--quiet"]);
+    assert!(!out.status.success(), "must fail: {:?}", out.status);
+    assert_ne!(out.status.code(), Some(101), "a panic is not a refusal");
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("discount 1") && err.contains("finite horizon"),
+        "a clear message: {err}"
+    );
+    assert!(!p.exists(), "no policy written");
+    // With a discount below 1 the same override is accepted.
+    let out = sperseus(&[
+        &"solve",
+        &m,
+        &"-o",
+        &p,
+        &"--horizon",
+        &"0",
+        &"--discount",
+        &"0.9",
+        &"--quiet",
+    ]);
+    assert_success("discount 0.9, infinite horizon", &out);
+    let f = PolicyFile::read(&p).unwrap();
+    assert_eq!(f.model.horizon, None);
+    assert_eq!(f.model.discount, 0.9);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A model that takes several seconds to solve (~5 s unloaded).
+fn slow_model() -> Option<PathBuf> {
+    Some(common::corpus()?.join("ippc2011/mdp/elevators_inst_mdp__1.spudd"))
+}
+
+/// Reads the policy of an interrupted solve: a valid 40-step policy, not converged.
+fn check_stopped(p: &Path, reason: &str) -> PolicyFile {
+    let f = PolicyFile::read(p).unwrap();
+    assert!(!f.solver.converged, "{:?}", f.solver);
+    assert_eq!(f.solver.stop_reason, reason);
+    assert!(f.solver.iterations < 40, "{:?}", f.solver);
+    assert_eq!(f.solver.error_bound, None, "no bound for a partial solve");
+    let PolicyBody::Mdp { steps } = &f.body else {
+        panic!("an MDP policy");
+    };
+    assert_eq!(steps.len(), 40, "one decision per step even when stopped");
+    f
+}
+
+#[test]
+fn time_limit_writes_best_policy() {
+    let Some(model) = slow_model() else {
+        return;
+    };
+    let dir = temp_dir("time");
+    let p = dir.join("p.policy");
+    let r = dir.join("r.json");
+    let t = Instant::now();
+    let out = sperseus(&[
+        &"solve",
+        &model,
+        &"-o",
+        &p,
+        &"--report",
+        &r,
+        &"--time-limit",
+        &"0.5",
+        &"--quiet",
+    ]);
+    let secs = t.elapsed().as_secs_f64();
+    assert_success("solve --time-limit 0.5", &out);
+    println!("--time-limit 0.5: exited after {secs:.2}s");
+    // One backup of elevators takes ~0.1-0.3 s; allow for a loaded machine.
+    assert!(secs < 4.0, "time limit 0.5 s, took {secs:.2}s");
+    let f = check_stopped(&p, "time limit reached");
+    assert!(f.solver.iterations >= 1, "some backups in 0.5 s");
+    assert!(
+        f.solver
+            .options
+            .contains(&("time_limit".to_string(), "0.5".to_string())),
+        "options as given: {:?}",
+        f.solver.options
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+    assert_eq!(report["converged"], serde_json::json!(false));
+    assert_eq!(
+        report["stop_reason"],
+        serde_json::json!("time limit reached")
+    );
+    assert_no_temp_files(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigint_writes_best_policy() {
+    let Some(model) = slow_model() else {
+        return;
+    };
+    let dir = temp_dir("sigint");
+    let p = dir.join("p.policy");
+    let mut child = Command::new(BIN)
+        .arg("solve")
+        .arg(&model)
+        .arg("-o")
+        .arg(&p)
+        .arg("--quiet")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    // Still running (the full solve takes several seconds), nothing written yet.
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "solve ended within 1 s"
+    );
+    assert!(!p.exists(), "policy written before the solve ended");
+    let t = Instant::now();
+    let kill = Command::new("kill")
+        .arg("-INT")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    // While it winds down, the output either does not exist or parses.
+    let mut polls = 0;
+    let out = loop {
+        if let Some(_status) = child.try_wait().unwrap() {
+            break child.wait_with_output().unwrap();
+        }
+        if p.exists() {
+            PolicyFile::read(&p).expect("no half-written policy file");
+        }
+        polls += 1;
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "no exit 20 s after SIGINT"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    println!(
+        "SIGINT: exited {:.2}s after the signal ({polls} polls)",
+        t.elapsed().as_secs_f64()
+    );
+    assert_success("solve after SIGINT", &out);
+    check_stopped(&p, "interrupted");
+    assert_no_temp_files(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn policy_show_refuses_corrupted_files() {
+    let dir = temp_dir("corrupt");
+    let p = dir.join("p.policy");
+    let model = common::project_model("machine.spudd");
+    assert_success(
+        "solve",
+        &sperseus(&[&"solve", &model, &"-o", &p, &"--quiet"]),
+    );
+    let good = std::fs::read_to_string(&p).unwrap();
+    let bad = dir.join("bad.policy");
+    for (what, text_) in [
+        ("truncated", good[..good.len() / 2].to_string()),
+        (
+            "wrong format",
+            good.replace("\"sperseus-policy\"", "\"other\""),
+        ),
+        ("wrong version", good.replace("version: 1,", "version: 9,")),
+        ("empty", String::new()),
+    ] {
+        std::fs::write(&bad, &text_).unwrap();
+        let out = sperseus(&[&"policy", &"show", &bad]);
+        assert_eq!(out.status.code(), Some(2), "{what}: {:?}", out.status);
+        let err = text(&out.stderr);
+        assert!(
+            err.contains("not a valid sperseus policy file"),
+            "{what}: {err}"
+        );
+        assert!(out.stdout.is_empty(), "{what}: nothing shown");
+    }
+    let out = sperseus(&[&"policy", &"show", &dir.join("missing.policy")]);
+    assert_eq!(out.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Regression: a policy file whose step refers to a diagram that the table does
+/// not hold must be reported as corrupted by `policy show`, not panic.
+#[test]
+fn policy_show_bad_step_index_does_not_panic() {
+    let dir = temp_dir("badindex");
+    let p = dir.join("p.policy");
+    let model = common::project_model("machine.spudd");
+    assert_success(
+        "solve",
+        &sperseus(&[&"solve", &model, &"-o", &p, &"--quiet"]),
+    );
+    let good = std::fs::read_to_string(&p).unwrap();
+    let needle = "(value: 0, policy: 1)";
+    assert!(good.contains(needle));
+    std::fs::write(&p, good.replace(needle, "(value: 7, policy: 1)")).unwrap();
+    let out = sperseus(&[&"policy", &"show", &p]);
+    assert_ne!(
+        out.status.code(),
+        Some(101),
+        "panicked: {}",
+        text(&out.stderr)
+    );
+    assert!(!out.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
