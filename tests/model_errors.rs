@@ -407,3 +407,32 @@ endaction
     assert_eq!(v["states"], 2);
     assert_eq!(v["warnings"].as_array().unwrap().len(), 1);
 }
+
+#[test]
+fn cpt_depending_on_an_observation_variable() {
+    let text = "(variables (s l r))\n(observations (o y n))\naction a\n  s (o' (y (s' (l (1.0)) (r (0.0)))) (n (s' (l (0.0)) (r (1.0)))))\n  observe o (o' (y (0.5)) (n (0.5))) endobserve\nendaction\nreward (0)\ndiscount 0.9\n";
+    let d = error_of(text);
+    assert_eq!(d.kind, ErrorKind::Semantic);
+    assert_eq!(d.line, line_of(text, "s (o'"));
+    assert!(
+        d.message.contains("observation variable `o`"),
+        "{}",
+        d.message
+    );
+    insta::assert_snapshot!(d.render());
+}
+
+#[test]
+fn observation_functions_depending_on_each_other() {
+    let text = "(variables (s l r))\n(observations (o1 y n) (o2 y n))\naction a\n  s (s' (l (0.5)) (r (0.5)))\n  observe\n    o1 (o2' (y (o1' (y (1.0)) (n (0.0)))) (n (o1' (y (0.0)) (n (1.0)))))\n    o2 (o1' (y (o2' (y (0.0)) (n (1.0)))) (n (o2' (y (1.0)) (n (0.0)))))\n  endobserve\nendaction\nreward (0)\ndiscount 0.9\n";
+    let d = error_of(text);
+    assert_eq!(d.kind, ErrorKind::Semantic);
+    assert!(d.message.contains("depend on each other"), "{}", d.message);
+    insta::assert_snapshot!(d.render());
+    // An acyclic dependency (o2 depends on o1 only) is a valid joint observation model.
+    let ok = text.replace(
+        "o1 (o2' (y (o1' (y (1.0)) (n (0.0)))) (n (o1' (y (0.0)) (n (1.0)))))",
+        "o1 (o1' (y (0.5)) (n (0.5)))",
+    );
+    assert!(Model::from_bytes("test.sp", ok.as_bytes()).is_ok());
+}

@@ -358,6 +358,23 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
             cpts.push(f);
         }
         check_acyclic(&mut ctx, &cpts, &next_vars, a)?;
+        for (i, &f) in cpts.iter().enumerate() {
+            let sup = ctx
+                .mgr
+                .support_mask(f)
+                .map_err(|e| ctx.add_err(e, a.cpts[i].span))?;
+            if let Some(j) = obs_vars.iter().position(|o| sup[o.index()]) {
+                return Err(ctx.err(
+                    ErrorKind::Semantic,
+                    a.cpts[i].span,
+                    format!(
+                        "in action `{}`, the CPT of `{}` depends on the observation variable `{}`",
+                        a.name, ast.state_vars[i].name, ast.obs_vars[j].name
+                    ),
+                    "expected a function of state variables (observations come after the transition)",
+                ));
+            }
+        }
         let mut obs_fns = Vec::with_capacity(a.observe.len());
         for (j, e) in a.observe.iter().enumerate() {
             let f = ctx.compile(e)?;
@@ -369,6 +386,7 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
             let f = ctx.check_distribution(f, obs_vars[j], a.unnormalized, e.span, &what)?;
             obs_fns.push(f);
         }
+        check_obs_acyclic(&mut ctx, &obs_fns, &obs_vars, a)?;
         // r(s, s') = reward - cost - |numeric cost|
         let span = a.span;
         let mut r = match reward {
@@ -560,6 +578,52 @@ fn check_acyclic(ctx: &mut Ctx, cpts: &[Add], next: &[Var], a: &crate::format::A
                 stack.pop();
             }
         }
+    }
+    Ok(())
+}
+
+/// Rejects observation functions that depend on each other's values in a cycle
+/// (their product would not be a distribution).
+fn check_obs_acyclic(
+    ctx: &mut Ctx,
+    obs: &[Add],
+    vars: &[Var],
+    a: &crate::format::ActionAst,
+) -> R<()> {
+    let n = obs.len();
+    let mut deps: Vec<Vec<usize>> = Vec::with_capacity(n);
+    for (j, &f) in obs.iter().enumerate() {
+        let sup = ctx
+            .mgr
+            .support_mask(f)
+            .map_err(|e| ctx.add_err(e, a.span))?;
+        deps.push((0..n).filter(|&k| k != j && sup[vars[k].index()]).collect());
+    }
+    // Repeatedly remove functions whose dependencies are all removed.
+    let mut done = vec![false; n];
+    loop {
+        let mut progress = false;
+        for j in 0..n {
+            if !done[j] && deps[j].iter().all(|&k| done[k]) {
+                done[j] = true;
+                progress = true;
+            }
+        }
+        if !progress {
+            break;
+        }
+    }
+    if let Some(j) = (0..n).find(|&j| !done[j]) {
+        let k = deps[j].iter().copied().find(|&k| !done[k]).unwrap_or(j);
+        return Err(ctx.err(
+            ErrorKind::Semantic,
+            a.observe[j].span,
+            format!(
+                "in action `{}`, the observation functions of `{}` and `{}` depend on each other",
+                a.name, ctx.obs[j].name, ctx.obs[k].name
+            ),
+            "observation functions must not depend on each other in a cycle",
+        ));
     }
     Ok(())
 }

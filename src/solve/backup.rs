@@ -64,6 +64,17 @@ pub const TIE_TOLERANCE: f64 = 1e-12;
 /// within [`TIE_TOLERANCE`] times the value scale are ties, so that rounding
 /// differences in the last bit do not decide between equally good actions.
 pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
+    Ok(bellman_until(model, v, gamma, &|| false)?.expect("never stopped"))
+}
+
+/// [`bellman`] that checks `stop` before each action's Q-function and gives up
+/// (returning `None`) when it says so, so that long backups can be interrupted.
+pub fn bellman_until(
+    model: &mut Model,
+    v: Add,
+    gamma: f64,
+    stop: &dyn Fn() -> bool,
+) -> AddResult<Option<(Add, Add)>> {
     let prime = model.prime_map();
     let vp = model.mgr.rename(v, &prime)?;
     let scale = model
@@ -75,6 +86,9 @@ pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
     let eps = TIE_TOLERANCE * scale;
     let mut best: Option<(Add, Add)> = None;
     for a in 0..model.actions.len() {
+        if stop() {
+            return Ok(None);
+        }
         let q = q_function(model, a, vp, gamma)?;
         let m = &mut model.mgr;
         best = Some(match best {
@@ -88,5 +102,5 @@ pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
             }
         });
     }
-    Ok(best.expect("a model has at least one action"))
+    Ok(Some(best.expect("a model has at least one action")))
 }

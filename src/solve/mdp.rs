@@ -9,7 +9,7 @@
 
 use add::{Add, AddError};
 
-use super::backup::bellman;
+use super::backup::bellman_until;
 use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
 
@@ -110,8 +110,17 @@ struct Sweep {
 }
 
 /// One backup of `v` with optional leaf merging; `None` when stopped.
-fn sweep(model: &mut Model, v: Add, gamma: f64, delta: f64) -> Result<Sweep, AddError> {
-    let (mut nv, pol) = bellman(model, v, gamma)?;
+fn sweep(
+    model: &mut Model,
+    v: Add,
+    gamma: f64,
+    delta: f64,
+    clock: &Clock,
+) -> Result<Option<Sweep>, AddError> {
+    let Some((mut nv, pol)) = bellman_until(model, v, gamma, &|| clock.interrupted().is_some())?
+    else {
+        return Ok(None);
+    };
     let change = sup_distance(model, nv, v)?;
     let mut approx = 0.0;
     if delta > 0.0 {
@@ -119,12 +128,12 @@ fn sweep(model: &mut Model, v: Add, gamma: f64, delta: f64) -> Result<Sweep, Add
         nv = a;
         approx = e;
     }
-    Ok(Sweep {
+    Ok(Some(Sweep {
         value: nv,
         policy: pol,
         change,
         approx,
-    })
+    }))
 }
 
 fn event(
@@ -169,7 +178,10 @@ fn infinite(
             reason = Some(StopReason::IterationLimit);
             break;
         }
-        let s = sweep(model, v, gamma, delta)?;
+        let Some(s) = sweep(model, v, gamma, delta, clock)? else {
+            reason = Some(clock.interrupted().unwrap_or(StopReason::Interrupted));
+            break;
+        };
         it += 1;
         v = s.value;
         pol = s.policy;
@@ -187,7 +199,10 @@ fn infinite(
         };
         if err <= threshold {
             // One more sweep for the policy (SPUDD).
-            let s = sweep(model, v, gamma, delta)?;
+            let Some(s) = sweep(model, v, gamma, delta, clock)? else {
+                reason = Some(clock.interrupted().unwrap_or(StopReason::Interrupted));
+                break;
+            };
             it += 1;
             v = s.value;
             pol = s.policy;
@@ -245,7 +260,10 @@ fn finite(
             reason = StopReason::IterationLimit;
             break;
         }
-        let s = sweep(model, v, gamma, delta)?;
+        let Some(s) = sweep(model, v, gamma, delta, clock)? else {
+            reason = clock.interrupted().unwrap_or(StopReason::Interrupted);
+            break;
+        };
         v = s.value;
         err = s.change;
         total_approx += s.approx * gamma.powi(0);

@@ -182,6 +182,8 @@ fn timed<T>(which: fn(&mut Timers) -> &mut f64, f: impl FnOnce() -> T) -> T {
 }
 
 struct Ctx<'a> {
+    /// Smallest improvement at a point for which a new vector is kept.
+    min_gain: f64,
     /// QMDP Q-functions (upper bounds on the true Q-values) used to skip actions
     /// that cannot win a backup; empty for finite horizons.
     qmdp_q: Vec<Add>,
@@ -438,6 +440,10 @@ fn backup(
     ))
 }
 
+/// A new vector is kept only if it improves its point by more than this fraction
+/// of the tolerance (else the old vector, already projected, is kept).
+const MIN_GAIN_FRACTION: f64 = 0.1;
+
 /// Most evaluation sweeps of a pure strategy (every sweep keeps a lower bound;
 /// Perseus improves them anyway).
 const PURE_ITERATIONS: usize = 20;
@@ -672,6 +678,7 @@ pub fn solve(
         }
     }
     let mut ctx = Ctx {
+        min_gain: tol * MIN_GAIN_FRACTION,
         qmdp_q,
         gamma,
         cur: model.current_vars(),
@@ -764,7 +771,12 @@ fn infinite(
                 reason = r;
                 break 'rounds;
             }
-            let (new_set, imp) = perseus_iteration(model, ctx, &points, &set, rng, &mut proj)?;
+            let Some((new_set, imp)) =
+                perseus_iteration(model, ctx, &points, &set, rng, &mut proj, clock)?
+            else {
+                reason = clock.interrupted().unwrap_or(StopReason::Interrupted);
+                break 'rounds;
+            };
             set = new_set;
             it += 1;
             improvement = imp;
@@ -841,7 +853,8 @@ fn perseus_iteration(
     set: &[Vector],
     rng: &mut StdRng,
     proj: &mut Projections,
-) -> AddResult<(Vec<Vector>, f64)> {
+    clock: &Clock,
+) -> AddResult<Option<(Vec<Vector>, f64)>> {
     let mut old = Vec::with_capacity(points.len());
     let t_eval = Instant::now();
     for b in points {
@@ -854,11 +867,18 @@ fn perseus_iteration(
     let mut todo: Vec<usize> = (0..points.len()).collect();
     let slack = 1e-12;
     while !todo.is_empty() {
+        if clock.interrupted().is_some() {
+            // Discard the unfinished iteration: the previous set stays in force.
+            return Ok(None);
+        }
         let pick = rng.gen_range(0..todo.len());
         let i = todo[pick];
         let (v, _q) = backup(model, ctx, &points[i], set, proj)?;
         let value = points[i].expect(model, v.alpha)?;
-        let chosen = if value >= old[i].1 - slack {
+        // A new vector must improve the point by more than `min_gain`; otherwise
+        // the old best vector (whose back-projections are already computed) is
+        // kept. Either way V_{n+1}(b) >= V_n(b).
+        let chosen = if value > old[i].1 + ctx.min_gain {
             v
         } else {
             set[old[i].0].clone()
@@ -893,7 +913,7 @@ fn perseus_iteration(
     let imp = (0..points.len())
         .map(|i| cur[i] - old[i].1)
         .fold(f64::NEG_INFINITY, f64::max);
-    Ok((new_set, imp.max(0.0)))
+    Ok(Some((new_set, imp.max(0.0))))
 }
 
 /// Recomputes each vector's observation strategy against the final set itself
@@ -980,6 +1000,9 @@ fn finite(
             let mut proj = Projections::new();
             let mut set: Vec<Vector> = Vec::new();
             for b in &points {
+                if clock.interrupted().is_some() {
+                    break;
+                }
                 let (v, _) = backup(model, ctx, b, &prev_set, &mut proj)?;
                 if !set
                     .iter()
@@ -999,6 +1022,11 @@ fn finite(
                 idx.truncate(opts.max_vectors);
                 idx.sort_unstable();
                 set = idx.into_iter().map(|i| set[i].clone()).collect();
+            }
+            if let Some(r) = clock.interrupted() {
+                // This step is unfinished: keep the steps done so far.
+                interrupted = Some(r);
+                break;
             }
             it += 1;
             by_togo.push(set);
