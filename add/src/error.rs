@@ -16,6 +16,10 @@ pub enum AddError {
         /// The limit in force.
         limit: usize,
     },
+    /// The deadline passed or the stop flag was set during an operation (see
+    /// [`Manager::set_interrupt`](crate::Manager::set_interrupt)).
+    #[error("interrupted (deadline passed or stop requested)")]
+    Interrupted,
     /// The allocator refused to grow a table.
     #[error("out of memory while growing the {what} table")]
     OutOfMemory {

@@ -97,6 +97,8 @@ pub struct Manager {
     leaf_table: HashTable<u32>,
     pub(crate) cache: Cache,
     node_limit: usize,
+    interrupt: Option<Interrupt>,
+    inserts: u32,
     peak: usize,
     gcs: u64,
     sets: Vec<Vec<u32>>,
@@ -148,6 +150,8 @@ impl Manager {
             leaf_table: HashTable::new(),
             cache: Cache::new(1 << 16, 1 << 23),
             node_limit: usize::MAX,
+            interrupt: None,
+            inserts: 0,
             peak: 0,
             gcs: 0,
             sets: Vec::new(),
@@ -350,6 +354,14 @@ impl Manager {
                 limit: self.node_limit,
             });
         }
+        self.inserts = self.inserts.wrapping_add(1);
+        if self.inserts % 4096 == 0 {
+            if let Some(i) = &self.interrupt {
+                if i.due() {
+                    return Err(AddError::Interrupted);
+                }
+            }
+        }
         if self.leaves.len() >= (LEAF - 1) as usize {
             return Err(AddError::OutOfMemory { what: "leaf" });
         }
@@ -403,6 +415,14 @@ impl Manager {
         let first = kids[0];
         if kids[1..].iter().all(|&k| k == first) {
             return Ok(first);
+        }
+        self.inserts = self.inserts.wrapping_add(1);
+        if self.inserts % 8192 == 0 {
+            if let Some(i) = &self.interrupt {
+                if i.due() {
+                    return Err(AddError::Interrupted);
+                }
+            }
         }
         let h = hash_node(var, kids);
         let binary = kids.len() == 2;
@@ -544,6 +564,19 @@ impl Manager {
     /// it fails with [`AddError::NodeLimit`]. `None` removes the limit.
     pub fn set_node_limit(&mut self, limit: Option<usize>) {
         self.node_limit = limit.unwrap_or(usize::MAX);
+    }
+
+    /// Makes long operations interruptible: every few thousand node creations the
+    /// manager checks `deadline` and `stop`, and once either says so operations
+    /// fail with [`AddError::Interrupted`] (the manager stays consistent; clear
+    /// the interrupt with `set_interrupt(None, None)` to go on using it).
+    pub fn set_interrupt(
+        &mut self,
+        deadline: Option<std::time::Instant>,
+        stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    ) {
+        self.interrupt =
+            (deadline.is_some() || stop.is_some()).then_some(Interrupt { deadline, stop });
     }
 
     /// The node limit in force, if any.
@@ -724,6 +757,22 @@ impl Manager {
             leaves_before: before_leaves,
             leaves_after: self.leaves.len(),
         })
+    }
+}
+
+struct Interrupt {
+    deadline: Option<std::time::Instant>,
+    stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
+
+impl Interrupt {
+    fn due(&self) -> bool {
+        self.stop
+            .as_ref()
+            .is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
+            || self
+                .deadline
+                .is_some_and(|d| std::time::Instant::now() >= d)
     }
 }
 

@@ -69,6 +69,10 @@ pub struct SolveArgs {
     /// POMDPs: continue from the vectors of this policy file.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Stop (writing the best policy so far) when the diagrams reach this many
+    /// nodes plus leaves.
+    #[arg(long, default_value_t = crate::solve::DEFAULT_MAX_NODES)]
+    pub max_nodes: usize,
 }
 
 impl SolveArgs {
@@ -160,6 +164,7 @@ pub fn mdp_report(model: &mut Model, sol: &MdpSolution, seconds: f64) -> add::Ad
         vectors: None,
         vector_nodes: None,
         belief_points: None,
+        steps_solved: None,
     })
 }
 
@@ -179,6 +184,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
     }
     let stop = StopFlag::new();
     stop.install_ctrlc();
+    model.mgr.set_node_limit(Some(args.max_nodes));
     let limits = Limits {
         time_limit: args.time_limit.map(Duration::from_secs_f64),
         max_iterations: args.iterations,
@@ -205,6 +211,8 @@ pub fn run(args: SolveArgs) -> ExitCode {
         }
     };
     let seconds = start.elapsed().as_secs_f64();
+    // The report may need a few new nodes even when the solve hit the limit.
+    model.mgr.set_node_limit(None);
     let file = match PolicyFile::from_mdp(&model, &sol, args.options_list()) {
         Ok(f) => f,
         Err(e) => {
@@ -283,6 +291,7 @@ pub fn pomdp_report(
         vectors: Some(set.len()),
         vector_nodes: Some(vector_nodes),
         belief_points: Some(sol.belief_points),
+        steps_solved: sol.steps_solved,
     })
 }
 
@@ -308,9 +317,9 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         ..d
     };
     if let Some(path) = &args.resume {
-        let start = PolicyFile::read(path).and_then(|p| p.vectors(&mut model));
+        let start = PolicyFile::read(path).and_then(|p| p.check_model(&model).map(|()| p));
         match start {
-            Ok(v) => opts.start = Some(v),
+            Ok(p) => opts.resume = Some(p),
             Err(e) => {
                 eprintln!("error: cannot resume from {}: {e}", path.display());
                 return ExitCode::from(2);
@@ -357,6 +366,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         }
     };
     let seconds = start.elapsed().as_secs_f64();
+    model.mgr.set_node_limit(None);
     match PolicyFile::from_perseus(&model, &sol, args.options_list())
         .and_then(|f| f.write(&args.output))
     {

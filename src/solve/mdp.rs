@@ -96,10 +96,24 @@ pub fn solve(
         )));
     }
     let clock = Clock::start(limits.clone());
-    match horizon {
+    clock.arm(model);
+    let r = match horizon {
         Some(h) => finite(model, gamma, h, delta, tolerance, &clock, progress),
         None => infinite(model, gamma, tolerance, delta, &clock, progress),
-    }
+    };
+    model.mgr.set_interrupt(None, None);
+    r
+}
+
+/// [`sweep`] that treats an interrupted operation as a stop.
+fn sweep_or_stop(
+    model: &mut Model,
+    v: Add,
+    gamma: f64,
+    delta: f64,
+    clock: &Clock,
+) -> Result<Option<Sweep>, AddError> {
+    Ok(super::unless_interrupted(sweep(model, v, gamma, delta, clock))?.flatten())
 }
 
 struct Sweep {
@@ -178,8 +192,8 @@ fn infinite(
             reason = Some(StopReason::IterationLimit);
             break;
         }
-        let Some(s) = sweep(model, v, gamma, delta, clock)? else {
-            reason = Some(clock.interrupted().unwrap_or(StopReason::Interrupted));
+        let Some(s) = sweep_or_stop(model, v, gamma, delta, clock)? else {
+            reason = Some(clock.cut_reason());
             break;
         };
         it += 1;
@@ -199,8 +213,8 @@ fn infinite(
         };
         if err <= threshold {
             // One more sweep for the policy (SPUDD).
-            let Some(s) = sweep(model, v, gamma, delta, clock)? else {
-                reason = Some(clock.interrupted().unwrap_or(StopReason::Interrupted));
+            let Some(s) = sweep_or_stop(model, v, gamma, delta, clock)? else {
+                reason = Some(clock.cut_reason());
                 break;
             };
             it += 1;
@@ -260,8 +274,8 @@ fn finite(
             reason = StopReason::IterationLimit;
             break;
         }
-        let Some(s) = sweep(model, v, gamma, delta, clock)? else {
-            reason = clock.interrupted().unwrap_or(StopReason::Interrupted);
+        let Some(s) = sweep_or_stop(model, v, gamma, delta, clock)? else {
+            reason = clock.cut_reason();
             break;
         };
         v = s.value;

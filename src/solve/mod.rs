@@ -34,6 +34,11 @@ impl StopFlag {
         self.0.load(Ordering::SeqCst)
     }
 
+    /// The shared flag itself (for the engine's interrupt check).
+    pub fn flag(&self) -> Arc<AtomicBool> {
+        self.0.clone()
+    }
+
     /// Installs a Ctrl-C handler that sets this flag (once per process; later calls
     /// are ignored).
     pub fn install_ctrlc(&self) {
@@ -53,6 +58,13 @@ pub struct Limits {
     pub stop: StopFlag,
 }
 
+impl Clock {
+    /// Why an operation was cut short: the clock's reason, else the node limit.
+    pub fn cut_reason(&self) -> StopReason {
+        self.interrupted().unwrap_or(StopReason::NodeLimit)
+    }
+}
+
 /// Why a solve ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -67,6 +79,8 @@ pub enum StopReason {
     TimeLimit,
     /// Stopped by the user (Ctrl-C).
     Interrupted,
+    /// The diagrams reached the node limit (`--max-nodes`).
+    NodeLimit,
 }
 
 impl StopReason {
@@ -78,6 +92,7 @@ impl StopReason {
             StopReason::IterationLimit => "iteration limit reached",
             StopReason::TimeLimit => "time limit reached",
             StopReason::Interrupted => "interrupted",
+            StopReason::NodeLimit => "node limit reached",
         }
     }
 }
@@ -112,6 +127,20 @@ impl Clock {
             Some(t) if self.start.elapsed() >= t => Some(StopReason::TimeLimit),
             _ => None,
         }
+    }
+
+    /// The instant the time limit expires, if any.
+    pub fn deadline(&self) -> Option<Instant> {
+        self.limits.time_limit.map(|t| self.start + t)
+    }
+
+    /// Makes `model`'s diagram operations fail with `AddError::Interrupted` once
+    /// the time limit passes or a stop is requested, so that even one long
+    /// operation cannot overrun the limit.
+    pub fn arm(&self, model: &mut crate::model::Model) {
+        model
+            .mgr
+            .set_interrupt(self.deadline(), Some(self.limits.stop.flag()));
     }
 
     /// Whether `iterations` reached the iteration limit.
@@ -180,6 +209,10 @@ pub struct Report {
     /// POMDP: belief points used.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub belief_points: Option<usize>,
+    /// Finite-horizon POMDP: steps to go solved (below the horizon when stopped
+    /// early; `initial_value` is then that many steps' value).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub steps_solved: Option<u32>,
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`), 0 when unknown.
@@ -205,3 +238,17 @@ pub enum SolveError {
     #[error("{0}")]
     Options(String),
 }
+
+/// Maps an interrupted diagram operation, or one that reached the node limit, to
+/// `None` (the caller discards the unfinished work and stops with the best
+/// result so far), passing every other result through.
+pub fn unless_interrupted<T>(r: add::AddResult<T>) -> add::AddResult<Option<T>> {
+    match r {
+        Ok(x) => Ok(Some(x)),
+        Err(add::AddError::Interrupted | add::AddError::NodeLimit { .. }) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+/// Default node limit of a solve (nodes plus leaves): about 1-2 GB of tables.
+pub const DEFAULT_MAX_NODES: usize = 60_000_000;

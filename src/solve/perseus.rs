@@ -32,7 +32,7 @@ use rand::{Rng, SeedableRng};
 
 use super::factored::{sample_state, sample_step, sampling_order, FactoredBelief};
 use super::mdp::{self, MdpOptions};
-use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
+use super::{unless_interrupted, Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
 
 /// Options of the POMDP solver (defaults: the reference's, see `Default`).
@@ -66,8 +66,9 @@ pub struct PerseusOptions {
     /// Leaf-merging tolerance for new vectors, relative to the value range
     /// (`0` disables merging).
     pub merge: f64,
-    /// Vectors to start from (a resumed policy) instead of pure strategies.
-    pub start: Option<Vec<Vector>>,
+    /// A policy of this model to resume from: its vectors replace the pure
+    /// strategies (stationary POMDP policies only).
+    pub resume: Option<crate::policy::PolicyFile>,
 }
 
 impl Default for PerseusOptions {
@@ -86,7 +87,7 @@ impl Default for PerseusOptions {
             discount: None,
             horizon: None,
             merge: 1e-6,
-            start: None,
+            resume: None,
         }
     }
 }
@@ -128,6 +129,9 @@ pub struct PerseusSolution {
     pub initial_value: f64,
     /// Belief points in the last round.
     pub belief_points: usize,
+    /// Finite horizon: steps to go actually solved (less than the horizon when
+    /// the solve was stopped; then `initial_value` is that many steps' value).
+    pub steps_solved: Option<u32>,
     /// Discount used.
     pub discount: f64,
     /// Horizon used.
@@ -182,6 +186,8 @@ fn timed<T>(which: fn(&mut Timers) -> &mut f64, f: impl FnOnce() -> T) -> T {
 }
 
 struct Ctx<'a> {
+    /// Vectors of a resumed policy (taken by the first round).
+    start: Option<Vec<Vector>>,
     /// Smallest improvement at a point for which a new vector is kept.
     min_gain: f64,
     /// QMDP Q-functions (upper bounds on the true Q-values) used to skip actions
@@ -446,7 +452,10 @@ const MIN_GAIN_FRACTION: f64 = 0.1;
 
 /// Most evaluation sweeps of a pure strategy (every sweep keeps a lower bound;
 /// Perseus improves them anyway).
-const PURE_ITERATIONS: usize = 20;
+const PURE_ITERATIONS: usize = 1000;
+
+/// Time budget of all pure-strategy evaluations together, in seconds.
+const PURE_SECONDS: f64 = 3.0;
 
 /// Pure strategies: for each action the value of always doing it (with the IR
 /// values of best worst case), by iteration from a constant lower bound, so each
@@ -485,8 +494,10 @@ fn pure_strategies(
         let lo = model.mgr.leaf_min(r)?;
         let mut v = model.mgr.constant(lo / (1.0 - gamma))?;
         let prime = model.prime_map();
+        let started = Instant::now();
+        let budget = PURE_SECONDS / model.actions.len() as f64;
         for _ in 0..PURE_ITERATIONS {
-            if clock.interrupted().is_some() {
+            if clock.interrupted().is_some() || started.elapsed().as_secs_f64() > budget {
                 break;
             }
             let vp = model.mgr.rename(v, &prime)?;
@@ -583,7 +594,10 @@ fn sample_beliefs(
                 model.mgr.eval(pol, &assign)? as usize
             } else {
                 let set = set.expect("alpha policy");
-                set[best_at(model, &b, set)?.0].action
+                match unless_interrupted(best_at(model, &b, set))? {
+                    Some((k, _)) => set[k].action,
+                    None => return Ok(points),
+                }
             };
             let (s2, o) = sample_step(model, rng, &s, a, &orders[a])?;
             let Some((b2, _)) = b.update(model, a, &o)? else {
@@ -678,6 +692,7 @@ pub fn solve(
         }
     }
     let mut ctx = Ctx {
+        start: None,
         min_gain: tol * MIN_GAIN_FRACTION,
         qmdp_q,
         gamma,
@@ -688,7 +703,14 @@ pub fn solve(
     };
     let b0 = FactoredBelief::from_joint(model, model.init)?;
     let mut rng = StdRng::seed_from_u64(opts.seed);
-    match horizon {
+    if let Some(p) = &opts.resume {
+        ctx.start = Some(
+            p.vectors(model)
+                .map_err(|e| SolveError::Options(format!("cannot resume: {e}")))?,
+        );
+    }
+    clock.arm(model);
+    let r = match horizon {
         Some(h) => finite(
             model,
             &mut ctx,
@@ -711,7 +733,12 @@ pub fn solve(
             progress,
             on_iteration,
         ),
+    };
+    model.mgr.set_interrupt(None, None);
+    if std::env::var_os("SPERSEUS_PROFILE").is_some() {
+        TIMERS.with(|x| eprintln!("profile: {:?}, total {:.3}s", x.borrow(), clock.elapsed()));
     }
+    r
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -727,8 +754,10 @@ fn infinite(
     on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
 ) -> Result<PerseusSolution, SolveError> {
     let opts = ctx.opts;
-    let mut set = match &opts.start {
-        Some(v) if !v.is_empty() => v.clone(),
+    let resumed = ctx.start.take();
+    let was_resumed = resumed.is_some();
+    let mut set = match resumed {
+        Some(v) if !v.is_empty() => v,
         _ => timed(
             |t| &mut t.pure,
             || pure_strategies(model, ctx.gamma, tol, clock),
@@ -751,7 +780,7 @@ fn infinite(
                     model,
                     rng,
                     b0,
-                    if round == 0 && opts.start.is_none() {
+                    if round == 0 && !was_resumed {
                         None
                     } else {
                         Some(&set)
@@ -771,10 +800,11 @@ fn infinite(
                 reason = r;
                 break 'rounds;
             }
-            let Some((new_set, imp)) =
-                perseus_iteration(model, ctx, &points, &set, rng, &mut proj, clock)?
+            let Some(Some((new_set, imp))) = unless_interrupted(perseus_iteration(
+                model, ctx, &points, &set, rng, &mut proj, clock,
+            ))?
             else {
-                reason = clock.interrupted().unwrap_or(StopReason::Interrupted);
+                reason = clock.cut_reason();
                 break 'rounds;
             };
             set = new_set;
@@ -785,8 +815,9 @@ fn infinite(
                 iterations: it,
                 improvement,
                 stop_reason: StopReason::IterationLimit,
-                initial_value: initial_value(model, &set)?,
+                initial_value: unless_interrupted(initial_value(model, &set))?.unwrap_or(f64::NAN),
                 belief_points: points.len(),
+                steps_solved: None,
                 discount: ctx.gamma,
                 horizon: None,
             };
@@ -828,17 +859,26 @@ fn infinite(
             break;
         }
     }
-    let set = with_strategies(model, ctx, set, &points)?;
-    if std::env::var_os("SPERSEUS_PROFILE").is_some() {
-        TIMERS.with(|x| eprintln!("profile: {:?}, total {:.3}s", x.borrow(), clock.elapsed()));
-    }
+    // The rest must finish: no more interruptions, and room beyond the node limit
+    // (after a collection) to build the final strategies.
+    model.mgr.set_interrupt(None, None);
+    model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut ctx.qmdp_q))?;
+    proj.retain(&set);
+    clock.arm(model);
+    let set = with_strategies(model, ctx, set, &points, &mut proj)?;
+    model.mgr.set_interrupt(None, None);
+    let limit = model.mgr.node_limit();
+    model.mgr.set_node_limit(None);
+    let v0 = initial_value(model, &set)?;
+    model.mgr.set_node_limit(limit);
     Ok(PerseusSolution {
-        initial_value: initial_value(model, &set)?,
+        initial_value: v0,
         steps: vec![set],
         iterations: it,
         improvement,
         stop_reason: reason,
         belief_points: points.len(),
+        steps_solved: None,
         discount: ctx.gamma,
         horizon: None,
     })
@@ -919,11 +959,16 @@ fn perseus_iteration(
 /// Recomputes each vector's observation strategy against the final set itself
 /// (at the belief point where it is best), so the stored policy graph refers to
 /// vectors of the stored set.
+///
+/// Missing back-projections are computed while the solve's time limit allows
+/// (the manager's interrupt is armed by the caller); once it is reached, the
+/// remaining vectors keep no strategy, so this final step cannot overrun the limit.
 fn with_strategies(
     model: &mut Model,
     ctx: &Ctx,
     set: Vec<Vector>,
     points: &[FactoredBelief],
+    proj: &mut Projections,
 ) -> AddResult<Vec<Vector>> {
     if ctx.obs.is_empty() || set.is_empty() {
         return Ok(set);
@@ -933,19 +978,25 @@ fn with_strategies(
         let (k, _) = best_at(model, b, &set)?;
         witness[k].get_or_insert(i);
     }
-    let mut proj = Projections::new();
     let mut out = set.clone();
     for (k, v) in out.iter_mut().enumerate() {
+        v.strategy = None;
         let Some(i) = witness[k] else {
-            v.strategy = None;
             continue;
         };
+
         let b = &points[i];
         let mut combos = Vec::with_capacity(set.len());
         for w in &set {
-            combos.push(proj.combination(model, ctx, v.action, w.alpha, b)?);
+            match unless_interrupted(proj.combination(model, ctx, v.action, w.alpha, b))? {
+                Some(c) => combos.push(c),
+                None => return Ok(out),
+            }
         }
-        v.strategy = Some(model.mgr.sum_of_max_combination(&combos, &ctx.obs)?.1);
+        match unless_interrupted(model.mgr.sum_of_max_combination(&combos, &ctx.obs))? {
+            Some((_, sigma)) => v.strategy = Some(sigma),
+            None => return Ok(out),
+        }
     }
     Ok(out)
 }
@@ -999,11 +1050,17 @@ fn finite(
             let prev_set = by_togo[k as usize - 1].clone();
             let mut proj = Projections::new();
             let mut set: Vec<Vector> = Vec::new();
+            let mut cut = false;
             for b in &points {
                 if clock.interrupted().is_some() {
+                    cut = true;
                     break;
                 }
-                let (v, _) = backup(model, ctx, b, &prev_set, &mut proj)?;
+                let Some((v, _)) = unless_interrupted(backup(model, ctx, b, &prev_set, &mut proj))?
+                else {
+                    cut = true;
+                    break;
+                };
                 if !set
                     .iter()
                     .any(|x| x.alpha == v.alpha && x.action == v.action)
@@ -1023,14 +1080,15 @@ fn finite(
                 idx.sort_unstable();
                 set = idx.into_iter().map(|i| set[i].clone()).collect();
             }
-            if let Some(r) = clock.interrupted() {
+            if cut {
                 // This step is unfinished: keep the steps done so far.
-                interrupted = Some(r);
+                interrupted = Some(clock.cut_reason());
                 break;
             }
             it += 1;
             by_togo.push(set);
-            let v0 = initial_value(model, by_togo.last().expect("set"))?;
+            let v0 = unless_interrupted(initial_value(model, by_togo.last().expect("set")))?
+                .unwrap_or(f64::NAN);
             progress(&ProgressEvent {
                 iteration: it,
                 bellman_error: 0.0,
@@ -1041,6 +1099,24 @@ fn finite(
             });
             let mut roots = (&mut by_togo, &mut *qmdp, &mut best);
             model.gc(&mut roots)?;
+        }
+        // Finish the round without interruptions (nor the node limit), then re-arm.
+        model.mgr.set_interrupt(None, None);
+        let limit = model.mgr.node_limit();
+        model.mgr.set_node_limit(None);
+        if by_togo.len() == 1 {
+            // Stopped before the first backup: fall back on the myopic policy
+            // (one vector per action: its immediate reward), so a policy is written.
+            let mut myopic = Vec::with_capacity(model.actions.len());
+            for a in 0..model.actions.len() {
+                myopic.push(Vector {
+                    alpha: model.actions[a].reward,
+                    action: a,
+                    ir: vec![0; model.ir_factors.len()],
+                    strategy: None,
+                });
+            }
+            by_togo.push(myopic);
         }
         let done = by_togo.len() - 1;
         // Decision t has h - t steps to go; missing horizons reuse the longest set.
@@ -1057,6 +1133,7 @@ fn finite(
             improvement: 0.0,
             stop_reason: interrupted.unwrap_or(StopReason::HorizonReached),
             belief_points: points.len(),
+            steps_solved: Some(done as u32),
             discount: ctx.gamma,
             horizon: Some(h),
         };
@@ -1070,10 +1147,13 @@ fn finite(
             on_iteration(model, &sol);
             best = Some(sol);
         }
+        model.mgr.set_node_limit(limit);
         if interrupted.is_some() {
             break;
         }
+        clock.arm(model);
     }
+    model.mgr.set_interrupt(None, None);
     let _ = started;
     let mut sol =
         best.ok_or_else(|| SolveError::Options("stopped before the first backup".into()))?;

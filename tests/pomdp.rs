@@ -1,0 +1,424 @@
+//! The POMDP solver (Symbolic Perseus) through the `sperseus solve` binary:
+//! reproducibility for a seed, the value of tiger and robot against their known
+//! optima, snapshots of small policies, monotone V(b0) in the iteration budget,
+//! the time limit, `--resume`, and exact finite-horizon solving.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use sperseus::policy::{PolicyBody, PolicyFile};
+
+const BIN: &str = env!("CARGO_BIN_EXE_sperseus");
+
+/// SARSOP's upper bound on tiger.95 at the uniform belief (solver.md).
+const TIGER_UPPER: f64 = 19.3721;
+
+/// Tiger with `discount 1.0` and `horizon 3` (the same dynamics as
+/// `spudd_models/tiger.sp`).
+const TIGER_FINITE: &str = "\
+(variables (tiger left right))
+(observations (growl hearLeft hearRight))
+init (tiger (left (0.5)) (right (0.5)))
+dd noisyEars
+  (tiger' (left  (growl' (hearLeft (0.85)) (hearRight (0.15))))
+          (right (growl' (hearLeft (0.15)) (hearRight (0.85)))))
+enddd
+dd uninformative (growl' (hearLeft (0.5)) (hearRight (0.5))) enddd
+dd reset (tiger' (left (0.5)) (right (0.5))) enddd
+action listen
+  tiger (SAMEtiger)
+  observe growl (noisyEars) endobserve
+  cost (1)
+endaction
+action openLeft
+  tiger (reset)
+  observe growl (uninformative) endobserve
+  cost (tiger (left (100)) (right (-10)))
+endaction
+action openRight
+  tiger (reset)
+  observe growl (uninformative) endobserve
+  cost (tiger (left (-10)) (right (100)))
+endaction
+reward (0)
+discount 1.0
+horizon 3
+";
+
+fn temp_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sperseus-pomdp-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn sperseus(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    let mut c = Command::new(BIN);
+    for a in args {
+        c.arg(a);
+    }
+    c.output().expect("run sperseus")
+}
+
+/// A finished solve: its policy file and JSON report.
+struct Solved {
+    policy: PathBuf,
+    report: serde_json::Value,
+}
+
+impl Solved {
+    fn value(&self) -> f64 {
+        self.report["initial_value"]
+            .as_f64()
+            .expect("initial_value")
+    }
+    fn file(&self) -> PolicyFile {
+        PolicyFile::read(&self.policy).expect("a readable policy file")
+    }
+}
+
+/// `sperseus solve -q MODEL -o DIR/NAME.policy --report DIR/NAME.json EXTRA...`,
+/// which must succeed.
+fn solve(model: &Path, dir: &Path, name: &str, extra: &[&str]) -> Solved {
+    let policy = dir.join(format!("{name}.policy"));
+    let report = dir.join(format!("{name}.json"));
+    let mut c = Command::new(BIN);
+    c.arg("solve")
+        .arg("-q")
+        .arg(model)
+        .arg("-o")
+        .arg(&policy)
+        .arg("--report")
+        .arg(&report)
+        .args(extra);
+    let out = c.output().expect("run sperseus");
+    assert!(
+        out.status.success(),
+        "solve {} {extra:?}: {:?}\nstderr:\n{}",
+        model.display(),
+        out.status,
+        text(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).expect("JSON report");
+    Solved { policy, report }
+}
+
+/// The policy's RON text with the model path reduced to its file name, so the
+/// snapshot does not depend on where the project is checked out.
+fn snapshot_text(p: &Solved) -> String {
+    let mut f = p.file();
+    let name = Path::new(&f.model.file)
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    f.model.file = name;
+    f.to_ron()
+}
+
+fn pomdp_steps(f: &PolicyFile) -> &Vec<Vec<sperseus::policy::AlphaVector>> {
+    match &f.body {
+        PolicyBody::Pomdp { steps } => steps,
+        other => panic!("not a POMDP policy: {other:?}"),
+    }
+}
+
+#[test]
+fn same_seed_same_policy_bytes() {
+    let dir = temp_dir("seed");
+    let tiger = common::project_model("tiger.sp");
+    let opts = ["--seed", "7", "--iterations", "40"];
+    let a = solve(&tiger, &dir, "a", &opts);
+    let b = solve(&tiger, &dir, "b", &opts);
+    assert_eq!(
+        std::fs::read(&a.policy).unwrap(),
+        std::fs::read(&b.policy).unwrap(),
+        "two solves with the same seed and options wrote different policy files"
+    );
+    // Another seed may give another policy; it must still be a valid solve.
+    let c = solve(&tiger, &dir, "c", &["--seed", "8", "--iterations", "40"]);
+    assert!(c.value() <= TIGER_UPPER + 1e-9);
+}
+
+#[test]
+fn tiger_value_with_defaults() {
+    let dir = temp_dir("tiger");
+    let s = solve(&common::project_model("tiger.sp"), &dir, "tiger", &[]);
+    let v = s.value();
+    assert!(
+        (v - 19.37).abs() <= 0.005 * 19.37,
+        "tiger V(b0) {v}, expected 19.37 within 0.5%"
+    );
+    assert!(
+        v <= TIGER_UPPER + 1e-9,
+        "tiger V(b0) {v} above SARSOP's upper bound {TIGER_UPPER}"
+    );
+    let f = s.file();
+    assert_eq!(
+        pomdp_steps(&f).len(),
+        1,
+        "a stationary policy: one vector set"
+    );
+}
+
+#[test]
+fn snapshot_tiger_policy() {
+    let dir = temp_dir("snap-tiger");
+    let s = solve(
+        &common::project_model("tiger.sp"),
+        &dir,
+        "tiger",
+        &["--iterations", "20", "--beliefs", "20", "--seed", "3"],
+    );
+    let f = s.file();
+    let steps = pomdp_steps(&f);
+    assert_eq!(steps.len(), 1);
+    // Listening and both doors all appear in a sensible tiger policy.
+    for a in 0..3 {
+        assert!(
+            steps[0].iter().any(|v| v.action == a),
+            "no vector for action {a}"
+        );
+    }
+    assert!(steps[0].iter().all(|v| v.ir.is_empty()));
+    insta::assert_snapshot!("tiger_policy", snapshot_text(&s));
+}
+
+#[test]
+fn snapshot_patrol_ir_policy() {
+    let dir = temp_dir("snap-patrol");
+    let s = solve(
+        &common::project_model("patrol-ir.sp"),
+        &dir,
+        "patrol",
+        &["--iterations", "10", "--beliefs", "20", "--seed", "1"],
+    );
+    let f = s.file();
+    assert_eq!(f.model.state_vars.len(), 2);
+    assert_eq!(f.model.ir_factors.len(), 1, "one IR factor (report)");
+    let steps = pomdp_steps(&f);
+    assert_eq!(steps.len(), 1);
+    assert!(!steps[0].is_empty());
+    for v in &steps[0] {
+        assert!(v.action < 3, "a domain action (watch1..3): {v:?}");
+        assert_eq!(v.ir.len(), 1, "one IR choice per vector: {v:?}");
+        assert!(v.ir[0] < 4, "an IR value of r1 r2 r3 none: {v:?}");
+    }
+    // The best IR reward per step is 1 (a right report), so V <= 1 / (1 - gamma).
+    let v = s.value();
+    assert!(v <= 1.0 / (1.0 - 0.95) + 1e-9, "V(b0) {v}");
+    insta::assert_snapshot!("patrol_ir_policy", snapshot_text(&s));
+}
+
+#[test]
+fn value_non_decreasing_in_iterations() {
+    let dir = temp_dir("monotone");
+    let tiger = common::project_model("tiger.sp");
+    let mut last = f64::NEG_INFINITY;
+    let mut seen = Vec::new();
+    for n in [1u32, 2, 4, 8] {
+        let n_s = n.to_string();
+        let s = solve(
+            &tiger,
+            &dir,
+            &format!("n{n}"),
+            &["--rounds", "1", "--seed", "1", "--iterations", &n_s],
+        );
+        assert_eq!(s.report["iterations"].as_u64(), Some(n as u64));
+        let v = s.value();
+        seen.push((n, v));
+        assert!(
+            v >= last - 1e-9,
+            "V(b0) decreased with more iterations: {seen:?}"
+        );
+        last = v;
+    }
+}
+
+#[test]
+fn time_limit_on_network_cycle7() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let dir = temp_dir("time-limit");
+    let model = corpus.join("symbolic-perseus/network/cycle7.txt");
+    let start = std::time::Instant::now();
+    let s = solve(&model, &dir, "cycle7", &["--time-limit", "0.3"]);
+    let wall = start.elapsed().as_secs_f64();
+    assert_eq!(
+        s.report["stop_reason"], "time limit reached",
+        "{}",
+        s.report
+    );
+    assert_eq!(s.report["converged"], false);
+    let f = s.file();
+    assert!(!pomdp_steps(&f)[0].is_empty());
+    assert!(
+        wall < 15.0,
+        "--time-limit 0.3 took {wall:.1}s of wall time (model loading included)"
+    );
+}
+
+#[test]
+fn resume_does_not_lose_value() {
+    let dir = temp_dir("resume");
+    let tiger = common::project_model("tiger.sp");
+    let first = solve(&tiger, &dir, "first", &["--iterations", "5"]);
+    let first_p = first.policy.to_string_lossy().into_owned();
+    let second = solve(
+        &tiger,
+        &dir,
+        "second",
+        &["--iterations", "5", "--resume", &first_p],
+    );
+    assert!(
+        second.value() >= first.value() - 1e-9,
+        "resumed V(b0) {} below the first run's {}",
+        second.value(),
+        first.value()
+    );
+    assert!(second.value() <= TIGER_UPPER + 1e-9);
+}
+
+#[test]
+fn resume_refuses_other_models() {
+    let dir = temp_dir("resume-other");
+    let tiger = common::project_model("tiger.sp");
+    // A policy of another model: patrol-ir (POMDP) and machine.spudd (MDP).
+    let patrol = solve(
+        &common::project_model("patrol-ir.sp"),
+        &dir,
+        "patrol",
+        &["--iterations", "2"],
+    );
+    let machine = solve(
+        &common::project_model("machine.spudd"),
+        &dir,
+        "machine",
+        &[],
+    );
+    for other in [&patrol.policy, &machine.policy] {
+        let out = dir.join("refused.policy");
+        let o = sperseus(&[
+            &"solve",
+            &"-q",
+            &tiger,
+            &"-o",
+            &out,
+            &"--iterations",
+            &"2",
+            &"--resume",
+            other,
+        ]);
+        let err = text(&o.stderr);
+        assert!(
+            !o.status.success(),
+            "resuming tiger from {} succeeded",
+            other.display()
+        );
+        assert!(
+            err.contains("cannot resume") && err.contains("not for this model"),
+            "unclear message resuming from {}: {err}",
+            other.display()
+        );
+        assert!(!out.exists(), "a refused resume wrote a policy");
+    }
+}
+
+/// Exact `max` over policy trees of the expected total reward of `steps`
+/// decisions from belief `b` (tiger of `TIGER_FINITE`).
+fn tiger_exact(b: [f64; 2], steps: u32) -> f64 {
+    if steps == 0 {
+        return 0.0;
+    }
+    // Rewards R[a][s], a = listen, openLeft, openRight; s = left, right.
+    let r = [[-1.0, -1.0], [-100.0, 10.0], [10.0, -100.0]];
+    let mut best = f64::NEG_INFINITY;
+    for (a, ra) in r.iter().enumerate() {
+        let mut q = b[0] * ra[0] + b[1] * ra[1];
+        // Next-state distribution before the observation.
+        let next = if a == 0 { b } else { [0.5, 0.5] };
+        for o in 0..2 {
+            // P(o | s') for s' = left, right.
+            let po = if a == 0 {
+                if o == 0 {
+                    [0.85, 0.15]
+                } else {
+                    [0.15, 0.85]
+                }
+            } else {
+                [0.5, 0.5]
+            };
+            let joint = [next[0] * po[0], next[1] * po[1]];
+            let p = joint[0] + joint[1];
+            if p > 0.0 {
+                q += p * tiger_exact([joint[0] / p, joint[1] / p], steps - 1);
+            }
+        }
+        best = best.max(q);
+    }
+    best
+}
+
+#[test]
+fn finite_horizon_tiger_is_exact() {
+    let dir = temp_dir("finite");
+    let model = dir.join("tiger3.sp");
+    std::fs::write(&model, TIGER_FINITE).unwrap();
+    let s = solve(&model, &dir, "tiger3", &[]);
+    let f = s.file();
+    assert_eq!(pomdp_steps(&f).len(), 3, "one vector set per step to go");
+    assert_eq!(f.model.horizon, Some(3));
+    assert_eq!(s.report["horizon"].as_u64(), Some(3));
+    let exact = tiger_exact([0.5, 0.5], 3);
+    let v = s.value();
+    assert!(
+        (v - exact).abs() <= 1e-6,
+        "finite-horizon tiger V(b0) {v}, exact 3-step optimum {exact}"
+    );
+}
+
+#[test]
+fn robot_value_with_enough_iterations() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let dir = temp_dir("robot");
+    let model = corpus.join("symbolic-perseus/robot/robot.txt");
+    // gamma = 0.99: the default budget (150 iterations) is too short, see
+    // `robot_value_with_defaults`.
+    let s = solve(&model, &dir, "robot", &["--iterations", "1000"]);
+    let v = s.value();
+    let exact = 94.438944;
+    assert!(
+        (v - exact).abs() <= 0.01 * exact,
+        "robot V(b0) {v}, exact {exact}"
+    );
+    assert!(
+        v <= exact + 1e-6,
+        "robot V(b0) {v} above the optimum {exact}"
+    );
+}
+
+#[test]
+fn robot_value_with_defaults() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let dir = temp_dir("robot-defaults");
+    let model = corpus.join("symbolic-perseus/robot/robot.txt");
+    let s = solve(&model, &dir, "robot", &[]);
+    let v = s.value();
+    let exact = 94.438944;
+    assert!(
+        (v - exact).abs() <= 0.01 * exact,
+        "robot V(b0) {v}, exact {exact}"
+    );
+}
