@@ -542,6 +542,37 @@ fn pure_strategies(
         .collect())
 }
 
+/// One constant vector per action: `min_s R_a(s) / (1 - gamma)`, a lower bound
+/// on the value of always doing `a` with the IR values of best worst case.
+fn constant_bounds(model: &mut Model, gamma: f64) -> AddResult<Vec<Vector>> {
+    let mut ir_min = 0.0;
+    let mut ir = Vec::with_capacity(model.ir_factors.len());
+    for f in 0..model.ir_factors.len() {
+        let rewards = model.ir_factors[f].rewards.clone();
+        let mut best = (0usize, f64::NEG_INFINITY);
+        for (v, &r) in rewards.iter().enumerate() {
+            let lo = model.mgr.leaf_min(r)?;
+            if lo > best.1 {
+                best = (v, lo);
+            }
+        }
+        ir.push(best.0);
+        ir_min += best.1;
+    }
+    let mut out = Vec::with_capacity(model.actions.len());
+    for a in 0..model.actions.len() {
+        let lo = model.mgr.leaf_min(model.actions[a].reward)? + ir_min;
+        let alpha = model.mgr.constant(lo / (1.0 - gamma))?;
+        out.push(Vector {
+            alpha,
+            action: a,
+            ir: ir.clone(),
+            strategy: None,
+        });
+    }
+    Ok(out)
+}
+
 /// Best vector index at a belief and its value.
 fn best_at(model: &mut Model, b: &FactoredBelief, set: &[Vector]) -> AddResult<(usize, f64)> {
     let mut best = (0usize, f64::NEG_INFINITY);
@@ -758,10 +789,19 @@ fn infinite(
     let was_resumed = resumed.is_some();
     let mut set = match resumed {
         Some(v) if !v.is_empty() => v,
-        _ => timed(
+        _ => match unless_interrupted(timed(
             |t| &mut t.pure,
             || pure_strategies(model, ctx.gamma, tol, clock),
-        )?,
+        ))? {
+            Some(v) => v,
+            None => {
+                // Stopped already: constant lower bounds, one per action.
+                model.mgr.set_interrupt(None, None);
+                let v = constant_bounds(model, ctx.gamma)?;
+                clock.arm(model);
+                v
+            }
+        },
     };
     let mut it = 0u64;
     let mut improvement = f64::INFINITY;
@@ -1072,7 +1112,10 @@ fn finite(
                 // Keep the vectors that are best at the most points.
                 let mut wins = vec![0usize; set.len()];
                 for b in &points {
-                    wins[best_at(model, b, &set)?.0] += 1;
+                    match unless_interrupted(best_at(model, b, &set))? {
+                        Some((k, _)) => wins[k] += 1,
+                        None => break,
+                    }
                 }
                 let mut idx: Vec<usize> = (0..set.len()).collect();
                 idx.sort_by_key(|&i| std::cmp::Reverse(wins[i]));
@@ -1155,8 +1198,36 @@ fn finite(
     }
     model.mgr.set_interrupt(None, None);
     let _ = started;
-    let mut sol =
-        best.ok_or_else(|| SolveError::Options("stopped before the first backup".into()))?;
+    let mut sol = match best {
+        Some(sol) => sol,
+        None => {
+            // Stopped before any round: the myopic policy (each action's reward as
+            // its vector, the exact one-step-to-go set) for every step.
+            reason = clock.cut_reason();
+            let mut myopic = Vec::with_capacity(model.actions.len());
+            for a in 0..model.actions.len() {
+                myopic.push(Vector {
+                    alpha: model.actions[a].reward,
+                    action: a,
+                    ir: vec![0; model.ir_factors.len()],
+                    strategy: None,
+                });
+            }
+            let sol = PerseusSolution {
+                initial_value: initial_value(model, &myopic)?,
+                steps: vec![myopic; h as usize],
+                iterations: 0,
+                improvement: 0.0,
+                stop_reason: reason,
+                belief_points: 0,
+                steps_solved: Some(1),
+                discount: ctx.gamma,
+                horizon: Some(h),
+            };
+            on_iteration(model, &sol);
+            sol
+        }
+    };
     if reason != StopReason::HorizonReached {
         sol.stop_reason = reason;
     }
