@@ -468,19 +468,9 @@ fn pure_strategies(
     clock: &Clock,
 ) -> AddResult<Vec<Vector>> {
     let mut out: Vec<Vector> = Vec::new();
-    let mut ir_choice = Vec::new();
+    let (ir_choice, ir_rewards, _) = worst_case_ir(model)?;
     let mut ir_sum: Option<Add> = None;
-    for f in 0..model.ir_factors.len() {
-        let rewards = model.ir_factors[f].rewards.clone();
-        let mut best = (0usize, f64::NEG_INFINITY);
-        for (v, &r) in rewards.iter().enumerate() {
-            let lo = model.mgr.leaf_min(r)?;
-            if lo > best.1 {
-                best = (v, lo);
-            }
-        }
-        ir_choice.push(best.0);
-        let r = rewards[best.0];
+    for r in ir_rewards {
         ir_sum = Some(match ir_sum {
             None => r,
             Some(s) => model.mgr.plus(s, r)?,
@@ -542,11 +532,12 @@ fn pure_strategies(
         .collect())
 }
 
-/// One constant vector per action: `min_s R_a(s) / (1 - gamma)`, a lower bound
-/// on the value of always doing `a` with the IR values of best worst case.
-fn constant_bounds(model: &mut Model, gamma: f64) -> AddResult<Vec<Vector>> {
-    let mut ir_min = 0.0;
-    let mut ir = Vec::with_capacity(model.ir_factors.len());
+/// Per IR factor the value of best worst case (largest minimum reward), the
+/// chosen reward diagrams, and the sum of their minima.
+fn worst_case_ir(model: &mut Model) -> AddResult<(Vec<usize>, Vec<Add>, f64)> {
+    let mut choice = Vec::with_capacity(model.ir_factors.len());
+    let mut chosen = Vec::with_capacity(model.ir_factors.len());
+    let mut total = 0.0;
     for f in 0..model.ir_factors.len() {
         let rewards = model.ir_factors[f].rewards.clone();
         let mut best = (0usize, f64::NEG_INFINITY);
@@ -556,9 +547,17 @@ fn constant_bounds(model: &mut Model, gamma: f64) -> AddResult<Vec<Vector>> {
                 best = (v, lo);
             }
         }
-        ir.push(best.0);
-        ir_min += best.1;
+        choice.push(best.0);
+        chosen.push(rewards[best.0]);
+        total += best.1;
     }
+    Ok((choice, chosen, total))
+}
+
+/// One constant vector per action: `min_s R_a(s) / (1 - gamma)`, a lower bound
+/// on the value of always doing `a` with the IR values of best worst case.
+fn constant_bounds(model: &mut Model, gamma: f64) -> AddResult<Vec<Vector>> {
+    let (ir, _, ir_min) = worst_case_ir(model)?;
     let mut out = Vec::with_capacity(model.actions.len());
     for a in 0..model.actions.len() {
         let lo = model.mgr.leaf_min(model.actions[a].reward)? + ir_min;
@@ -571,6 +570,18 @@ fn constant_bounds(model: &mut Model, gamma: f64) -> AddResult<Vec<Vector>> {
         });
     }
     Ok(out)
+}
+
+/// The myopic set: each action's immediate reward as its vector.
+fn myopic_set(model: &Model) -> Vec<Vector> {
+    (0..model.actions.len())
+        .map(|a| Vector {
+            alpha: model.actions[a].reward,
+            action: a,
+            ir: vec![0; model.ir_factors.len()],
+            strategy: None,
+        })
+        .collect()
 }
 
 /// Best vector index at a belief and its value.
@@ -1150,15 +1161,7 @@ fn finite(
         if by_togo.len() == 1 {
             // Stopped before the first backup: fall back on the myopic policy
             // (one vector per action: its immediate reward), so a policy is written.
-            let mut myopic = Vec::with_capacity(model.actions.len());
-            for a in 0..model.actions.len() {
-                myopic.push(Vector {
-                    alpha: model.actions[a].reward,
-                    action: a,
-                    ir: vec![0; model.ir_factors.len()],
-                    strategy: None,
-                });
-            }
+            let myopic = myopic_set(model);
             by_togo.push(myopic);
         }
         let done = by_togo.len() - 1;
@@ -1204,15 +1207,7 @@ fn finite(
             // Stopped before any round: the myopic policy (each action's reward as
             // its vector, the exact one-step-to-go set) for every step.
             reason = clock.cut_reason();
-            let mut myopic = Vec::with_capacity(model.actions.len());
-            for a in 0..model.actions.len() {
-                myopic.push(Vector {
-                    alpha: model.actions[a].reward,
-                    action: a,
-                    ir: vec![0; model.ir_factors.len()],
-                    strategy: None,
-                });
-            }
+            let myopic = myopic_set(model);
             let sol = PerseusSolution {
                 initial_value: initial_value(model, &myopic)?,
                 steps: vec![myopic; h as usize],
