@@ -378,7 +378,6 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         let mut obs_fns = Vec::with_capacity(a.observe.len());
         for (j, e) in a.observe.iter().enumerate() {
             let f = ctx.compile(e)?;
-            let f = rename_current_obs(&mut ctx, f, e.span)?;
             let what = format!(
                 "the observation function of `{}` in action `{}`",
                 ast.obs_vars[j].name, a.name
@@ -498,9 +497,6 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
 
     let mut warnings = ast.warnings.clone();
     warnings.append(&mut ctx.warnings);
-    if ast.horizon.is_some() && ast.discount < 1.0 {
-        // Both given: solvers use the horizon; nothing to warn about.
-    }
     warnings.sort_by_key(|w| (w.line, w.column));
 
     let mut model = Model {
@@ -521,14 +517,7 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         fingerprint: String::new(),
     };
     model.fingerprint = super::fingerprint::fingerprint(&model);
-    let _ = (cur_vars, rmin);
     Ok(model)
-}
-
-/// Observation functions may name the observation variable unprimed; it has only
-/// one copy, so nothing to do. Current-state references stay as they are.
-fn rename_current_obs(_ctx: &mut Ctx, f: Add, _span: Span) -> R<Add> {
-    Ok(f)
 }
 
 /// Rejects CPTs whose synchronic arcs (references to other next-step variables)

@@ -326,9 +326,9 @@ fn project(model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
         work.extend((0..n).filter(|&k| !needed[k] && sup[next[k].index()]));
     }
     let mut order = Vec::new();
-    let forward = std::env::var_os("SPERSEUS_FORWARD").is_some();
+    // Bottom-up (measured: top-down was no faster on coffee3po).
     for k in 0..n {
-        let i = if forward { k } else { n - 1 - k };
+        let i = n - 1 - k;
         if needed[i] {
             factors.push(model.actions[a].cpts[i]);
             order.push(next[i]);
@@ -1068,7 +1068,6 @@ fn finite(
     let mut best: Option<PerseusSolution> = None;
     let mut it = 0u64;
     let mut reason = StopReason::HorizonReached;
-    let started = Instant::now();
     for round in 0..opts.rounds.max(1) {
         if clock.interrupted().is_some() || it >= opts.iterations {
             break;
@@ -1200,7 +1199,6 @@ fn finite(
         clock.arm(model);
     }
     model.mgr.set_interrupt(None, None);
-    let _ = started;
     let mut sol = match best {
         Some(sol) => sol,
         None => {
