@@ -29,8 +29,6 @@
 
 use add::{Add, AddError, Manager, Roots, Var};
 
-use hashbrown::HashMap;
-
 use crate::model::Model;
 
 /// An exact belief: a joint distribution over the model's current state
@@ -338,84 +336,5 @@ pub fn value_of(model: &mut Model, belief: &Belief, alpha: Add) -> Result<f64, B
 /// the support of `f` and `g`; a variable that neither tests on a path counts
 /// its number of values.
 fn sum_product(mgr: &Manager, f: Add, g: Add, vars: &[Var]) -> Result<f64, BeliefError> {
-    let mut pos = vec![usize::MAX; mgr.var_count()];
-    for (i, v) in vars.iter().enumerate() {
-        pos[v.index()] = i;
-    }
-    let mut suffix = vec![1.0; vars.len() + 1];
-    for i in (0..vars.len()).rev() {
-        suffix[i] = suffix[i + 1] * mgr.arity(vars[i]) as f64;
-    }
-    let mut cx = SumProduct {
-        mgr,
-        pos,
-        suffix,
-        memo: HashMap::new(),
-    };
-    let (p, t) = cx.rec(f, g)?;
-    Ok(t * (cx.suffix[0] / cx.suffix[p]))
-}
-
-struct SumProduct<'a> {
-    mgr: &'a Manager,
-    /// Position of each variable in the summed list (`usize::MAX`: not summed).
-    pos: Vec<usize>,
-    /// `suffix[i]`: number of assignments of the variables from position `i` on.
-    suffix: Vec<f64>,
-    memo: HashMap<(Add, Add), (usize, f64)>,
-}
-
-impl SumProduct<'_> {
-    fn position(&self, f: Add) -> Result<usize, BeliefError> {
-        match self.mgr.top_var(f)? {
-            None => Ok(self.suffix.len() - 1),
-            Some(v) => match self.pos[v.index()] {
-                usize::MAX => Err(BeliefError::Add(AddError::Invalid(format!(
-                    "the diagram depends on `{}`, which is not summed over",
-                    self.mgr.var_name(v)
-                )))),
-                p => Ok(p),
-            },
-        }
-    }
-
-    /// `(p, sum over the variables from position p on of f * g)`, where `p` is
-    /// the position of the topmost variable of `f` and `g`.
-    fn rec(&mut self, f: Add, g: Add) -> Result<(usize, f64), BeliefError> {
-        let end = self.suffix.len() - 1;
-        let (cf, cg) = (self.mgr.constant_value(f)?, self.mgr.constant_value(g)?);
-        if cf == Some(0.0) || cg == Some(0.0) {
-            return Ok((end, 0.0));
-        }
-        if let (Some(x), Some(y)) = (cf, cg) {
-            return Ok((end, x * y));
-        }
-        if let Some(&r) = self.memo.get(&(f, g)) {
-            return Ok(r);
-        }
-        let (pf, pg) = (self.position(f)?, self.position(g)?);
-        let p = pf.min(pg);
-        let fk = if pf == p {
-            self.mgr.children(f)?
-        } else {
-            Vec::new()
-        };
-        let gk = if pg == p {
-            self.mgr.children(g)?
-        } else {
-            Vec::new()
-        };
-        let arity = fk.len().max(gk.len());
-        let mut total = 0.0;
-        for j in 0..arity {
-            let a = fk.get(j).copied().unwrap_or(f);
-            let b = gk.get(j).copied().unwrap_or(g);
-            let (q, t) = self.rec(a, b)?;
-            if t != 0.0 {
-                total += t * (self.suffix[p + 1] / self.suffix[q]);
-            }
-        }
-        self.memo.insert((f, g), (p, total));
-        Ok((p, total))
-    }
+    Ok(mgr.sum_of_product(f, g, vars)?)
 }

@@ -362,3 +362,91 @@ impl Manager {
         }))
     }
 }
+
+impl Manager {
+    /// `sum_{vars} f * g` as a number, without building any diagram (one memoised
+    /// pass over the pair). `vars` must include every variable `f` or `g` depends
+    /// on; a listed variable that neither tests on a path counts its number of
+    /// values. Used for `E_b[alpha]` with a joint belief `b`.
+    pub fn sum_of_product(&self, f: Add, g: Add, vars: &[Var]) -> AddResult<f64> {
+        let (a, b) = (self.raw(f)?, self.raw(g)?);
+        let mut sorted: Vec<u32> = Vec::with_capacity(vars.len());
+        for &v in vars {
+            self.check_var(v)?;
+            sorted.push(v.0);
+        }
+        sorted.sort_unstable();
+        sorted.dedup();
+        let mut pos = vec![u32::MAX; self.var_count()];
+        for (i, &v) in sorted.iter().enumerate() {
+            pos[v as usize] = i as u32;
+        }
+        // suffix[i]: assignments of the summed variables from position i on.
+        let mut suffix = vec![1.0; sorted.len() + 1];
+        for i in (0..sorted.len()).rev() {
+            suffix[i] = suffix[i + 1] * self.arity_of_level(sorted[i]) as f64;
+        }
+        let mut memo: HashMap<(u32, u32), f64> = HashMap::new();
+        let end = sorted.len();
+        let pf = self.sp_pos(a, &pos, end)?;
+        let pg = self.sp_pos(b, &pos, end)?;
+        let p = pf.min(pg);
+        let t = self.sp_rec(a, b, &pos, &suffix, end, &mut memo)?;
+        Ok(t * (suffix[0] / suffix[p]))
+    }
+
+    fn sp_pos(&self, f: u32, pos: &[u32], end: usize) -> AddResult<usize> {
+        if Self::is_leaf(f) {
+            return Ok(end);
+        }
+        match pos[self.level(f) as usize] {
+            u32::MAX => Err(AddError::Invalid(format!(
+                "the diagram depends on `{}`, which is not summed over",
+                self.vars[self.level(f) as usize].name
+            ))),
+            p => Ok(p as usize),
+        }
+    }
+
+    /// Sum over the variables from the position of the top of `f`, `g` on.
+    fn sp_rec(
+        &self,
+        f: u32,
+        g: u32,
+        pos: &[u32],
+        suffix: &[f64],
+        end: usize,
+        memo: &mut HashMap<(u32, u32), f64>,
+    ) -> AddResult<f64> {
+        let (lf, lg) = (Self::is_leaf(f), Self::is_leaf(g));
+        if (lf && self.leaf_value(f) == 0.0) || (lg && self.leaf_value(g) == 0.0) {
+            return Ok(0.0);
+        }
+        if lf && lg {
+            return Ok(self.leaf_value(f) * self.leaf_value(g));
+        }
+        let key = if f <= g { (f, g) } else { (g, f) };
+        if let Some(&r) = memo.get(&key) {
+            return Ok(r);
+        }
+        let pf = self.sp_pos(f, pos, end)?;
+        let pg = self.sp_pos(g, pos, end)?;
+        let p = pf.min(pg);
+        let v = if pf == p {
+            self.level(f)
+        } else {
+            self.level(g)
+        };
+        let ar = self.arity_of_level(v);
+        let mut total = 0.0;
+        for j in 0..ar {
+            let (fj, gj) = (self.cof(f, v, j), self.cof(g, v, j));
+            let q = self.sp_pos(fj, pos, end)?.min(self.sp_pos(gj, pos, end)?);
+            let r = self.sp_rec(fj, gj, pos, suffix, end, memo)?;
+            // Variables between position p + 1 and q are free below this edge.
+            total += r * (suffix[p + 1] / suffix[q]);
+        }
+        memo.insert(key, total);
+        Ok(total)
+    }
+}
