@@ -588,22 +588,7 @@ fn check_obs_acyclic(
             .map_err(|e| ctx.add_err(e, a.span))?;
         deps.push((0..n).filter(|&k| k != j && sup[vars[k].index()]).collect());
     }
-    // Repeatedly remove functions whose dependencies are all removed.
-    let mut done = vec![false; n];
-    loop {
-        let mut progress = false;
-        for j in 0..n {
-            if !done[j] && deps[j].iter().all(|&k| done[k]) {
-                done[j] = true;
-                progress = true;
-            }
-        }
-        if !progress {
-            break;
-        }
-    }
-    if let Some(j) = (0..n).find(|&j| !done[j]) {
-        let k = deps[j].iter().copied().find(|&k| !done[k]).unwrap_or(j);
+    if let Err((j, k)) = super::dependency_order(&deps) {
         return Err(ctx.err(
             ErrorKind::Semantic,
             a.observe[j].span,
@@ -620,41 +605,7 @@ fn check_obs_acyclic(
 /// `R_a(s) = sum_{s'} r(s, s') prod_i P_a(s_i' | ...)`, or `r` itself when it does
 /// not mention next-step variables.
 fn expected_reward(ctx: &mut Ctx, r: Add, cpts: &[Add], next: &[Var], span: Span) -> R<Add> {
-    let sup = ctx.mgr.support_mask(r).map_err(|e| ctx.add_err(e, span))?;
-    if !next.iter().any(|v| sup[v.index()]) {
-        return Ok(r);
-    }
-    // Only the CPTs of the mentioned next-step variables and, transitively, of the
-    // next-step variables those depend on are needed: the others sum to 1.
-    let n = cpts.len();
-    let mut needed = vec![false; n];
-    let mut work: Vec<usize> = (0..n).filter(|&i| sup[next[i].index()]).collect();
-    while let Some(i) = work.pop() {
-        if needed[i] {
-            continue;
-        }
-        needed[i] = true;
-        let s = ctx
-            .mgr
-            .support_mask(cpts[i])
-            .map_err(|e| ctx.add_err(e, span))?;
-        for k in 0..n {
-            if !needed[k] && s[next[k].index()] {
-                work.push(k);
-            }
-        }
-    }
-    let mut factors = vec![r];
-    let mut order = Vec::new();
-    for i in 0..n {
-        if needed[i] {
-            factors.push(cpts[i]);
-            order.push(next[i]);
-        }
-    }
-    ctx.mgr
-        .multiply_sum_out(&factors, &order)
-        .map_err(|e| ctx.add_err(e, span))
+    super::sum_over_next(&mut ctx.mgr, &[r], cpts, next).map_err(|e| ctx.add_err(e, span))
 }
 
 /// Normalises a belief over the current state variables (primed references are

@@ -240,6 +240,67 @@ impl Roots for ModelRoots<'_> {
 /// Stack of the loading thread.
 const STACK_BYTES: usize = 256 << 20;
 
+/// `sum_{x'} prod factors * prod_i P(x_i' | ...)` over the next-step variables:
+/// only the CPTs of next-step variables that `factors` mention, and transitively
+/// their synchronic parents, take part (the others sum to 1), eliminated from the
+/// bottom of the variable order up by the fused multiply-and-sum-out. Returns the
+/// product of `factors` unchanged when they mention no next-step variable.
+pub fn sum_over_next(
+    mgr: &mut add::Manager,
+    factors: &[Add],
+    cpts: &[Add],
+    next: &[Var],
+) -> AddResult<Add> {
+    let n = next.len();
+    let mut needed = vec![false; n];
+    let mut work = Vec::new();
+    for &f in factors {
+        let sup = mgr.support_mask(f)?;
+        work.extend((0..n).filter(|&i| sup[next[i].index()]));
+    }
+    if work.is_empty() && factors.len() == 1 {
+        return Ok(factors[0]);
+    }
+    while let Some(i) = work.pop() {
+        if needed[i] {
+            continue;
+        }
+        needed[i] = true;
+        let sup = mgr.support_mask(cpts[i])?;
+        work.extend((0..n).filter(|&k| !needed[k] && sup[next[k].index()]));
+    }
+    let mut all = factors.to_vec();
+    let mut order = Vec::new();
+    for i in (0..n).rev().filter(|&i| needed[i]) {
+        all.push(cpts[i]);
+        order.push(next[i]);
+    }
+    mgr.multiply_sum_out(&all, &order)
+}
+
+/// A topological order of items whose `deps[i]` must come before `i`, or, when
+/// the dependencies form a cycle, an item on one with a dependency it waits for.
+pub fn dependency_order(deps: &[Vec<usize>]) -> Result<Vec<usize>, (usize, usize)> {
+    let n = deps.len();
+    let mut order = Vec::with_capacity(n);
+    let mut done = vec![false; n];
+    while order.len() < n {
+        let before = order.len();
+        for i in 0..n {
+            if !done[i] && deps[i].iter().all(|&k| done[k]) {
+                done[i] = true;
+                order.push(i);
+            }
+        }
+        if order.len() == before {
+            let j = (0..n).find(|&j| !done[j]).expect("an unfinished item");
+            let k = deps[j].iter().copied().find(|&k| !done[k]).unwrap_or(j);
+            return Err((j, k));
+        }
+    }
+    Ok(order)
+}
+
 fn product(sizes: impl Iterator<Item = usize>) -> u128 {
     sizes.fold(1u128, |acc, n| acc.saturating_mul(n as u128))
 }

@@ -1,7 +1,7 @@
 //! The symbolic Bellman backup shared by the MDP solver and QMDP:
 //! `Q_a = R_a + gamma * sum_{x'} prod_i P_a(x_i' | ...) * V(x')`.
 
-use add::{Add, AddResult, Var};
+use add::{Add, AddResult};
 
 use crate::model::Model;
 
@@ -16,35 +16,8 @@ pub fn regress(model: &mut Model, action: usize, next: Add) -> AddResult<Add> {
 
 /// [`regress`] with explicit CPTs (one per state variable).
 pub fn regress_with(model: &mut Model, cpts: &[Add], next: Add) -> AddResult<Add> {
-    let n = model.state_vars.len();
-    let next_vars: Vec<Var> = model.state_vars.iter().map(|v| v.next).collect();
-    let sup = model.mgr.support_mask(next)?;
-    let mut needed = vec![false; n];
-    let mut work: Vec<usize> = (0..n).filter(|&i| sup[next_vars[i].index()]).collect();
-    if work.is_empty() {
-        return Ok(next);
-    }
-    while let Some(i) = work.pop() {
-        if needed[i] {
-            continue;
-        }
-        needed[i] = true;
-        let s = model.mgr.support_mask(cpts[i])?;
-        for k in 0..n {
-            if !needed[k] && s[next_vars[k].index()] {
-                work.push(k);
-            }
-        }
-    }
-    let mut factors = vec![next];
-    let mut order = Vec::new();
-    for i in (0..n).rev() {
-        if needed[i] {
-            factors.push(cpts[i]);
-            order.push(next_vars[i]);
-        }
-    }
-    model.mgr.multiply_sum_out(&factors, &order)
+    let next_vars = model.next_vars();
+    crate::model::sum_over_next(&mut model.mgr, &[next], cpts, &next_vars)
 }
 
 /// `Q_a = R_a + gamma * regress(a, V')` where `v_next` is V over next-step

@@ -163,23 +163,8 @@ pub fn sampling_order(model: &mut Model, action: usize) -> AddResult<Vec<usize>>
                 .collect::<Vec<_>>(),
         );
     }
-    let mut order = Vec::with_capacity(n);
-    let mut done = vec![false; n];
-    while order.len() < n {
-        let before = order.len();
-        for i in 0..n {
-            if !done[i] && deps[i].iter().all(|&k| done[k]) {
-                done[i] = true;
-                order.push(i);
-            }
-        }
-        if order.len() == before {
-            // A cycle cannot happen (the loader rejects them); fall back to index order.
-            order.extend((0..n).filter(|&i| !done[i]));
-            break;
-        }
-    }
-    Ok(order)
+    // A cycle cannot happen (the loader rejects them); fall back to index order.
+    Ok(crate::model::dependency_order(&deps).unwrap_or_else(|_| (0..n).collect()))
 }
 
 /// Samples the next state and the observation after `action` in `state`.

@@ -308,33 +308,9 @@ fn project(model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
     let ap = model.mgr.rename(alpha, &prime)?;
     let mut factors = vec![ap];
     factors.extend_from_slice(&model.actions[a].obs);
-    // CPTs of next variables the factors mention (and their synchronic parents).
     let next = model.next_vars();
-    let n = next.len();
-    let mut needed = vec![false; n];
-    let mut work = Vec::new();
-    for &f in &factors {
-        let sup = model.mgr.support_mask(f)?;
-        work.extend((0..n).filter(|&i| sup[next[i].index()]));
-    }
-    while let Some(i) = work.pop() {
-        if needed[i] {
-            continue;
-        }
-        needed[i] = true;
-        let sup = model.mgr.support_mask(model.actions[a].cpts[i])?;
-        work.extend((0..n).filter(|&k| !needed[k] && sup[next[k].index()]));
-    }
-    let mut order = Vec::new();
-    // Bottom-up (measured: top-down was no faster on coffee3po).
-    for k in 0..n {
-        let i = n - 1 - k;
-        if needed[i] {
-            factors.push(model.actions[a].cpts[i]);
-            order.push(next[i]);
-        }
-    }
-    model.mgr.multiply_sum_out(&factors, &order)
+    let cpts = model.actions[a].cpts.clone();
+    crate::model::sum_over_next(&mut model.mgr, &factors, &cpts, &next)
 }
 
 /// `h(o) = E_b[g(., o)]` as a linear combination of diagrams over observation
