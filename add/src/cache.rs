@@ -23,6 +23,9 @@ const EMPTY: Entry = Entry {
     r: 0,
 };
 
+/// Smallest table size [`Cache::reset`] shrinks to.
+const MIN_LEN: usize = 1 << 16;
+
 /// Direct-mapped computed table.
 pub(crate) struct Cache {
     entries: Vec<Entry>,
@@ -104,8 +107,24 @@ impl Cache {
         true
     }
 
-    /// Forgets every entry.
-    pub(crate) fn clear(&mut self) {
-        self.entries.fill(EMPTY);
+    /// Forgets every entry and resizes the table to about `len` slots (a power of
+    /// two, at least the initial size and at most the maximum). A collection calls
+    /// this with the live node count, so a table grown during a peak does not stay
+    /// large (and sparse, and slow to clear) for a much smaller store.
+    pub(crate) fn reset(&mut self, len: usize) {
+        let len = len.next_power_of_two().max(MIN_LEN).min(self.max_len);
+        if len == self.entries.len() {
+            self.entries.fill(EMPTY);
+            return;
+        }
+        let mut fresh: Vec<Entry> = Vec::new();
+        if fresh.try_reserve_exact(len).is_err() {
+            // Keep the old table (the cache is lossy; only its contents must go).
+            self.entries.fill(EMPTY);
+            return;
+        }
+        fresh.resize(len, EMPTY);
+        self.entries = fresh;
+        self.mask = len - 1;
     }
 }

@@ -198,7 +198,8 @@ impl Manager {
 /// A compiled [`Manager::weighted_frontier`]: the frontier of a diagram below a
 /// set of variables, with the decision structure above it flattened into arrays,
 /// so that frontier weights for many weight vectors (belief points) cost one
-/// tight pass each, without hashing. Valid until the next garbage collection.
+/// tight pass each, without hashing. Valid until the next garbage collection
+/// unless passed to it as a root.
 #[derive(Clone, Debug)]
 pub struct FrontierPlan {
     /// Frontier diagrams, in slot order.
@@ -212,6 +213,16 @@ pub struct FrontierPlan {
     root_skips: u32,
     /// Whether the root itself is a frontier node.
     root_is_frontier: bool,
+}
+
+/// A plan's frontier diagrams are roots: a plan passed to a collection stays
+/// valid (its arrays do not refer to node ids).
+impl crate::Roots for FrontierPlan {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        for d in &mut self.frontier {
+            f(d);
+        }
+    }
 }
 
 impl FrontierPlan {

@@ -741,7 +741,7 @@ impl Manager {
         self.unique = unique;
         self.leaves = new_leaves;
         self.leaf_table = leaf_table;
-        self.cache.clear();
+        self.cache.reset(self.nodes.len());
         self.stamp = Vec::new();
         self.epoch = self.epoch.wrapping_add(1);
         self.gcs += 1;

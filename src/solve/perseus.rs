@@ -170,6 +170,10 @@ struct Timers {
     sampling: f64,
     pure: f64,
     qmdp: f64,
+    gc: f64,
+    writing: f64,
+    combinations: f64,
+    point_values: f64,
     evaluation: f64,
 }
 
@@ -229,17 +233,28 @@ fn best_ir(model: &mut Model, b: &FactoredBelief) -> AddResult<(Vec<usize>, f64,
 /// Back-projections `g_ak(s, o)`, computed on demand and kept across iterations
 /// for vectors that survive (keyed by action and vector diagram).
 pub(crate) struct Projections {
-    entries: Vec<(usize, Add, Add)>,
-    /// Compiled frontiers of the entries (rebuilt after every garbage collection).
-    plans: Vec<Option<Option<add::FrontierPlan>>>,
+    entries: Vec<Projection>,
     index: std::collections::HashMap<(usize, Add), usize>,
+}
+
+/// One back-projection `g_a(alpha)` with its compiled frontier (built when first
+/// needed; `Some(None)` when the diagram has no frontier below the state
+/// variables).
+struct Projection {
+    action: usize,
+    alpha: Add,
+    g: Add,
+    plan: Option<Option<add::FrontierPlan>>,
 }
 
 impl Roots for Projections {
     fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
-        for (_, a, g) in &mut self.entries {
-            f(a);
-            f(g);
+        for e in &mut self.entries {
+            f(&mut e.alpha);
+            f(&mut e.g);
+            if let Some(Some(plan)) = &mut e.plan {
+                plan.for_each_root(f);
+            }
         }
     }
 }
@@ -248,7 +263,6 @@ impl Projections {
     fn new() -> Self {
         Projections {
             entries: Vec::new(),
-            plans: Vec::new(),
             index: Default::default(),
         }
     }
@@ -265,10 +279,10 @@ impl Projections {
     ) -> AddResult<Vec<(Add, f64)>> {
         let g = self.get(model, a, alpha)?;
         let i = self.index[&(a, alpha)];
-        if self.plans[i].is_none() {
-            self.plans[i] = Some(model.mgr.frontier_plan(g, &ctx.cur)?);
+        if self.entries[i].plan.is_none() {
+            self.entries[i].plan = Some(model.mgr.frontier_plan(g, &ctx.cur)?);
         }
-        match &self.plans[i] {
+        match &self.entries[i].plan {
             Some(Some(plan)) => Ok(plan.combination(b.weights())),
             _ => h_combination(model, ctx, g, b),
         }
@@ -276,13 +290,17 @@ impl Projections {
 
     fn get(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
         if let Some(&i) = self.index.get(&(a, alpha)) {
-            return Ok(self.entries[i].2);
+            return Ok(self.entries[i].g);
         }
         let g = timed(|t| &mut t.projections, || project(model, a, alpha))?;
         TIMERS.with(|x| x.borrow_mut().projected += 1);
         self.index.insert((a, alpha), self.entries.len());
-        self.entries.push((a, alpha, g));
-        self.plans.push(None);
+        self.entries.push(Projection {
+            action: a,
+            alpha,
+            g,
+            plan: None,
+        });
         Ok(g)
     }
 
@@ -290,14 +308,128 @@ impl Projections {
     /// a garbage collection renumbered the handles).
     fn retain(&mut self, keep: &[Vector]) {
         let alive: std::collections::HashSet<Add> = keep.iter().map(|v| v.alpha).collect();
-        self.entries.retain(|(_, a, _)| alive.contains(a));
-        self.plans = vec![None; self.entries.len()];
+        self.entries.retain(|e| alive.contains(&e.alpha));
         self.index = self
             .entries
             .iter()
             .enumerate()
-            .map(|(i, &(a, al, _))| ((a, al), i))
+            .map(|(i, e)| ((e.action, e.alpha), i))
             .collect();
+    }
+}
+
+/// Values `E_b[alpha]` of vectors at the belief points of a round, kept while the
+/// vector lives (most vectors of a set carry over to the next iteration).
+pub(crate) struct PointValues {
+    entries: Vec<(Add, Vec<f64>)>,
+    index: std::collections::HashMap<Add, usize>,
+}
+
+impl Roots for PointValues {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        for (a, _) in &mut self.entries {
+            f(a);
+        }
+    }
+}
+
+impl PointValues {
+    fn new() -> Self {
+        PointValues {
+            entries: Vec::new(),
+            index: Default::default(),
+        }
+    }
+
+    /// The values of `alpha` at every point (computed once).
+    fn of(
+        &mut self,
+        model: &mut Model,
+        points: &[FactoredBelief],
+        alpha: Add,
+    ) -> AddResult<&[f64]> {
+        let i = match self.index.get(&alpha) {
+            Some(&i) => i,
+            None => {
+                let t = Instant::now();
+                let mut v = Vec::with_capacity(points.len());
+                for b in points {
+                    v.push(b.expect(model, alpha)?);
+                }
+                TIMERS.with(|x| x.borrow_mut().point_values += t.elapsed().as_secs_f64());
+                self.index.insert(alpha, self.entries.len());
+                self.entries.push((alpha, v));
+                self.entries.len() - 1
+            }
+        };
+        Ok(&self.entries[i].1)
+    }
+
+    /// The best vector of `set` at point `i` and its value (the first of equal
+    /// values, like [`best_at`]).
+    fn best(
+        &mut self,
+        model: &mut Model,
+        points: &[FactoredBelief],
+        set: &[Vector],
+        i: usize,
+    ) -> AddResult<(usize, f64)> {
+        let mut best = (0usize, f64::NEG_INFINITY);
+        for (k, v) in set.iter().enumerate() {
+            let x = self.of(model, points, v.alpha)?[i];
+            if x > best.1 {
+                best = (k, x);
+            }
+        }
+        Ok(best)
+    }
+
+    /// Forgets vectors in neither `a` nor `b` and rebuilds the index (after a
+    /// garbage collection renumbered the handles).
+    fn retain(&mut self, a: &[Vector], b: &[Vector]) {
+        let alive: std::collections::HashSet<Add> = a.iter().chain(b).map(|v| v.alpha).collect();
+        self.entries.retain(|(x, _)| alive.contains(x));
+        self.index = self
+            .entries
+            .iter()
+            .enumerate()
+            .map(|(i, (x, _))| (*x, i))
+            .collect();
+    }
+}
+
+/// The solver state a collection inside an iteration must keep.
+struct IterationRoots<'a> {
+    set: &'a mut Vec<Vector>,
+    new_set: &'a mut Vec<Vector>,
+    proj: &'a mut Projections,
+    pv: &'a mut PointValues,
+    qmdp_q: &'a mut Vec<Add>,
+    extra: &'a mut dyn Roots,
+}
+
+impl IterationRoots<'_> {
+    /// Collects garbage, keeping all of it (and the projections and point
+    /// values of `set` and `new_set` only).
+    fn collect(&mut self, model: &mut Model) -> AddResult<()> {
+        self.proj.retain(self.set);
+        self.pv.retain(self.set, self.new_set);
+        timed(
+            |t| &mut t.gc,
+            || {
+                model.gc(&mut (
+                    &mut *self.set,
+                    &mut *self.new_set,
+                    &mut *self.proj,
+                    &mut *self.pv,
+                    &mut *self.qmdp_q,
+                    &mut *self.extra,
+                ))
+            },
+        )?;
+        self.proj.retain(self.set);
+        self.pv.retain(self.set, self.new_set);
+        Ok(())
     }
 }
 
@@ -360,10 +492,12 @@ fn backup(
         }
         let r = model.actions[a].reward;
         let mut q = b.expect(model, r)? + ir_value;
+        let t_c = Instant::now();
         let mut combos = Vec::with_capacity(set.len());
         for v in set {
             combos.push(proj.combination(model, ctx, a, v.alpha, b)?);
         }
+        TIMERS.with(|x| x.borrow_mut().combinations += t_c.elapsed().as_secs_f64());
         let sigma = if combos.is_empty() {
             model.mgr.zero()
         } else {
@@ -819,6 +953,8 @@ fn infinite(
                 )
             },
         )?;
+        // Values at the points of this round.
+        let mut pv = PointValues::new();
         let rounds_left = (opts.rounds.max(1) - round) as u64;
         let budget = (opts.iterations.saturating_sub(it)).div_ceil(rounds_left);
         let mut quiet = 0u64;
@@ -828,7 +964,7 @@ fn infinite(
                 break 'rounds;
             }
             let Some(Some((new_set, imp))) = unless_interrupted(perseus_iteration(
-                model, ctx, &points, &set, rng, &mut proj, clock,
+                model, ctx, &points, &mut set, rng, &mut proj, clock, &mut pv, &mut *qmdp,
             ))?
             else {
                 reason = clock.cut_reason();
@@ -864,10 +1000,12 @@ fn infinite(
                     sol.initial_value
                 ),
             });
-            on_iteration(model, &sol);
+            timed(|t| &mut t.writing, || on_iteration(model, &sol));
             proj.retain(&set);
-            model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut ctx.qmdp_q))?;
+            pv.retain(&set, &[]);
+            model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut pv, &mut ctx.qmdp_q))?;
             proj.retain(&set);
+            pv.retain(&set, &[]);
             if improvement < tol {
                 quiet += 1;
                 if quiet >= opts.patience {
@@ -913,19 +1051,22 @@ fn infinite(
 
 /// One Perseus iteration over `points` against `set`. Returns the new set and
 /// the largest improvement at a point.
+#[allow(clippy::too_many_arguments)]
 fn perseus_iteration(
     model: &mut Model,
-    ctx: &Ctx,
+    ctx: &mut Ctx,
     points: &[FactoredBelief],
-    set: &[Vector],
+    set: &mut Vec<Vector>,
     rng: &mut StdRng,
     proj: &mut Projections,
     clock: &Clock,
+    pv: &mut PointValues,
+    extra: &mut dyn Roots,
 ) -> AddResult<Option<(Vec<Vector>, f64)>> {
     let mut old = Vec::with_capacity(points.len());
     let t_eval = Instant::now();
-    for b in points {
-        old.push(best_at(model, b, set)?);
+    for i in 0..points.len() {
+        old.push(pv.best(model, points, set, i)?);
     }
     TIMERS.with(|x| x.borrow_mut().evaluation += t_eval.elapsed().as_secs_f64());
     let mut new_set: Vec<Vector> = Vec::new();
@@ -933,10 +1074,48 @@ fn perseus_iteration(
     let mut cur = vec![f64::NEG_INFINITY; points.len()];
     let mut todo: Vec<usize> = (0..points.len()).collect();
     let slack = 1e-12;
+    let mut trigger = gc_trigger(model);
+    // Every vector of the set is back-projected through every action up front
+    // (backups would ask for all of them anyway; measured: the QMDP bound skips
+    // almost no action), so that garbage can be collected between projections.
+    for k in 0..set.len() {
+        for a in 0..model.actions.len() {
+            proj.get(model, a, set[k].alpha)?;
+            let st = model.mgr.stats();
+            if st.nodes + st.leaves > trigger {
+                IterationRoots {
+                    set: &mut *set,
+                    new_set: &mut new_set,
+                    proj: &mut *proj,
+                    pv: &mut *pv,
+                    qmdp_q: &mut ctx.qmdp_q,
+                    extra: &mut *extra,
+                }
+                .collect(model)?;
+                trigger = gc_trigger(model);
+            }
+        }
+    }
     while !todo.is_empty() {
         if clock.interrupted().is_some() {
             // Discard the unfinished iteration: the previous set stays in force.
             return Ok(None);
+        }
+        let st = model.mgr.stats();
+        if st.nodes + st.leaves > trigger {
+            // Backups leave much garbage (intermediate products of projections);
+            // a store that stays near its live size is several times faster to
+            // work in (its tables stay in the processor's caches).
+            IterationRoots {
+                set: &mut *set,
+                new_set: &mut new_set,
+                proj: &mut *proj,
+                pv: &mut *pv,
+                qmdp_q: &mut ctx.qmdp_q,
+                extra: &mut *extra,
+            }
+            .collect(model)?;
+            trigger = gc_trigger(model);
         }
         let pick = rng.gen_range(0..todo.len());
         let i = todo[pick];
@@ -965,10 +1144,10 @@ fn perseus_iteration(
         }
         let last = new_set.len() - 1;
         let added = new_set[last].alpha;
+        let values = pv.of(model, points, added)?;
         for &j in &todo {
-            let x = points[j].expect(model, added)?;
-            if x > cur[j] {
-                cur[j] = x;
+            if values[j] > cur[j] {
+                cur[j] = values[j];
             }
         }
         todo.retain(|&j| cur[j] < old[j].1 - slack);
@@ -982,6 +1161,17 @@ fn perseus_iteration(
         .fold(f64::NEG_INFINITY, f64::max);
     Ok(Some((new_set, imp.max(0.0))))
 }
+
+/// Store size (nodes and leaves) past which `perseus_iteration` collects garbage:
+/// twice the live size plus a fixed slack (so a collection, whose cost is about
+/// the live size, is paid for by at least as much work).
+fn gc_trigger(model: &Model) -> usize {
+    let st = model.mgr.stats();
+    2 * (st.nodes + st.leaves) + GC_SLACK
+}
+
+/// Fixed part of [`gc_trigger`].
+const GC_SLACK: usize = 150_000;
 
 /// Recomputes each vector's observation strategy against the final set itself
 /// (at the belief point where it is best), so the stored policy graph refers to
