@@ -422,3 +422,89 @@ fn robot_value_with_defaults() {
         "robot V(b0) {v}, exact {exact}"
     );
 }
+
+#[test]
+fn predictive_strategy_search_on_tiger() {
+    // The predictive search (observation trees from predicted beliefs) forced
+    // on a model where the exact one is the default: near the optimum too, and
+    // never above the upper bound.
+    let dir = temp_dir("predictive-tiger");
+    let tiger = common::project_model("tiger.sp");
+    let s = solve(&tiger, &dir, "p", &["--strategy-search", "predictive"]);
+    let v = s.value();
+    assert!(
+        (v - 19.37).abs() <= 0.005 * 19.37,
+        "tiger V(b0) {v} with predictive strategies, expected 19.37 within 0.5%"
+    );
+    assert!(v <= TIGER_UPPER + 1e-9, "tiger V(b0) {v} above {TIGER_UPPER}");
+    // Every vector has a strategy into the set (the policy graph).
+    let f = s.file();
+    assert!(pomdp_steps(&f)[0].iter().all(|v| v.strategy.is_some()));
+}
+
+#[test]
+fn predictive_refused_where_it_does_not_apply() {
+    // coffee3po's observation functions mention current-state variables.
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let m = corpus.join("symbolic-perseus/coffee/coffee3po.txt");
+    let dir = temp_dir("predictive-refused");
+    let out = sperseus(&[
+        &"solve",
+        &"-q",
+        &m,
+        &"-o",
+        &dir.join("x.policy"),
+        &"--strategy-search",
+        &"predictive",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("--strategy-search predictive needs"),
+        "stderr: {}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn sysadmin_with_many_observations_is_solved_and_reproducible() {
+    // IPPC sysadmin_1: 10 observation variables (1024 joint observations). The
+    // automatic choice is the predictive search; a short solve must improve on
+    // its start and give the same policy file twice (no clock in the budget).
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let m = corpus.join("ippc2011/pomdp/sysadmin_inst_pomdp__1.sperseus");
+    let dir = temp_dir("sysadmin");
+    let opts = [
+        "--discount",
+        "0.95",
+        "--horizon",
+        "0",
+        "--rounds",
+        "1",
+        "--iterations",
+        "3",
+        "--beliefs",
+        "20",
+    ];
+    let a = solve(&m, &dir, "a", &opts);
+    let b = solve(&m, &dir, "b", &opts);
+    assert_eq!(
+        std::fs::read(&a.policy).unwrap(),
+        std::fs::read(&b.policy).unwrap(),
+        "same seed and options, different policy files"
+    );
+    assert_eq!(a.report["iterations"], 3);
+    let none = solve(&m, &dir, "z", &[&opts[..7], &["0"]].concat());
+    assert!(
+        a.value() >= none.value() - 1e-9,
+        "V(b0) {} after 3 iterations below {} after none",
+        a.value(),
+        none.value()
+    );
+    // Java Symbolic Perseus reached 114.9 after 10 iterations of 50 points;
+    // the pure strategies alone are far below. A loose sanity range:
+    assert!(a.value() > 80.0 && a.value() < 200.0, "V(b0) {}", a.value());
+}

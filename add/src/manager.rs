@@ -98,7 +98,7 @@ pub struct Manager {
     pub(crate) cache: Cache,
     node_limit: usize,
     interrupt: Option<Interrupt>,
-    inserts: u32,
+    inserts: u64,
     peak: usize,
     gcs: u64,
     sets: Vec<Vec<u32>>,
@@ -577,6 +577,12 @@ impl Manager {
     ) {
         self.interrupt =
             (deadline.is_some() || stop.is_some()).then_some(Interrupt { deadline, stop });
+    }
+
+    /// Node and leaf constructions so far (lookups that were not trivially
+    /// reduced): a measure of work that, unlike a clock, is the same on every run.
+    pub fn work(&self) -> u64 {
+        self.inserts
     }
 
     /// The node limit in force, if any.

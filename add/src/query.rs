@@ -39,6 +39,23 @@ impl Manager {
         self.expect_rec(id, marginals, &mut memo)
     }
 
+    /// [`expectation`](Self::expectation) of several diagrams under the same
+    /// marginals, in one memoised pass (shared sub-diagrams are visited once).
+    pub fn expectations<M: AsRef<[f64]>>(
+        &mut self,
+        fs: &[Add],
+        marginals: &[M],
+    ) -> AddResult<Vec<f64>> {
+        let mut ids = Vec::with_capacity(fs.len());
+        for &f in fs {
+            ids.push(self.raw(f)?);
+        }
+        let mut memo: HashMap<u32, f64> = HashMap::with_capacity(1024);
+        ids.into_iter()
+            .map(|id| self.expect_rec(id, marginals, &mut memo))
+            .collect()
+    }
+
     fn expect_rec<M: AsRef<[f64]>>(
         &self,
         id: u32,

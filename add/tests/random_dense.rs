@@ -584,6 +584,25 @@ fn queries_against_dense() {
                 (e - want).abs() <= 1e-9 * want.abs().max(1e-300) || (e - want).abs() < 1e-12,
                 "{what}: expectation {e} vs {want}"
             );
+            // Several diagrams (sharing nodes with f) in one pass, same values.
+            let (g, dg) = h.pick();
+            let fg = h.m.plus(f, g).unwrap();
+            let many = h.m.expectations(&[g, f, fg, g], &marg).unwrap();
+            let want_g = h.s.expectation(&dg, &marg);
+            assert_eq!(many[1], e, "{what}: expectations (f)");
+            assert_eq!(many[0], many[3], "{what}: expectations (g twice)");
+            assert!(
+                (many[0] - want_g).abs() <= 1e-9 * want_g.abs().max(1e-300)
+                    || (many[0] - want_g).abs() < 1e-12,
+                "{what}: expectations (g) {} vs {want_g}",
+                many[0]
+            );
+            let want_fg = want + want_g;
+            assert!(
+                (many[2] - want_fg).abs() <= 1e-9 * want_fg.abs().max(1.0),
+                "{what}: expectations (f+g) {} vs {want_fg}",
+                many[2]
+            );
             // Marginals may be empty for variables f does not depend on.
             let sup = h.m.support(f).unwrap();
             let sparse: Vec<Vec<f64>> = (0..h.s.n())

@@ -69,10 +69,38 @@ pub struct SolveArgs {
     /// POMDPs: continue from the vectors of this policy file.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// POMDPs: how backups choose observation strategies. `exact` back-projects
+    /// every vector (diagrams over state and observation variables); `predictive`
+    /// grows a probability-ordered tree over observation variables from predicted
+    /// beliefs (for many observation variables); `auto` is predictive above 64
+    /// joint observations.
+    #[arg(long, value_enum, default_value_t = StrategyArg::Auto)]
+    pub strategy_search: StrategyArg,
     /// Stop (writing the best policy so far) when the diagrams reach this many
     /// nodes plus leaves.
     #[arg(long, default_value_t = crate::solve::DEFAULT_MAX_NODES)]
     pub max_nodes: usize,
+}
+
+/// Values of `--strategy-search`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum StrategyArg {
+    /// Exact back-projections.
+    Exact,
+    /// Predicted beliefs on an observation tree.
+    Predictive,
+    /// Predictive above 64 joint observations.
+    Auto,
+}
+
+impl From<StrategyArg> for perseus::StrategySearch {
+    fn from(a: StrategyArg) -> Self {
+        match a {
+            StrategyArg::Exact => perseus::StrategySearch::Exact,
+            StrategyArg::Predictive => perseus::StrategySearch::Predictive,
+            StrategyArg::Auto => perseus::StrategySearch::Auto,
+        }
+    }
 }
 
 impl SolveArgs {
@@ -95,6 +123,12 @@ impl SolveArgs {
         put("max_vectors", self.max_vectors.map(|x| x.to_string()));
         put("episode_length", self.episode_length.map(|x| x.to_string()));
         put("explore", self.explore.map(|x| x.to_string()));
+        if self.strategy_search != StrategyArg::Auto {
+            put(
+                "strategy_search",
+                Some(format!("{:?}", self.strategy_search).to_lowercase()),
+            );
+        }
         v
     }
 }
@@ -314,6 +348,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         tolerance: args.tolerance,
         discount: args.discount,
         horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
+        strategy_search: args.strategy_search.into(),
         ..d
     };
     if let Some(path) = &args.resume {

@@ -7,6 +7,7 @@ pub mod backup;
 pub mod factored;
 pub mod mdp;
 pub mod perseus;
+mod predictive;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

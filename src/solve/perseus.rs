@@ -69,7 +69,34 @@ pub struct PerseusOptions {
     /// A policy of this model to resume from: its vectors replace the pure
     /// strategies (stationary POMDP policies only).
     pub resume: Option<crate::policy::PolicyFile>,
+    /// How backups choose observation strategies.
+    pub strategy_search: StrategySearch,
 }
+
+/// How a backup chooses its observation strategy.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum StrategySearch {
+    /// Exact: back-project every vector through every action (a diagram over
+    /// state and observation variables), then an observation decision tree.
+    Exact,
+    /// By predicted factored beliefs on a probability-ordered observation tree
+    /// (never a diagram over observations; see [`super::predictive`]).
+    Predictive,
+    /// Predictive when the model has more than
+    /// [`AUTO_PREDICTIVE_OBSERVATIONS`] joint observations (and allows it),
+    /// else exact.
+    #[default]
+    Auto,
+}
+
+/// Joint observation count above which [`StrategySearch::Auto`] is predictive.
+pub const AUTO_PREDICTIVE_OBSERVATIONS: u128 = 64;
+
+/// Splits of a predictive observation tree, at most (measured on IPPC sysadmin_1,
+/// discount 0.95, 10 iterations, 50 points: V(b0) 105.6 / 107.0 / 106.3 / 107.0
+/// with 8 / 16 / 32 / 48 splits, the strategy search taking 3.4 / 6.1 / 8.4 /
+/// 9.9 s).
+const PREDICTIVE_BUDGET: usize = 16;
 
 impl Default for PerseusOptions {
     fn default() -> Self {
@@ -88,6 +115,7 @@ impl Default for PerseusOptions {
             horizon: None,
             merge: 1e-6,
             resume: None,
+            strategy_search: StrategySearch::Auto,
         }
     }
 }
@@ -201,6 +229,9 @@ struct Ctx<'a> {
     cur: Vec<Var>,
     obs: Vec<Var>,
     merge_eps: f64,
+    /// Observation strategies by predicted beliefs ([`super::predictive`])
+    /// instead of exact back-projections.
+    predictive: bool,
     opts: &'a PerseusOptions,
 }
 
@@ -484,6 +515,9 @@ fn backup(
         order.push((a, ub));
     }
     order.sort_by(|x, y| y.1.total_cmp(&x.1));
+    if ctx.predictive {
+        return predictive_backup(model, ctx, b, set, order, (ir_choice, ir_value, ir_diagram));
+    }
     for (a, ub) in order {
         if let Some((bq, _, _)) = &best {
             if ub < *bq - 1e-9 * bq.abs().max(1.0) {
@@ -529,8 +563,23 @@ fn backup(
         let t = m.times(ind, g)?;
         acc = m.plus(acc, t)?;
     }
+    let future = model.mgr.sum_out(acc, &ctx.obs)?;
+    let v = finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)?;
+    TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
+    Ok((v, q))
+}
+
+/// `R_a + IR + gamma * future`, leaves merged, as a vector with strategy `sigma`.
+fn finish_vector(
+    model: &mut Model,
+    ctx: &Ctx,
+    a: usize,
+    future: Add,
+    ir_choice: Vec<usize>,
+    ir_diagram: Option<Add>,
+    sigma: Add,
+) -> AddResult<Vector> {
     let m = &mut model.mgr;
-    let future = m.sum_out(acc, &ctx.obs)?;
     let future = m.scale(future, ctx.gamma)?;
     let mut alpha = m.plus(model.actions[a].reward, future)?;
     if let Some(d) = ir_diagram {
@@ -544,16 +593,107 @@ fn backup(
     } else {
         Some(sigma)
     };
-    TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
-    Ok((
-        Vector {
-            alpha,
-            action: a,
-            ir: ir_choice,
-            strategy,
+    Ok(Vector {
+        alpha,
+        action: a,
+        ir: ir_choice,
+        strategy,
+    })
+}
+
+/// Range of the values of `set`'s vectors (for the predictive tree's cutoff).
+fn value_span(model: &mut Model, set: &[Vector]) -> AddResult<f64> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in set {
+        lo = lo.min(model.mgr.leaf_min(v.alpha)?);
+        hi = hi.max(model.mgr.leaf_max(v.alpha)?);
+    }
+    Ok(if hi >= lo { hi - lo } else { 0.0 })
+}
+
+/// The predictive strategy tree of `action` at `b` against `set`.
+fn predictive_tree(
+    model: &mut Model,
+    ctx: &Ctx,
+    b: &FactoredBelief,
+    set: &[Vector],
+    action: usize,
+    span: f64,
+) -> AddResult<super::predictive::Tree> {
+    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+    timed(
+        |t| &mut t.strategy,
+        || {
+            super::predictive::Tree::grow(
+                model,
+                action,
+                b,
+                &alphas,
+                span,
+                ctx.min_gain,
+                PREDICTIVE_BUDGET,
+            )
         },
-        q,
-    ))
+    )
+}
+
+/// [`backup`] with predictive strategies: each action's tree estimates its
+/// Q-value; the best action's vector is built exactly from its tree.
+fn predictive_backup(
+    model: &mut Model,
+    ctx: &Ctx,
+    b: &FactoredBelief,
+    set: &[Vector],
+    order: Vec<(usize, f64)>,
+    (ir_choice, ir_value, ir_diagram): (Vec<usize>, f64, Option<Add>),
+) -> AddResult<(Vector, f64)> {
+    let span = value_span(model, set)?;
+    let mut best: Option<(f64, usize, super::predictive::Tree)> = None;
+    for (a, ub) in order {
+        if let Some((bq, _, _)) = &best {
+            if ub < *bq - 1e-9 * bq.abs().max(1.0) {
+                continue;
+            }
+        }
+        let r = model.actions[a].reward;
+        let mut q = b.expect(model, r)? + ir_value;
+        let tree = if set.is_empty() {
+            None
+        } else {
+            let t = predictive_tree(model, ctx, b, set, a, span)?;
+            q += ctx.gamma * t.future_value();
+            Some(t)
+        };
+        if best
+            .as_ref()
+            .is_none_or(|(bq, ba, _)| q > *bq || (q == *bq && a < *ba))
+        {
+            match tree {
+                Some(t) => best = Some((q, a, t)),
+                None => {
+                    // No vectors to continue with: the immediate reward.
+                    let zero = model.mgr.zero();
+                    let v = finish_vector(model, ctx, a, zero, ir_choice, ir_diagram, zero)?;
+                    return Ok((v, q));
+                }
+            }
+        }
+    }
+    let (q, a, tree) = best.expect("at least one action");
+    let t_new = Instant::now();
+    TIMERS.with(|x| x.borrow_mut().backups += 1);
+    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+    let sigma = tree.strategy(model)?;
+    let h = tree.observed_value(model, a, &alphas)?;
+    let next = model.next_vars();
+    let cpts = model.actions[a].cpts.clone();
+    let future = timed(
+        |t| &mut t.projections,
+        || crate::model::sum_over_next(&mut model.mgr, &[h], &cpts, &next),
+    )?;
+    let v = finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)?;
+    TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
+    Ok((v, q))
 }
 
 /// A new vector is kept only if it improves its point by more than this fraction
@@ -564,8 +704,10 @@ const MIN_GAIN_FRACTION: f64 = 0.1;
 /// Perseus improves them anyway).
 const PURE_ITERATIONS: usize = 1000;
 
-/// Time budget of all pure-strategy evaluations together, in seconds.
-const PURE_SECONDS: f64 = 3.0;
+/// Work budget of all pure-strategy evaluations together, in node constructions
+/// ([`add::Manager::work`]; about 3 s here). Counted, not timed, so that the
+/// initial vectors (and the policy) do not depend on the machine's speed.
+const PURE_WORK: u64 = 30_000_000;
 
 /// Pure strategies: for each action the value of always doing it (with the IR
 /// values of best worst case), by iteration from a constant lower bound, so each
@@ -576,6 +718,7 @@ fn pure_strategies(
     gamma: f64,
     tol: f64,
     clock: &Clock,
+    extra: &mut dyn Roots,
 ) -> AddResult<Vec<Vector>> {
     let mut out: Vec<Vector> = Vec::new();
     let (ir_choice, ir_rewards, _) = worst_case_ir(model)?;
@@ -594,11 +737,17 @@ fn pure_strategies(
         let lo = model.mgr.leaf_min(r)?;
         let mut v = model.mgr.constant(lo / (1.0 - gamma))?;
         let prime = model.prime_map();
-        let started = Instant::now();
-        let budget = PURE_SECONDS / model.actions.len() as f64;
+        let started = model.mgr.work();
+        let budget = PURE_WORK / model.actions.len() as u64;
+        let mut trigger = gc_trigger(model);
         for _ in 0..PURE_ITERATIONS {
-            if clock.interrupted().is_some() || started.elapsed().as_secs_f64() > budget {
+            if clock.interrupted().is_some() || model.mgr.work() - started > budget {
                 break;
+            }
+            let st = model.mgr.stats();
+            if st.nodes + st.leaves > trigger {
+                model.gc(&mut (&mut out, &mut v, &mut r, &mut ir_sum, &mut *extra))?;
+                trigger = gc_trigger(model);
             }
             let vp = model.mgr.rename(v, &prime)?;
             let e = super::backup::regress(model, a, vp)?;
@@ -851,6 +1000,23 @@ pub fn solve(
         cur: model.current_vars(),
         obs: model.observation_vars(),
         merge_eps,
+        predictive: match opts.strategy_search {
+            StrategySearch::Exact => false,
+            StrategySearch::Predictive => {
+                if !super::predictive::applicable(model)? {
+                    return Err(SolveError::Options(
+                        "--strategy-search predictive needs observation functions of next-state \
+                         variables only and CPTs without synchronic arcs"
+                            .into(),
+                    ));
+                }
+                true
+            }
+            StrategySearch::Auto => {
+                model.joint_observation_count() > AUTO_PREDICTIVE_OBSERVATIONS
+                    && super::predictive::applicable(model)?
+            }
+        },
         opts,
     };
     let b0 = FactoredBelief::from_joint(model, model.init)?;
@@ -912,7 +1078,10 @@ fn infinite(
         Some(v) if !v.is_empty() => v,
         _ => match unless_interrupted(timed(
             |t| &mut t.pure,
-            || pure_strategies(model, ctx.gamma, tol, clock),
+            || {
+                let gamma = ctx.gamma;
+                pure_strategies(model, gamma, tol, clock, &mut (&mut *qmdp, &mut ctx.qmdp_q))
+            },
         ))? {
             Some(v) => v,
             None => {
@@ -1078,7 +1247,8 @@ fn perseus_iteration(
     // Every vector of the set is back-projected through every action up front
     // (backups would ask for all of them anyway; measured: the QMDP bound skips
     // almost no action), so that garbage can be collected between projections.
-    for k in 0..set.len() {
+    let eager = if ctx.predictive { 0 } else { set.len() };
+    for k in 0..eager {
         for a in 0..model.actions.len() {
             proj.get(model, a, set[k].alpha)?;
             let st = model.mgr.stats();
@@ -1203,6 +1373,19 @@ fn with_strategies(
         };
 
         let b = &points[i];
+        if ctx.predictive {
+            let span = value_span(model, &set)?;
+            let sigma =
+                match unless_interrupted(predictive_tree(model, ctx, b, &set, v.action, span))? {
+                    Some(t) => unless_interrupted(t.strategy(model))?,
+                    None => None,
+                };
+            match sigma {
+                Some(s) => v.strategy = Some(s),
+                None => return Ok(out),
+            }
+            continue;
+        }
         let mut combos = Vec::with_capacity(set.len());
         for w in &set {
             match unless_interrupted(proj.combination(model, ctx, v.action, w.alpha, b))? {
