@@ -242,8 +242,9 @@ const STACK_BYTES: usize = 256 << 20;
 
 /// `sum_{x'} prod factors * prod_i P(x_i' | ...)` over the next-step variables:
 /// only the CPTs of next-step variables that `factors` mention, and transitively
-/// their synchronic parents, take part (the others sum to 1), eliminated from the
-/// bottom of the variable order up by the fused multiply-and-sum-out. Returns the
+/// their synchronic parents, take part (the others sum to 1), eliminated by the
+/// fused multiply-and-sum-out in a greedy order ([`greedy_order`]: smallest
+/// bucket first, ties to the lowest variable in the diagram order). Returns the
 /// product of `factors` unchanged when they mention no next-step variable.
 pub fn sum_over_next(
     mgr: &mut add::Manager,
@@ -275,7 +276,57 @@ pub fn sum_over_next(
         all.push(cpts[i]);
         order.push(next[i]);
     }
+    let order = greedy_order(mgr, &all, &order)?;
     mgr.multiply_sum_out(&all, &order)
+}
+
+/// An elimination order for `vars` over the product of `factors`: greedily the
+/// variable whose bucket (the union of the supports of the factors that mention
+/// it) is smallest, ties to the lowest in the diagram order.
+fn greedy_order(mgr: &mut add::Manager, factors: &[Add], vars: &[Var]) -> AddResult<Vec<Var>> {
+    let mut pool: Vec<Vec<bool>> = Vec::with_capacity(factors.len());
+    for &f in factors {
+        pool.push(mgr.support_mask(f)?);
+    }
+    let mut left: Vec<Var> = vars.to_vec();
+    let mut out = Vec::with_capacity(vars.len());
+    while !left.is_empty() {
+        let sizes: Vec<usize> = left
+            .iter()
+            .map(|v| {
+                let mut union = vec![false; pool.first().map_or(0, Vec::len)];
+                for sup in pool.iter().filter(|s| s[v.index()]) {
+                    for (u, &b) in union.iter_mut().zip(sup) {
+                        *u |= b;
+                    }
+                }
+                union.iter().filter(|&&b| b).count()
+            })
+            .collect();
+        let min = *sizes.iter().min().expect("non-empty");
+        let p = (0..left.len())
+            .filter(|&p| sizes[p] == min)
+            .max_by_key(|&p| left[p].index())
+            .expect("non-empty");
+        let v = left.remove(p);
+        let mut union = vec![false; pool.first().map_or(0, Vec::len)];
+        pool.retain(|sup| {
+            if sup[v.index()] {
+                for (u, &b) in union.iter_mut().zip(sup) {
+                    *u |= b;
+                }
+                false
+            } else {
+                true
+            }
+        });
+        if !union.is_empty() {
+            union[v.index()] = false;
+            pool.push(union);
+        }
+        out.push(v);
+    }
+    Ok(out)
 }
 
 /// A topological order of items whose `deps[i]` must come before `i`, or, when
