@@ -106,6 +106,9 @@ pub struct Manager {
     /// Scratch memo stamps for traversals (indexed by node id).
     pub(crate) stamp: Vec<u32>,
     pub(crate) stamp_gen: u32,
+    /// Scratch values for stamped traversals (indexed by node id, valid where the
+    /// stamp is current).
+    pub(crate) scratch: Vec<f64>,
 }
 
 impl Default for Manager {
@@ -158,6 +161,7 @@ impl Manager {
             set_ids: HashMap::new(),
             stamp: Vec::new(),
             stamp_gen: 0,
+            scratch: Vec::new(),
         };
         // Leaves 0.0 and 1.0 live at fixed indices 0 and 1.
         m.leaf_raw(0.0).expect("fresh manager");
@@ -749,6 +753,7 @@ impl Manager {
         self.leaf_table = leaf_table;
         self.cache.reset(self.nodes.len());
         self.stamp = Vec::new();
+        self.scratch = Vec::new();
         self.epoch = self.epoch.wrapping_add(1);
         self.gcs += 1;
         let (mgr, epoch) = (self.id, self.epoch);

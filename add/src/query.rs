@@ -6,6 +6,10 @@ use hashbrown::HashMap;
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, Var};
 
+/// Largest store (in nodes) for which expectations memoise in arrays indexed by
+/// node id (12 bytes per node of scratch) instead of a hash map.
+const SCRATCH_NODES: usize = 1 << 22;
+
 impl Manager {
     /// The value of `f` at a full assignment (`assignment[v]` is the value of
     /// variable `v`; entries of variables `f` does not depend on are ignored).
@@ -35,8 +39,7 @@ impl Manager {
         if Self::is_leaf(id) {
             return Ok(self.leaf_value(id));
         }
-        let mut memo: HashMap<u32, f64> = HashMap::new();
-        self.expect_rec(id, marginals, &mut memo)
+        Ok(self.expectations(&[f], marginals)?[0])
     }
 
     /// [`expectation`](Self::expectation) of several diagrams under the same
@@ -50,10 +53,69 @@ impl Manager {
         for &f in fs {
             ids.push(self.raw(f)?);
         }
+        if self.nodes.len() <= SCRATCH_NODES {
+            // Memo in arrays indexed by node id (no hashing).
+            self.new_visit();
+            if self.scratch.len() < self.nodes.len() {
+                self.scratch.resize(self.nodes.len(), 0.0);
+            }
+            return ids
+                .into_iter()
+                .map(|id| self.expect_stamped(id, marginals))
+                .collect();
+        }
         let mut memo: HashMap<u32, f64> = HashMap::with_capacity(1024);
         ids.into_iter()
             .map(|id| self.expect_rec(id, marginals, &mut memo))
             .collect()
+    }
+
+    /// [`expect_rec`](Self::expect_rec) memoised in the stamp and scratch arrays
+    /// (the caller has started a visit and sized the scratch array). A node is
+    /// marked on entry: in a diagram no node is its own descendant, so a marked
+    /// node's value is complete whenever it is met again.
+    fn expect_stamped<M: AsRef<[f64]>>(&mut self, id: u32, marginals: &[M]) -> AddResult<f64> {
+        if Self::is_leaf(id) {
+            return Ok(self.leaf_value(id));
+        }
+        if !self.visit(id) {
+            return Ok(self.scratch[id as usize]);
+        }
+        let v = self.level(id) as usize;
+        let m = marginals
+            .get(v)
+            .map(AsRef::as_ref)
+            .ok_or_else(|| AddError::Invalid(format!("no marginal for variable {v}")))?;
+        let ar = self.arity_of_level(v as u32);
+        if m.len() != ar {
+            return Err(AddError::Invalid(format!(
+                "marginal of variable `{}` has {} entries, expected {}",
+                self.vars[v].name,
+                m.len(),
+                ar
+            )));
+        }
+        let mut s = 0.0;
+        if ar == 2 {
+            let [k0, k1] = self.nodes[id as usize].kids;
+            let (w0, w1) = (m[0], m[1]);
+            if w0 != 0.0 {
+                s += w0 * self.expect_stamped(k0, marginals)?;
+            }
+            if w1 != 0.0 {
+                s += w1 * self.expect_stamped(k1, marginals)?;
+            }
+        } else {
+            let kids = self.kids(id).to_vec();
+            let w: Vec<f64> = m.to_vec();
+            for (j, k) in kids.into_iter().enumerate() {
+                if w[j] != 0.0 {
+                    s += w[j] * self.expect_stamped(k, marginals)?;
+                }
+            }
+        }
+        self.scratch[id as usize] = s;
+        Ok(s)
     }
 
     fn expect_rec<M: AsRef<[f64]>>(
@@ -434,5 +496,51 @@ impl Manager {
             out.push(self.eval(f, &assign)?);
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The hash-map memo (used for stores above [`SCRATCH_NODES`]) and the array
+    /// memo give the same expectations, bit for bit.
+    #[test]
+    fn both_memos_agree() {
+        let mut m = Manager::new();
+        let vars: Vec<Var> = (0..6)
+            .map(|i| m.new_var(&format!("x{i}"), 2 + i % 3).unwrap())
+            .collect();
+        let mut fs = Vec::new();
+        let mut f = m.constant(0.5).unwrap();
+        for (i, &v) in vars.iter().enumerate() {
+            let n = m.arity(v);
+            let kids: Vec<Add> = (0..n)
+                .map(|j| m.constant((i * 7 + j * 3) as f64 * 0.25 - 1.0).unwrap())
+                .collect();
+            let d = m.decision(v, &kids).unwrap();
+            f = if i % 2 == 0 {
+                m.plus(f, d).unwrap()
+            } else {
+                m.times(f, d).unwrap()
+            };
+            fs.push(f);
+        }
+        let marg: Vec<Vec<f64>> = vars
+            .iter()
+            .map(|&v| {
+                let n = m.arity(v);
+                (0..n)
+                    .map(|j| (j + 1) as f64 / (n * (n + 1) / 2) as f64)
+                    .collect()
+            })
+            .collect();
+        let fast = m.expectations(&fs, &marg).unwrap();
+        let mut memo = HashMap::new();
+        for (k, &f) in fs.iter().enumerate() {
+            let id = m.raw(f).unwrap();
+            let slow = m.expect_rec(id, &marg, &mut memo).unwrap();
+            assert_eq!(fast[k].to_bits(), slow.to_bits(), "diagram {k}");
+        }
     }
 }

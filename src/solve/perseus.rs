@@ -92,6 +92,9 @@ pub enum StrategySearch {
 /// Joint observation count above which [`StrategySearch::Auto`] is predictive.
 pub const AUTO_PREDICTIVE_OBSERVATIONS: u128 = 64;
 
+/// QMDP's tolerance relative to the solve's.
+const QMDP_TOLERANCE_FACTOR: f64 = 100.0;
+
 /// Splits of a predictive observation tree, at most (measured on IPPC sysadmin_1,
 /// discount 0.95, 10 iterations, 50 points: V(b0) 105.6 / 107.0 / 106.3 / 107.0
 /// with 8 / 16 / 32 / 48 splits, the strategy search taking 3.4 / 6.1 / 8.4 /
@@ -952,10 +955,16 @@ pub fn solve(
     let tol = opts.tolerance.unwrap_or(model.tolerance);
     let clock = Clock::start(limits.clone());
     // QMDP (the MDP solution) guides the sampling.
+    // QMDP only guides the sampling and bounds the Q-values for pruning (its
+    // error bound is added to the bound), so it needs less precision than the
+    // solve: on tiger, patrol, cppo3, 3legs4 and sysadmin_1 the results are the
+    // same with 1x, 10x and 100x the tolerance; on sysadmin_1 (discount 0.95) it
+    // takes 2.3 s instead of 4.5 s.
+    let qmdp_tol = tol * QMDP_TOLERANCE_FACTOR;
     let mdp_opts = MdpOptions {
         discount: Some(gamma),
         horizon: Some(horizon),
-        tolerance: Some(tol),
+        tolerance: Some(qmdp_tol),
         max_error: None,
     };
     let mdp_sol = timed(
