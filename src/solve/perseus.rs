@@ -1014,8 +1014,8 @@ pub fn solve(
             StrategySearch::Predictive => {
                 if !super::predictive::applicable(model)? {
                     return Err(SolveError::Options(
-                        "--strategy-search predictive needs observation functions of next-state \
-                         variables only and CPTs without synchronic arcs"
+                        "--strategy-search predictive needs observation functions of (a few) \
+                         next-state variables only and CPTs without synchronic arcs"
                             .into(),
                     ));
                 }

@@ -33,10 +33,14 @@ use add::{Add, AddResult, Var};
 use super::factored::FactoredBelief;
 use crate::model::Model;
 
+/// Most joint assignments of the next-state variables an observation function
+/// depends on (conditioning a posterior enumerates them).
+const MAX_SUPPORT_ASSIGNMENTS: u128 = 4096;
+
 /// Whether the predictive search applies to `model`: every CPT mentions current
 /// variables and its own next variable only (no synchronic arcs), and every
-/// observation function mentions its observation variable and next-state
-/// variables only.
+/// observation function mentions its observation variable and at most
+/// [`MAX_SUPPORT_ASSIGNMENTS`] joint values of next-state variables only.
 pub(crate) fn applicable(model: &mut Model) -> AddResult<bool> {
     let n = model.state_vars.len();
     let cur: Vec<usize> = model.state_vars.iter().map(|s| s.var.index()).collect();
@@ -56,6 +60,14 @@ pub(crate) fn applicable(model: &mut Model) -> AddResult<bool> {
                 .enumerate()
                 .any(|(x, &on)| on && x != own && !next.contains(&x));
             if foreign || cur.iter().any(|&c| sup[c]) {
+                return Ok(false);
+            }
+            // Conditioning enumerates the joint values of the function's support.
+            let joint: u128 = (0..n)
+                .filter(|&i| sup[next[i]])
+                .map(|i| model.state_vars[i].values.len() as u128)
+                .product();
+            if joint > MAX_SUPPORT_ASSIGNMENTS {
                 return Ok(false);
             }
         }
