@@ -436,7 +436,10 @@ fn predictive_strategy_search_on_tiger() {
         (v - 19.37).abs() <= 0.005 * 19.37,
         "tiger V(b0) {v} with predictive strategies, expected 19.37 within 0.5%"
     );
-    assert!(v <= TIGER_UPPER + 1e-9, "tiger V(b0) {v} above {TIGER_UPPER}");
+    assert!(
+        v <= TIGER_UPPER + 1e-9,
+        "tiger V(b0) {v} above {TIGER_UPPER}"
+    );
     // Every vector has a strategy into the set (the policy graph).
     let f = s.file();
     assert!(pomdp_steps(&f)[0].iter().all(|v| v.strategy.is_some()));

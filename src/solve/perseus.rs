@@ -443,8 +443,9 @@ struct IterationRoots<'a> {
 }
 
 impl IterationRoots<'_> {
-    /// Collects garbage, keeping all of it (and the projections and point
-    /// values of `set` and `new_set` only).
+    /// Collects garbage, keeping every diagram these roots hold; projections
+    /// and point values are kept for the vectors of `set` (and point values for
+    /// those of `new_set`) only.
     fn collect(&mut self, model: &mut Model) -> AddResult<()> {
         self.proj.retain(self.set);
         self.pv.retain(self.set, self.new_set);
@@ -1375,6 +1376,11 @@ fn with_strategies(
         witness[k].get_or_insert(i);
     }
     let mut out = set.clone();
+    let span = if ctx.predictive {
+        value_span(model, &set)?
+    } else {
+        0.0
+    };
     for (k, v) in out.iter_mut().enumerate() {
         v.strategy = None;
         let Some(i) = witness[k] else {
@@ -1383,7 +1389,6 @@ fn with_strategies(
 
         let b = &points[i];
         if ctx.predictive {
-            let span = value_span(model, &set)?;
             let sigma =
                 match unless_interrupted(predictive_tree(model, ctx, b, &set, v.action, span))? {
                     Some(t) => unless_interrupted(t.strategy(model))?,
