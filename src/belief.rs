@@ -14,8 +14,15 @@
 //! CPTs and its observation functions restricted to the observed values
 //! ([`add::Manager::restrict`]), eliminating the current variables; the result is
 //! renamed from next to current variables ([`Model::unprime_map`]) and normalised.
-//! An observation of probability zero is [`BeliefError::ImpossibleObservation`],
-//! never a silent reset.
+//! Variables whose CPT is the identity are not eliminated, observation functions
+//! are multiplied into a CPT that covers them, and constant ones are left out
+//! (see [`UpdatePlan`], which a controller makes once per model). An observation
+//! of probability zero is [`BeliefError::ImpossibleObservation`], never a silent
+//! reset.
+//!
+//! Expectations under a belief (values of alpha vectors, marginals) are numbers
+//! computed without building diagrams ([`add::Manager::sum_of_products`], one
+//! call for all the diagrams of a set).
 //!
 //! ```no_run
 //! use sperseus::{belief, Model};
@@ -170,14 +177,225 @@ fn describe_observation(model: &Model, values: &[usize]) -> String {
         .join(" ")
 }
 
-/// The unnormalised next belief over **next** state variables:
-/// `sum_s b(s) prod_i T_i prod_j O_j(o_j)`.
-pub fn joint_next(
+/// Whether `f` is the identity CPT `P(x' | x) = [x' = x]` of a state variable
+/// (`cur` its current and `next` its next copy): a node of `cur` whose child
+/// `j` is the indicator of `next = j`. Diagrams are canonical, so this
+/// structural test recognises exactly that function.
+fn is_identity(mgr: &Manager, f: Add, cur: Var, next: Var) -> Result<bool, BeliefError> {
+    if mgr.top_var(f)? != Some(cur) {
+        return Ok(false);
+    }
+    for (j, k) in mgr.children(f)?.into_iter().enumerate() {
+        if mgr.top_var(k)? != Some(next) {
+            return Ok(false);
+        }
+        for (x, l) in mgr.children(k)?.into_iter().enumerate() {
+            let want = if x == j { 1.0 } else { 0.0 };
+            if mgr.constant_value(l)? != Some(want) {
+                return Ok(false);
+            }
+        }
+    }
+    Ok(true)
+}
+
+/// How the update after one action is computed (see [`UpdatePlan`]).
+#[derive(Clone, Debug)]
+struct ActionPlan {
+    /// `persist[i]`: the CPT of state variable `i` is the identity, and no other
+    /// factor mentions both copies of `i`.
+    persist: Vec<bool>,
+    /// `(next, current)` of every persistent variable: how `s_i'` is written
+    /// in the other factors.
+    map: Vec<(Var, Var)>,
+    /// The CPTs that are factors (those of the other variables), with whether
+    /// each mentions the next copy of a persistent variable (it is renamed).
+    cpts: Vec<(usize, bool)>,
+    /// Per observation function: whether it mentions the next copy of a
+    /// persistent variable, and the position in `cpts` of the first CPT that
+    /// mentions all its state variables (it is multiplied into that CPT).
+    obs: Vec<(bool, Option<usize>)>,
+}
+
+impl ActionPlan {
+    fn new(model: &mut Model, action: usize) -> Result<ActionPlan, BeliefError> {
+        let act = model
+            .actions
+            .get(action)
+            .ok_or(BeliefError::BadAction(action))?;
+        let (cpts, obs) = (act.cpts.clone(), act.obs.clone());
+        let mut persist = Vec::with_capacity(cpts.len());
+        for (sv, &c) in model.state_vars.iter().zip(&cpts) {
+            persist.push(is_identity(&model.mgr, c, sv.var, sv.next)?);
+        }
+        let mut cpt_masks = Vec::with_capacity(cpts.len());
+        for &c in &cpts {
+            cpt_masks.push(model.mgr.support_mask(c)?);
+        }
+        let mut obs_masks = Vec::with_capacity(obs.len());
+        for &o in &obs {
+            let mut m = model.mgr.support_mask(o)?;
+            for ov in &model.obs_vars {
+                m[ov.var.index()] = false;
+            }
+            obs_masks.push(m);
+        }
+        // A variable whose two copies occur together in another factor is
+        // eliminated in general (its CPT is a factor); revoking one variable
+        // adds a factor that mentions only that variable.
+        for (i, sv) in model.state_vars.iter().enumerate() {
+            let both = |m: &Vec<bool>| m[sv.var.index()] && m[sv.next.index()];
+            let others = cpt_masks
+                .iter()
+                .enumerate()
+                .filter(|&(k, _)| k != i && !persist[k])
+                .map(|(_, m)| m)
+                .chain(&obs_masks);
+            if persist[i] && others.clone().any(both) {
+                persist[i] = false;
+            }
+        }
+        let map: Vec<(Var, Var)> = model
+            .state_vars
+            .iter()
+            .zip(&persist)
+            .filter(|(_, &p)| p)
+            .map(|(sv, _)| (sv.next, sv.var))
+            .collect();
+        // Supports after writing `s_i'` as `s_i`.
+        let renamed = |m: &Vec<bool>| -> (bool, Vec<bool>) {
+            let mut m = m.clone();
+            let mut any = false;
+            for &(x, y) in &map {
+                if m[x.index()] {
+                    any = true;
+                    m[x.index()] = false;
+                    m[y.index()] = true;
+                }
+            }
+            (any, m)
+        };
+        let mut factor_cpts = Vec::new();
+        let mut factor_masks = Vec::new();
+        for (i, m) in cpt_masks.iter().enumerate() {
+            if !persist[i] {
+                let (any, m) = renamed(m);
+                factor_cpts.push((i, any));
+                factor_masks.push(m);
+            }
+        }
+        let mut obs_plan = Vec::with_capacity(obs.len());
+        for m in &obs_masks {
+            let (any, m) = renamed(m);
+            let covers = |c: &Vec<bool>| m.iter().zip(c).all(|(&x, &y)| !x || y);
+            obs_plan.push((any, factor_masks.iter().position(covers)));
+        }
+        Ok(ActionPlan {
+            persist,
+            map,
+            cpts: factor_cpts,
+            obs: obs_plan,
+        })
+    }
+}
+
+/// What the belief update of each action of a model can skip or combine,
+/// worked out once from the model's structure (it holds no diagram handles, so
+/// it survives garbage collections; it is valid for the diagrams the model had
+/// when it was made). [`update`] makes the plan of its action on every call;
+/// a controller makes this once and calls [`UpdatePlan::update`].
+///
+/// - A state variable whose CPT is the identity (`s_i' = s_i`, a `SAME` CPT) is
+///   not summed out against its CPT: the sum over `s_i` of `[s_i' = s_i] g(s_i)`
+///   is `g(s_i')`, so its CPT is dropped, `s_i` is not eliminated, and `s_i'` is
+///   written `s_i` in the other factors (renaming those small factors instead
+///   of the belief). A variable whose two copies occur together in another
+///   factor is eliminated in general.
+/// - An observation function is multiplied, once restricted to the observed
+///   values, into the first CPT that mentions all its state variables (both are
+///   small), so the belief-sized product is formed in that CPT's elimination
+///   step and not by one more pass over the result; one that is constant once
+///   restricted only scales the joint and is left out of the diagrams.
+///
+/// The identity factors contribute exact ones and zeros, so the result equals
+/// the full elimination up to the association of products.
+#[derive(Clone, Debug)]
+pub struct UpdatePlan {
+    actions: Vec<ActionPlan>,
+}
+
+impl UpdatePlan {
+    /// The plan of every action of `model`.
+    pub fn new(model: &mut Model) -> Result<UpdatePlan, BeliefError> {
+        let actions = (0..model.actions.len())
+            .map(|a| ActionPlan::new(model, a))
+            .collect::<Result<_, _>>()?;
+        Ok(UpdatePlan { actions })
+    }
+
+    /// [`update`] by this plan (which must be the plan of `model`).
+    pub fn update(
+        &self,
+        model: &mut Model,
+        belief: &Belief,
+        action: usize,
+        observation: &[usize],
+    ) -> Result<Belief, BeliefError> {
+        let plan = self
+            .actions
+            .get(action)
+            .ok_or(BeliefError::BadAction(action))?;
+        update_by(model, plan, belief, action, observation)
+    }
+}
+
+/// The unnormalised next belief of an update, over a mix of current and next
+/// variables (see [`joint`]).
+struct Joint {
+    /// `sum_s b(s) prod_i T_i prod_j O_j(o_j)`, with `s_i'` written `s_i` for
+    /// every persistent state variable `i`, and without `weight`.
+    dd: Add,
+    /// `persist[i]`: state variable `i` keeps its value under the action (its
+    /// CPT is the identity), and `dd` has its current variable for it.
+    persist: Vec<bool>,
+    /// A constant factor left out of `dd` (the product of the observation
+    /// functions that are constant once restricted): the joint is `weight * dd`.
+    weight: f64,
+}
+
+impl Joint {
+    /// The variables of `dd`'s domain, in level order: the current variable of
+    /// each persistent state variable, the next variable of the others.
+    fn vars(&self, model: &Model) -> Vec<Var> {
+        model
+            .state_vars
+            .iter()
+            .zip(&self.persist)
+            .map(|(sv, &p)| if p { sv.var } else { sv.next })
+            .collect()
+    }
+
+    /// The renaming that takes `dd` to current variables.
+    fn to_current(&self, model: &Model) -> Vec<(Var, Var)> {
+        model
+            .state_vars
+            .iter()
+            .zip(&self.persist)
+            .filter(|(_, &p)| !p)
+            .map(|(sv, _)| (sv.next, sv.var))
+            .collect()
+    }
+}
+
+/// The update's joint `sum_s b(s) prod_i T_i(s_i' | s, s') prod_j O_j(o_j | s', s)`,
+/// computed as `plan` says (see [`UpdatePlan`]).
+fn joint(
     model: &mut Model,
+    plan: &ActionPlan,
     belief: &Belief,
     action: usize,
     observation: &[usize],
-) -> Result<Add, BeliefError> {
+) -> Result<Joint, BeliefError> {
     let act = model
         .actions
         .get(action)
@@ -200,16 +418,79 @@ pub fn joint_next(
         }
         fixed.push((ov.var, x));
     }
-    let mut factors = Vec::with_capacity(1 + act.cpts.len() + act.obs.len());
+    let (cpts, obs) = (act.cpts.clone(), act.obs.clone());
+    let mut factors = Vec::with_capacity(1 + plan.cpts.len() + obs.len());
     factors.push(belief.dd);
-    factors.extend_from_slice(&act.cpts);
-    let obs = act.obs.clone();
-    for o in obs {
-        let r = model.mgr.restrict(o, &fixed)?;
-        factors.push(r);
+    for &(i, rename) in &plan.cpts {
+        factors.push(if rename {
+            model.mgr.rename(cpts[i], &plan.map)?
+        } else {
+            cpts[i]
+        });
     }
-    let cur = model.current_vars();
-    Ok(model.mgr.multiply_sum_out(&factors, &cur)?)
+    let mut weight = 1.0;
+    for (&o, &(rename, into)) in obs.iter().zip(&plan.obs) {
+        let mut r = model.mgr.restrict(o, &fixed)?;
+        if let Some(c) = model.mgr.constant_value(r)? {
+            weight *= c;
+            continue;
+        }
+        if rename {
+            r = model.mgr.rename(r, &plan.map)?;
+        }
+        match into {
+            Some(k) => factors[1 + k] = model.mgr.times(factors[1 + k], r)?,
+            None => factors.push(r),
+        }
+    }
+    if weight == 0.0 {
+        return Ok(Joint {
+            dd: model.mgr.zero(),
+            persist: plan.persist.clone(),
+            weight: 1.0,
+        });
+    }
+    let order: Vec<Var> = model
+        .state_vars
+        .iter()
+        .zip(&plan.persist)
+        .filter(|(_, &p)| !p)
+        .map(|(sv, _)| sv.var)
+        .collect();
+    let dd = model.mgr.multiply_sum_out(&factors, &order)?;
+    Ok(Joint {
+        dd,
+        persist: plan.persist.clone(),
+        weight,
+    })
+}
+
+/// The unnormalised next belief over **next** state variables:
+/// `sum_s b(s) prod_i T_i prod_j O_j(o_j)`.
+pub fn joint_next(
+    model: &mut Model,
+    belief: &Belief,
+    action: usize,
+    observation: &[usize],
+) -> Result<Add, BeliefError> {
+    let plan = ActionPlan::new(model, action)?;
+    let j = joint(model, &plan, belief, action, observation)?;
+    let map: Vec<(Var, Var)> = model
+        .state_vars
+        .iter()
+        .zip(&j.persist)
+        .filter(|(_, &p)| p)
+        .map(|(sv, _)| (sv.var, sv.next))
+        .collect();
+    let dd = if map.is_empty() {
+        j.dd
+    } else {
+        model.mgr.rename(j.dd, &map)?
+    };
+    if j.weight == 1.0 {
+        return Ok(dd);
+    }
+    Ok(model.mgr.scale(dd, j.weight)?)
 }
 
 /// The probability of `observation` after doing `action` in `belief`:
@@ -220,10 +501,11 @@ pub fn observation_probability(
     action: usize,
     observation: &[usize],
 ) -> Result<f64, BeliefError> {
-    let j = joint_next(model, belief, action, observation)?;
-    let next = model.next_vars();
+    let plan = ActionPlan::new(model, action)?;
+    let j = joint(model, &plan, belief, action, observation)?;
+    let vars = j.vars(model);
     let one = model.mgr.one();
-    sum_product(&model.mgr, j, one, &next)
+    Ok(j.weight * sum_product(&model.mgr, j.dd, one, &vars)?)
 }
 
 /// The exact belief after doing `action` in `belief` and observing
@@ -239,26 +521,42 @@ pub fn update(
     action: usize,
     observation: &[usize],
 ) -> Result<Belief, BeliefError> {
-    let j = joint_next(model, belief, action, observation)?;
-    let next = model.next_vars();
+    let plan = ActionPlan::new(model, action)?;
+    update_by(model, &plan, belief, action, observation)
+}
+
+fn update_by(
+    model: &mut Model,
+    plan: &ActionPlan,
+    belief: &Belief,
+    action: usize,
+    observation: &[usize],
+) -> Result<Belief, BeliefError> {
+    let j = joint(model, plan, belief, action, observation)?;
+    let vars = j.vars(model);
     let one = model.mgr.one();
-    let z = sum_product(&model.mgr, j, one, &next)?;
-    if z.is_nan() || z <= 0.0 {
+    let z = sum_product(&model.mgr, j.dd, one, &vars)?;
+    let p = j.weight * z;
+    if p.is_nan() || p <= 0.0 {
         return Err(BeliefError::ImpossibleObservation {
             action: model.actions[action].name.clone(),
             observation: describe_observation(model, observation),
         });
     }
-    if !z.is_finite() {
-        return Err(BeliefError::NotADistribution(z));
+    if !p.is_finite() {
+        return Err(BeliefError::NotADistribution(p));
     }
     let scaled = if z == 1.0 {
-        j
+        j.dd
     } else {
-        model.mgr.scale(j, 1.0 / z)?
+        model.mgr.scale(j.dd, 1.0 / z)?
     };
-    let map = model.unprime_map();
-    let dd = model.mgr.rename(scaled, &map)?;
+    let map = j.to_current(model);
+    let dd = if map.is_empty() {
+        scaled
+    } else {
+        model.mgr.rename(scaled, &map)?
+    };
     Ok(Belief { dd })
 }
 
@@ -304,20 +602,32 @@ pub fn marginal(
         .get(state_var)
         .ok_or(BeliefError::BadVariable(state_var))?;
     let (v, arity) = (sv.var, sv.values.len());
-    let cur = model.current_vars();
-    let mut out = Vec::with_capacity(arity);
+    let mut inds = Vec::with_capacity(arity);
     for j in 0..arity {
-        let ind = model.mgr.indicator(v, j)?;
-        out.push(sum_product(&model.mgr, belief.dd, ind, &cur)?);
+        inds.push(model.mgr.indicator(v, j)?);
     }
-    Ok(out)
+    values_of(model, belief, &inds)
 }
 
-/// Every state variable's marginal, in declaration order.
+/// Every state variable's marginal, in declaration order (one call of
+/// [`add::Manager::sum_of_products`] for all of them).
 pub fn marginals(model: &mut Model, belief: &Belief) -> Result<Vec<Vec<f64>>, BeliefError> {
-    (0..model.state_vars.len())
-        .map(|i| marginal(model, belief, i))
-        .collect()
+    let mut inds = Vec::new();
+    for i in 0..model.state_vars.len() {
+        let v = model.state_vars[i].var;
+        for j in 0..model.state_vars[i].values.len() {
+            inds.push(model.mgr.indicator(v, j)?);
+        }
+    }
+    let all = values_of(model, belief, &inds)?;
+    let mut rest = &all[..];
+    let mut out = Vec::with_capacity(model.state_vars.len());
+    for sv in &model.state_vars {
+        let (m, r) = rest.split_at(sv.values.len());
+        out.push(m.to_vec());
+        rest = r;
+    }
+    Ok(out)
 }
 
 /// `E_b[alpha] = sum_s b(s) alpha(s)` for a diagram `alpha` over current state
@@ -330,11 +640,20 @@ pub fn value_of(model: &mut Model, belief: &Belief, alpha: Add) -> Result<f64, B
     sum_product(&model.mgr, belief.dd, alpha, &cur)
 }
 
+/// `E_b[alpha_k]` for every diagram of `alphas` (over current state variables):
+/// the values of [`value_of`] for each, computed in one call
+/// ([`add::Manager::sum_of_products`]) whose traversals share their memo, so the
+/// work on the belief alone is done once for all of them.
+pub fn values_of(model: &Model, belief: &Belief, alphas: &[Add]) -> Result<Vec<f64>, BeliefError> {
+    let cur = model.current_vars();
+    Ok(model.mgr.sum_of_products(belief.dd, alphas, &cur)?)
+}
+
 /// `sum_{vars} f * g` as a number, by one memoised traversal of the pair of
 /// diagrams that creates no nodes or leaves (the fused `mul_sum_out` would
 /// intern every partial sum as a leaf). `vars` must be in level order and cover
 /// the support of `f` and `g`; a variable that neither tests on a path counts
 /// its number of values.
 fn sum_product(mgr: &Manager, f: Add, g: Add, vars: &[Var]) -> Result<f64, BeliefError> {
-    Ok(mgr.sum_of_product(f, g, vars)?)
+    Ok(mgr.sum_of_products(f, &[g], vars)?[0])
 }

@@ -36,7 +36,7 @@
 
 use add::{Add, AddError, Roots};
 
-use crate::belief::{self, Belief, BeliefError};
+use crate::belief::{self, Belief, BeliefError, UpdatePlan};
 use crate::model::Model;
 use crate::policy::{PolicyBody, PolicyError, PolicyFile};
 
@@ -136,6 +136,8 @@ pub struct Controller {
     t: usize,
     pending: Option<Decision>,
     gc_floor: usize,
+    /// How each action's belief update is computed (POMDP policies).
+    plan: Option<UpdatePlan>,
 }
 
 /// Garbage is collected when the manager holds more than twice the nodes and
@@ -217,6 +219,10 @@ impl Controller {
             None if steps.len() > 1 => Some(steps.len()),
             None => None,
         };
+        let plan = match steps {
+            Steps::Pomdp(_) => Some(UpdatePlan::new(&mut model)?),
+            Steps::Mdp(_) => None,
+        };
         let gc_floor = model.mgr.stats().nodes + model.mgr.stats().leaves;
         Ok(Controller {
             discount: policy.model.discount,
@@ -228,6 +234,7 @@ impl Controller {
             t: 0,
             pending: None,
             gc_floor,
+            plan,
         })
     }
 
@@ -238,6 +245,8 @@ impl Controller {
 
     /// The model, for computations in its manager. Handles made through it are
     /// invalidated by the controller's next garbage collection (in `observe`).
+    /// The model's own diagrams must not be replaced: the controller's
+    /// [`UpdatePlan`] was made from its CPTs and observation functions.
     pub fn model_mut(&mut self) -> &mut Model {
         &mut self.model
     }
@@ -342,10 +351,15 @@ impl Controller {
         let t = self.t.min(self.steps.len() - 1);
         let d = match &self.steps {
             Steps::Pomdp(s) => {
-                let set = s[t].clone();
+                let set: Vec<Vector> = s[t]
+                    .iter()
+                    .filter(|v| v.action == action)
+                    .cloned()
+                    .collect();
+                let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+                let values = belief::values_of(&self.model, &b, &alphas)?;
                 let mut best: Option<(f64, &Vector)> = None;
-                for v in set.iter().filter(|v| v.action == action) {
-                    let x = belief::value_of(&mut self.model, &b, v.alpha)?;
+                for (v, &x) in set.iter().zip(&values) {
                     if best.is_none_or(|(y, _)| x > y) {
                         best = Some((x, v));
                     }
@@ -402,7 +416,10 @@ impl Controller {
             self.belief = Some(nb);
             self.state = Some(values.to_vec());
         } else {
-            let nb = belief::update(&mut self.model, &b, d.action, values)?;
+            let nb = match &self.plan {
+                Some(p) => p.update(&mut self.model, &b, d.action, values)?,
+                None => belief::update(&mut self.model, &b, d.action, values)?,
+            };
             self.belief = Some(nb);
         }
         self.t += 1;
@@ -437,10 +454,11 @@ impl Controller {
         match &self.steps {
             Steps::Pomdp(s) => {
                 let set = &s[t];
+                let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+                let values = belief::values_of(&self.model, &b, &alphas)?;
                 let mut best = 0;
                 let mut best_v = f64::NEG_INFINITY;
-                for (k, v) in set.iter().enumerate() {
-                    let x = belief::value_of(&mut self.model, &b, v.alpha)?;
+                for (k, &x) in values.iter().enumerate() {
                     if x > best_v {
                         best_v = x;
                         best = k;
@@ -526,10 +544,9 @@ impl Controller {
                 out.push(g);
                 continue;
             }
-            let rewards = self.model.ir_factors[i].rewards.clone();
+            let values = belief::values_of(&self.model, b, &self.model.ir_factors[i].rewards)?;
             let mut best = (0, f64::NEG_INFINITY);
-            for (v, r) in rewards.into_iter().enumerate() {
-                let x = belief::value_of(&mut self.model, b, r)?;
+            for (v, x) in values.into_iter().enumerate() {
                 if x > best.1 {
                     best = (v, x);
                 }

@@ -200,6 +200,111 @@ fn coffee3po_matches_dense_reference() {
     check_model(&mut m, 2, 6, true);
 }
 
+/// Every case of the update plan: identity CPTs (persistent variables) whose
+/// next copy occurs in a synchronic CPT and in observation functions (renamed),
+/// an observation function or a CPT that mentions both copies of a variable
+/// with an identity CPT (then eliminated in general), observation functions
+/// folded into a CPT, left apart, or constant once restricted.
+const STRUCTURED: &str = "
+(variables (x a b) (y a b c) (z a b))
+(observations (o p q) (k u v w) (e m n))
+init [* (x (a (0.6)) (b (0.4))) (y (a (0.2)) (b (0.3)) (c (0.5))) (z (a (0.5)) (b (0.5)))]
+dd ysync
+  (x' (a (y (a (y' (a (0.7)) (b (0.2)) (c (0.1))))
+            (b (y' (a (0.1)) (b (0.8)) (c (0.1))))
+            (c (y' (a (0.3)) (b (0.3)) (c (0.4))))))
+      (b (y (a (y' (a (0.2)) (b (0.2)) (c (0.6))))
+            (b (y' (a (0.5)) (b (0.4)) (c (0.1))))
+            (c (y' (a (0.0)) (b (0.1)) (c (0.9)))))))
+enddd
+dd ox (x' (a (o' (p (0.8)) (q (0.2)))) (b (o' (p (0.3)) (q (0.7))))) enddd
+dd ky (y' (a (k' (u (0.6)) (v (0.3)) (w (0.1))))
+          (b (k' (u (0.1)) (v (0.8)) (w (0.1))))
+          (c (k' (u (0.2)) (v (0.2)) (w (0.6))))) enddd
+dd ezz (z (a (z' (a (e' (m (0.9)) (n (0.1)))) (b (e' (m (0.4)) (n (0.6))))))
+          (b (z' (a (e' (m (0.2)) (n (0.8)))) (b (e' (m (0.5)) (n (0.5))))))) enddd
+dd ex (x (a (e' (m (0.7)) (n (0.3)))) (b (e' (m (0.1)) (n (0.9))))) enddd
+action sync
+  x (SAMEx)
+  y (ysync)
+  z (SAMEz)
+  observe
+    o (ox)
+    k (ky)
+    e (ezz)
+  endobserve
+endaction
+action drift
+  x (x (a (x' (a (0.9)) (b (0.1)))) (b (x' (a (0.2)) (b (0.8)))))
+  y (SAMEy)
+  z (SAMEz)
+  observe
+    o (o' (p (0.5)) (q (0.5)))
+    k (ky)
+    e (ex)
+  endobserve
+endaction
+action zdep
+  x (SAMEx)
+  y (SAMEy)
+  z (x' (a (z (a (z' (a (0.6)) (b (0.4)))) (b (z' (a (0.3)) (b (0.7))))))
+        (b (z (a (z' (a (0.1)) (b (0.9)))) (b (z' (a (0.5)) (b (0.5)))))))
+  observe
+    o (ox)
+    k (k' (u (0.2)) (v (0.3)) (w (0.5)))
+    e (ezz)
+  endobserve
+endaction
+action both
+  x (SAMEx)
+  y (x (a (x' (a (y' (a (0.5)) (b (0.3)) (c (0.2))))
+              (b (y' (a (0.1)) (b (0.1)) (c (0.8))))))
+       (b (x' (a (y' (a (0.3)) (b (0.3)) (c (0.4))))
+              (b (y' (a (0.6)) (b (0.2)) (c (0.2)))))))
+  z (SAMEz)
+  observe
+    o (ox)
+    k (ky)
+    e (ex)
+  endobserve
+endaction
+reward (0)
+discount 0.9
+";
+
+#[test]
+fn structured_updates_match_dense_reference() {
+    let mut m = Model::from_bytes("structured.sp", STRUCTURED.as_bytes()).unwrap();
+    for seed in 0..6 {
+        check_model(&mut m, 12, 40 + seed, seed % 2 == 1);
+    }
+    // The plan made once gives the same beliefs as the plan made per call.
+    let plan = belief::UpdatePlan::new(&mut m).unwrap();
+    let mut rng = StdRng::seed_from_u64(50);
+    let mut b = Belief::initial(&m);
+    for _ in 0..30 {
+        let a = rng.gen_range(0..m.actions.len());
+        let o: Vec<usize> = m
+            .obs_vars
+            .iter()
+            .map(|v| rng.gen_range(0..v.values.len()))
+            .collect();
+        let (x, y) = match (
+            belief::update(&mut m, &b, a, &o),
+            plan.update(&mut m, &b, a, &o),
+        ) {
+            (Ok(x), Ok(y)) => (x, y),
+            (
+                Err(BeliefError::ImpossibleObservation { .. }),
+                Err(BeliefError::ImpossibleObservation { .. }),
+            ) => continue,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(x, y);
+        b = x;
+    }
+}
+
 const DETERMINISTIC: &str = "
 (variables (s a b))
 (observations (o x y))

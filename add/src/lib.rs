@@ -57,7 +57,9 @@
 //! ([`AbstractOp`]: sum / max / min / product over a variable set), the fused
 //! [`Manager::mul_sum_out`] and [`Manager::multiply_sum_out`] (a list of factors
 //! and an elimination order), [`Manager::rename`], [`Manager::eval`],
-//! [`Manager::expectation`] under a product of marginals, leaf statistics, node
+//! [`Manager::expectation`] under a product of marginals,
+//! [`Manager::sum_of_products`] (`sum_s b(s) f_k(s)` for many `f_k` at once, as
+//! numbers: a belief's value under every alpha vector), leaf statistics, node
 //! counts, [`Manager::approximate`] (merging leaves within epsilon), DOT export and
 //! serde serialisation of node-sharing sets ([`AddTable`]).
 #![forbid(unsafe_code)]
@@ -70,6 +72,7 @@ mod combine;
 mod dot;
 mod error;
 mod manager;
+mod multi;
 mod query;
 mod restrict;
 mod serial;
