@@ -511,3 +511,26 @@ fn sysadmin_with_many_observations_is_solved_and_reproducible() {
     // the pure strategies alone are far below. A loose sanity range:
     assert!(a.value() > 80.0 && a.value() < 200.0, "V(b0) {}", a.value());
 }
+
+#[test]
+fn finite_horizon_iteration_budget_counts_steps() {
+    // `--iterations N` with a horizon stops after N backed-up steps, also in the
+    // middle of the first round; the policy still covers every decision step.
+    let dir = temp_dir("finite-budget");
+    let model = dir.join("tiger3.sp");
+    std::fs::write(&model, TIGER_FINITE).unwrap();
+    let s = solve(&model, &dir, "two", &["--iterations", "2"]);
+    assert_eq!(s.report["iterations"].as_u64(), Some(2));
+    assert_eq!(s.report["steps_solved"].as_u64(), Some(2));
+    assert_eq!(
+        s.report["stop_reason"].as_str(),
+        Some("iteration limit reached")
+    );
+    assert_eq!(pomdp_steps(&s.file()).len(), 3);
+    let exact = tiger_exact([0.5, 0.5], 2);
+    assert!(
+        (s.value() - exact).abs() <= 1e-6,
+        "V(b0) {} is the 2-step value {exact}",
+        s.value()
+    );
+}

@@ -1460,6 +1460,12 @@ fn finite(
                 interrupted = Some(r);
                 break;
             }
+            if it >= opts.iterations {
+                // The budget counts backed-up steps, also within a round (a
+                // partial round keeps its steps, like an interrupted one).
+                interrupted = Some(StopReason::IterationLimit);
+                break;
+            }
             let prev_set = by_togo[k as usize - 1].clone();
             let mut proj = Projections::new();
             let mut set: Vec<Vector> = Vec::new();
