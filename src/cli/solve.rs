@@ -72,8 +72,9 @@ pub struct SolveArgs {
     /// POMDPs: how backups choose observation strategies. `exact` back-projects
     /// every vector (diagrams over state and observation variables); `predictive`
     /// grows a probability-ordered tree over observation variables from predicted
-    /// beliefs (for many observation variables); `auto` is predictive above 64
-    /// joint observations.
+    /// beliefs; `auto` is predictive above 64 joint observations or from 128
+    /// states, when the model allows it (observation functions of next-state
+    /// variables, no synchronic arcs).
     #[arg(long, value_enum, default_value_t = StrategyArg::Auto)]
     pub strategy_search: StrategyArg,
     /// Stop (writing the best policy so far) when the diagrams reach this many
@@ -89,7 +90,8 @@ pub enum StrategyArg {
     Exact,
     /// Predicted beliefs on an observation tree.
     Predictive,
-    /// Predictive above 64 joint observations.
+    /// Predictive above 64 joint observations or from 128 states (when the
+    /// model allows it).
     Auto,
 }
 

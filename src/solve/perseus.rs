@@ -82,15 +82,23 @@ pub enum StrategySearch {
     /// By predicted factored beliefs on a probability-ordered observation tree
     /// (never a diagram over observations; see [`super::predictive`]).
     Predictive,
-    /// Predictive when the model has more than
-    /// [`AUTO_PREDICTIVE_OBSERVATIONS`] joint observations (and allows it),
-    /// else exact.
+    /// Predictive when the model allows it and has more than
+    /// [`AUTO_PREDICTIVE_OBSERVATIONS`] joint observations or at least
+    /// [`AUTO_PREDICTIVE_STATES`] states, else exact.
     #[default]
     Auto,
 }
 
 /// Joint observation count above which [`StrategySearch::Auto`] is predictive.
 pub const AUTO_PREDICTIVE_OBSERVATIONS: u128 = 64;
+
+/// State count from which [`StrategySearch::Auto`] is predictive. Measured with
+/// default options (CPU s, V(b0), exact vs predictive): cycle4 (16 states) 2.0 s
+/// 43.48 vs 1.0 s 43.25; 3legs4 (16) 2.0 s 54.84 vs 1.4 s 54.78; cycle7 (128)
+/// 17-23 s 60.95 vs 9.3 s 60.92; 3legs7 (128) 37-41 s 74.09 vs 21 s 74.13; robot,
+/// patrol and tiger equal. Exact back-projections pay on small state spaces
+/// only.
+pub const AUTO_PREDICTIVE_STATES: u128 = 128;
 
 /// QMDP's tolerance relative to the solve's.
 const QMDP_TOLERANCE_FACTOR: f64 = 100.0;
@@ -1023,7 +1031,8 @@ pub fn solve(
                 true
             }
             StrategySearch::Auto => {
-                model.joint_observation_count() > AUTO_PREDICTIVE_OBSERVATIONS
+                (model.joint_observation_count() > AUTO_PREDICTIVE_OBSERVATIONS
+                    || model.state_count() >= AUTO_PREDICTIVE_STATES)
                     && super::predictive::applicable(model)?
             }
         },
