@@ -534,3 +534,24 @@ fn finite_horizon_iteration_budget_counts_steps() {
         s.value()
     );
 }
+
+#[test]
+fn time_limits_at_every_phase_of_a_large_finite_horizon_solve() {
+    // IPPC navigation_3 (8M states, horizon 40, predictive strategies): limits that
+    // land in QMDP, pure strategies, the first round's sampling and backups. Every
+    // one must stop cleanly and write a readable policy covering the horizon.
+    // (The interruption once escaped as an error from a second round's sampling,
+    // with --time-limit 20; that case is too slow for this test and was checked by
+    // hand.)
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let model = corpus.join("ippc2011/pomdp/navigation_inst_pomdp__3.sperseus");
+    let dir = temp_dir("time-limits-nav3");
+    for (i, limit) in ["0.2", "0.7", "1.5", "3", "6"].iter().enumerate() {
+        let s = solve(&model, &dir, &format!("nav{i}"), &["--time-limit", limit]);
+        let f = s.file();
+        assert_eq!(pomdp_steps(&f).len(), 40, "--time-limit {limit}");
+        assert!(s.report["initial_value"].as_f64().is_some());
+    }
+}

@@ -880,9 +880,16 @@ fn sample_beliefs(
     clock: &Clock,
 ) -> AddResult<Vec<FactoredBelief>> {
     let mut points = vec![b0.clone()];
-    let orders = (0..model.actions.len())
-        .map(|a| sampling_order(model, a))
-        .collect::<AddResult<Vec<_>>>()?;
+    // An interruption (time limit, Ctrl-C, node limit) ends the sampling with the
+    // points so far; the caller sees the clock and stops.
+    let orders = match unless_interrupted(
+        (0..model.actions.len())
+            .map(|a| sampling_order(model, a))
+            .collect::<AddResult<Vec<_>>>(),
+    )? {
+        Some(o) => o,
+        None => return Ok(points),
+    };
     let na = model.actions.len();
     let far =
         |points: &[FactoredBelief], b: &FactoredBelief| points.iter().all(|p| p.distance(b) > 1e-3);
@@ -912,8 +919,14 @@ fn sample_beliefs(
                     None => return Ok(points),
                 }
             };
-            let (s2, o) = sample_step(model, rng, &s, a, &orders[a])?;
-            let Some((b2, _)) = b.update(model, a, &o)? else {
+            let Some((s2, o)) = unless_interrupted(sample_step(model, rng, &s, a, &orders[a]))?
+            else {
+                return Ok(points);
+            };
+            let Some(next) = unless_interrupted(b.update(model, a, &o))? else {
+                return Ok(points);
+            };
+            let Some((b2, _)) = next else {
                 break;
             };
             if far(&points, &b2) {
