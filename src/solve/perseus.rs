@@ -451,6 +451,17 @@ struct IterationRoots<'a> {
 }
 
 impl IterationRoots<'_> {
+    /// [`collect`](Self::collect) when the store has passed `trigger` (nodes
+    /// plus leaves), then moves the trigger to [`gc_trigger`].
+    fn collect_if_due(&mut self, model: &mut Model, trigger: &mut usize) -> AddResult<()> {
+        let st = model.mgr.stats();
+        if st.nodes + st.leaves > *trigger {
+            self.collect(model)?;
+            *trigger = gc_trigger(model);
+        }
+        Ok(())
+    }
+
     /// Collects garbage, keeping every diagram these roots hold; projections
     /// and point values are kept for the vectors of `set` (and point values for
     /// those of `new_set`) only.
@@ -1283,31 +1294,6 @@ fn perseus_iteration(
     for k in 0..eager {
         for a in 0..model.actions.len() {
             proj.get(model, a, set[k].alpha)?;
-            let st = model.mgr.stats();
-            if st.nodes + st.leaves > trigger {
-                IterationRoots {
-                    set: &mut *set,
-                    new_set: &mut new_set,
-                    proj: &mut *proj,
-                    pv: &mut *pv,
-                    qmdp_q: &mut ctx.qmdp_q,
-                    extra: &mut *extra,
-                }
-                .collect(model)?;
-                trigger = gc_trigger(model);
-            }
-        }
-    }
-    while !todo.is_empty() {
-        if clock.interrupted().is_some() {
-            // Discard the unfinished iteration: the previous set stays in force.
-            return Ok(None);
-        }
-        let st = model.mgr.stats();
-        if st.nodes + st.leaves > trigger {
-            // Backups leave much garbage (intermediate products of projections);
-            // a store that stays near its live size is several times faster to
-            // work in (its tables stay in the processor's caches).
             IterationRoots {
                 set: &mut *set,
                 new_set: &mut new_set,
@@ -1316,9 +1302,26 @@ fn perseus_iteration(
                 qmdp_q: &mut ctx.qmdp_q,
                 extra: &mut *extra,
             }
-            .collect(model)?;
-            trigger = gc_trigger(model);
+            .collect_if_due(model, &mut trigger)?;
         }
+    }
+    while !todo.is_empty() {
+        if clock.interrupted().is_some() {
+            // Discard the unfinished iteration: the previous set stays in force.
+            return Ok(None);
+        }
+        // Backups leave much garbage (intermediate products of projections); a
+        // store that stays near its live size is several times faster to work in
+        // (its tables stay in the processor's caches).
+        IterationRoots {
+            set: &mut *set,
+            new_set: &mut new_set,
+            proj: &mut *proj,
+            pv: &mut *pv,
+            qmdp_q: &mut ctx.qmdp_q,
+            extra: &mut *extra,
+        }
+        .collect_if_due(model, &mut trigger)?;
         let pick = rng.gen_range(0..todo.len());
         let i = todo[pick];
         let (v, _q) = backup(model, ctx, &points[i], set, proj)?;
