@@ -282,9 +282,9 @@ pub fn sum_over_next(
 
 /// An elimination order for `vars` over the product of `factors`: greedily the
 /// variable whose bucket (the union of the supports of the factors that mention
-/// it) is smallest, ties to the highest in the diagram order (measured against the lowest: better on
-/// game_of_life, skill_teaching_3, sysadmin_2, elevators_1; worse on sysadmin_1 and
-/// navigation_3).
+/// it) is smallest, ties to the highest in the diagram order (measured against
+/// the lowest: better on game_of_life, skill_teaching_3, sysadmin_2 and
+/// elevators_1; worse on sysadmin_1 and navigation_3).
 fn greedy_order(mgr: &mut add::Manager, factors: &[Add], vars: &[Var]) -> AddResult<Vec<Var>> {
     let mut pool: Vec<Vec<bool>> = Vec::with_capacity(factors.len());
     for &f in factors {
