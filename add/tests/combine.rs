@@ -2,7 +2,10 @@
 //! linear combinations, sum of products, downward approximation) against dense
 //! computations on random diagrams (seeded).
 
+mod common;
+
 use add::{Add, Manager, Var};
+use common::assignments;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -44,22 +47,6 @@ fn marginals(m: &Manager, rng: &mut StdRng, vars: &[Var]) -> Vec<Vec<f64>> {
 fn index(m: &Manager, vars: &[Var], a: &[usize]) -> usize {
     vars.iter()
         .fold(0, |acc, &v| acc * m.arity(v) + a[v.index()])
-}
-
-fn assignments(m: &Manager, vars: &[Var]) -> Vec<Vec<usize>> {
-    let mut out = vec![vec![0usize; m.var_count()]];
-    for &v in vars {
-        let mut next = Vec::new();
-        for a in &out {
-            for j in 0..m.arity(v) {
-                let mut b = a.clone();
-                b[v.index()] = j;
-                next.push(b);
-            }
-        }
-        out = next;
-    }
-    out
 }
 
 #[test]

@@ -2,27 +2,13 @@
 //! against dense evaluation and against one `sum_of_product` per `f_k`, on
 //! random diagrams over 2- to 4-valued variables (seeded).
 
+mod common;
+
 use add::{Add, AddError, Manager, Var};
+use common::assignments;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
-
-/// Every assignment of `vars` (full manager assignments, other entries 0).
-fn assignments(m: &Manager, vars: &[Var]) -> Vec<Vec<usize>> {
-    let mut out = vec![vec![0usize; m.var_count()]];
-    for &v in vars {
-        let mut next = Vec::with_capacity(out.len() * m.arity(v));
-        for a in &out {
-            for j in 0..m.arity(v) {
-                let mut b = a.clone();
-                b[v.index()] = j;
-                next.push(b);
-            }
-        }
-        out = next;
-    }
-    out
-}
 
 /// A random diagram over a random subset of `vars`, with values from `pool`.
 fn random_add(m: &mut Manager, rng: &mut StdRng, vars: &[Var], pool: &[f64]) -> Add {

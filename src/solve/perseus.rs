@@ -319,8 +319,8 @@ impl Projections {
         alpha: Add,
         b: &FactoredBelief,
     ) -> AddResult<Vec<(Add, f64)>> {
-        let g = self.get(model, a, alpha)?;
-        let i = self.index[&(a, alpha)];
+        let i = self.position(model, a, alpha)?;
+        let g = self.entries[i].g;
         if self.entries[i].plan.is_none() {
             self.entries[i].plan = Some(model.mgr.frontier_plan(g, &ctx.cur)?);
         }
@@ -331,19 +331,26 @@ impl Projections {
     }
 
     fn get(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
+        let i = self.position(model, a, alpha)?;
+        Ok(self.entries[i].g)
+    }
+
+    /// The entry of `g_a(alpha)`, projected if it is not there yet.
+    fn position(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<usize> {
         if let Some(&i) = self.index.get(&(a, alpha)) {
-            return Ok(self.entries[i].g);
+            return Ok(i);
         }
         let g = timed(|t| &mut t.projections, || project(model, a, alpha))?;
         TIMERS.with(|x| x.borrow_mut().projected += 1);
-        self.index.insert((a, alpha), self.entries.len());
+        let i = self.entries.len();
+        self.index.insert((a, alpha), i);
         self.entries.push(Projection {
             action: a,
             alpha,
             g,
             plan: None,
         });
-        Ok(g)
+        Ok(i)
     }
 
     /// Forgets projections of vectors not in `keep`, and rebuilds the index (after

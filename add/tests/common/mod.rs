@@ -345,3 +345,21 @@ pub fn random_arities(rng: &mut StdRng, n: usize, cap: usize) -> Vec<usize> {
     }
     ar
 }
+
+/// Every assignment of `vars` (full manager assignments, other entries 0), the
+/// first variable most significant.
+pub fn assignments(m: &Manager, vars: &[Var]) -> Vec<Vec<usize>> {
+    let mut out = vec![vec![0usize; m.var_count()]];
+    for &v in vars {
+        let mut next = Vec::with_capacity(out.len() * m.arity(v));
+        for a in &out {
+            for j in 0..m.arity(v) {
+                let mut b = a.clone();
+                b[v.index()] = j;
+                next.push(b);
+            }
+        }
+        out = next;
+    }
+    out
+}
