@@ -106,9 +106,17 @@ pub struct Manager {
     /// Scratch memo stamps for traversals (indexed by node id).
     pub(crate) stamp: Vec<u32>,
     pub(crate) stamp_gen: u32,
-    /// Scratch values for stamped traversals (indexed by node id, valid where the
-    /// stamp is current).
-    pub(crate) scratch: Vec<f64>,
+    /// Memo of expectations (indexed by node id, valid where the slot's
+    /// generation is `memo_gen`): stamp and value side by side, one cache line.
+    pub(crate) memo: Vec<MemoSlot>,
+    pub(crate) memo_gen: u32,
+}
+
+/// One entry of [`Manager::memo`].
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct MemoSlot {
+    pub(crate) gen: u32,
+    pub(crate) value: f64,
 }
 
 impl Default for Manager {
@@ -161,7 +169,8 @@ impl Manager {
             set_ids: HashMap::new(),
             stamp: Vec::new(),
             stamp_gen: 0,
-            scratch: Vec::new(),
+            memo: Vec::new(),
+            memo_gen: 0,
         };
         // Leaves 0.0 and 1.0 live at fixed indices 0 and 1.
         m.leaf_raw(0.0).expect("fresh manager");
@@ -562,6 +571,20 @@ impl Manager {
         }
     }
 
+    /// Starts a memoised expectation pass: sizes [`Self::memo`] and returns the
+    /// generation that marks its valid slots.
+    pub(crate) fn new_memo(&mut self) -> u32 {
+        if self.memo.len() < self.nodes.len() {
+            self.memo.resize(self.nodes.len(), MemoSlot::default());
+        }
+        self.memo_gen = self.memo_gen.wrapping_add(1);
+        if self.memo_gen == 0 {
+            self.memo.fill(MemoSlot::default());
+            self.memo_gen = 1;
+        }
+        self.memo_gen
+    }
+
     // ----- limits and statistics ----------------------------------------------------
 
     /// Limits the number of stored nodes plus leaves; an operation that would go past
@@ -627,6 +650,7 @@ impl Manager {
             + self.leaf_table.capacity() * 5
             + self.cache.bytes()
             + self.stamp.capacity() * 4
+            + self.memo.capacity() * std::mem::size_of::<MemoSlot>()
     }
 
     // ----- garbage collection -------------------------------------------------------
@@ -753,7 +777,7 @@ impl Manager {
         self.leaf_table = leaf_table;
         self.cache.reset(self.nodes.len());
         self.stamp = Vec::new();
-        self.scratch = Vec::new();
+        self.memo = Vec::new();
         self.epoch = self.epoch.wrapping_add(1);
         self.gcs += 1;
         let (mgr, epoch) = (self.id, self.epoch);

@@ -6,9 +6,62 @@ use hashbrown::HashMap;
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, Var};
 
-/// Largest store (in nodes) for which expectations memoise in arrays indexed by
-/// node id (12 bytes per node of scratch) instead of a hash map.
+/// Largest store (in nodes) for which expectations memoise in an array indexed
+/// by node id (16 bytes per node) instead of a hash map.
 const SCRATCH_NODES: usize = 1 << 22;
+
+/// One memoised expectation pass over the store (split borrows of the manager,
+/// so the hot loop touches plain slices). `Err(v)`: variable `v` has no marginal
+/// of the right size.
+struct ExpectPass<'a> {
+    nodes: &'a [crate::manager::Node],
+    pool: &'a [u32],
+    leaves: &'a [f64],
+    vars: &'a [crate::manager::VarInfo],
+    weights: &'a [&'a [f64]],
+    memo: &'a mut [crate::manager::MemoSlot],
+    gen: u32,
+}
+
+impl ExpectPass<'_> {
+    fn expect(&mut self, id: u32) -> Result<f64, u32> {
+        if Manager::is_leaf(id) {
+            return Ok(self.leaves[(id & !crate::manager::LEAF) as usize]);
+        }
+        let slot = self.memo[id as usize];
+        if slot.gen == self.gen {
+            return Ok(slot.value);
+        }
+        let node = self.nodes[id as usize];
+        let v = node.var;
+        let ar = self.vars[v as usize].arity as usize;
+        let w = match self.weights.get(v as usize) {
+            Some(w) if w.len() == ar => *w,
+            _ => return Err(v),
+        };
+        let mut s = 0.0;
+        if ar == 2 {
+            if w[0] != 0.0 {
+                s += w[0] * self.expect(node.kids[0])?;
+            }
+            if w[1] != 0.0 {
+                s += w[1] * self.expect(node.kids[1])?;
+            }
+        } else {
+            let off = node.kids[0] as usize;
+            for (j, &p) in w.iter().enumerate() {
+                if p != 0.0 {
+                    s += p * self.expect(self.pool[off + j])?;
+                }
+            }
+        }
+        self.memo[id as usize] = crate::manager::MemoSlot {
+            gen: self.gen,
+            value: s,
+        };
+        Ok(s)
+    }
+}
 
 impl Manager {
     /// The value of `f` at a full assignment (`assignment[v]` is the value of
@@ -54,15 +107,26 @@ impl Manager {
             ids.push(self.raw(f)?);
         }
         if self.nodes.len() <= SCRATCH_NODES {
-            // Memo in arrays indexed by node id (no hashing).
-            self.new_visit();
-            if self.scratch.len() < self.nodes.len() {
-                self.scratch.resize(self.nodes.len(), 0.0);
+            // Memo in an array indexed by node id (no hashing).
+            let gen = self.new_memo();
+            let weights: Vec<&[f64]> = marginals.iter().map(AsRef::as_ref).collect();
+            let mut pass = ExpectPass {
+                nodes: &self.nodes,
+                pool: &self.pool,
+                leaves: &self.leaves,
+                vars: &self.vars,
+                weights: &weights,
+                memo: &mut self.memo,
+                gen,
+            };
+            let mut out = Vec::with_capacity(ids.len());
+            for id in ids {
+                match pass.expect(id) {
+                    Ok(x) => out.push(x),
+                    Err(v) => return Err(self.bad_marginal(v, &weights)),
+                }
             }
-            return ids
-                .into_iter()
-                .map(|id| self.expect_stamped(id, marginals))
-                .collect();
+            return Ok(out);
         }
         let mut memo: HashMap<u32, f64> = HashMap::with_capacity(1024);
         ids.into_iter()
@@ -70,52 +134,17 @@ impl Manager {
             .collect()
     }
 
-    /// [`expect_rec`](Self::expect_rec) memoised in the stamp and scratch arrays
-    /// (the caller has started a visit and sized the scratch array). A node is
-    /// marked on entry: in a diagram no node is its own descendant, so a marked
-    /// node's value is complete whenever it is met again.
-    fn expect_stamped<M: AsRef<[f64]>>(&mut self, id: u32, marginals: &[M]) -> AddResult<f64> {
-        if Self::is_leaf(id) {
-            return Ok(self.leaf_value(id));
-        }
-        if !self.visit(id) {
-            return Ok(self.scratch[id as usize]);
-        }
-        let v = self.level(id) as usize;
-        let m = marginals
-            .get(v)
-            .map(AsRef::as_ref)
-            .ok_or_else(|| AddError::Invalid(format!("no marginal for variable {v}")))?;
-        let ar = self.arity_of_level(v as u32);
-        if m.len() != ar {
-            return Err(AddError::Invalid(format!(
+    /// The error for a missing or mis-sized marginal of variable `v`.
+    fn bad_marginal(&self, v: u32, weights: &[&[f64]]) -> AddError {
+        match weights.get(v as usize) {
+            None => AddError::Invalid(format!("no marginal for variable {v}")),
+            Some(m) => AddError::Invalid(format!(
                 "marginal of variable `{}` has {} entries, expected {}",
-                self.vars[v].name,
+                self.vars[v as usize].name,
                 m.len(),
-                ar
-            )));
+                self.vars[v as usize].arity
+            )),
         }
-        let mut s = 0.0;
-        if ar == 2 {
-            let [k0, k1] = self.nodes[id as usize].kids;
-            let (w0, w1) = (m[0], m[1]);
-            if w0 != 0.0 {
-                s += w0 * self.expect_stamped(k0, marginals)?;
-            }
-            if w1 != 0.0 {
-                s += w1 * self.expect_stamped(k1, marginals)?;
-            }
-        } else {
-            let kids = self.kids(id).to_vec();
-            let w: Vec<f64> = m.to_vec();
-            for (j, k) in kids.into_iter().enumerate() {
-                if w[j] != 0.0 {
-                    s += w[j] * self.expect_stamped(k, marginals)?;
-                }
-            }
-        }
-        self.scratch[id as usize] = s;
-        Ok(s)
     }
 
     fn expect_rec<M: AsRef<[f64]>>(
@@ -182,7 +211,7 @@ impl Manager {
     }
 
     /// Visits the internal nodes and leaves reachable from `roots` once each.
-    fn reach(&mut self, roots: &[u32], mut on_node: impl FnMut(&Self, u32)) {
+    pub(crate) fn reach(&mut self, roots: &[u32], mut on_node: impl FnMut(&Self, u32)) {
         self.new_visit();
         let mut seen_leaf: HashMap<u32, ()> = HashMap::new();
         let mut stack: Vec<u32> = roots.to_vec();

@@ -619,6 +619,24 @@ fn queries_against_dense() {
                 e,
                 "{what}: sparse marginals"
             );
+            // The same set flattened: the same values bit for bit.
+            let flat = h.m.flatten(&[g, f, fg, g]).unwrap();
+            assert_eq!(flat.len(), 4);
+            assert_eq!(flat.expectations(&marg).unwrap(), many, "{what}: flat set");
+            let flat_f = h.m.flatten(&[f]).unwrap();
+            assert_eq!(
+                flat_f.expectations(&sparse).unwrap(),
+                vec![e],
+                "{what}: flat, sparse"
+            );
+            let best = flat.best(&marg).unwrap().unwrap();
+            let top = many.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            assert_eq!(best.1, top, "{what}: flat best value");
+            assert_eq!(
+                best.0,
+                many.iter().position(|&x| x == top).unwrap(),
+                "{what}: flat best index"
+            );
             // Support.
             let want_sup = h.s.support(&df);
             let got: Vec<usize> = sup.iter().map(|v| v.index()).collect();
