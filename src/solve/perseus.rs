@@ -212,6 +212,7 @@ struct Timers {
     gc: f64,
     writing: f64,
     combinations: f64,
+    pruned: u64,
     point_values: f64,
     evaluation: f64,
 }
@@ -236,6 +237,15 @@ struct Ctx<'a> {
     /// QMDP Q-functions (upper bounds on the true Q-values) used to skip actions
     /// that cannot win a backup; empty for finite horizons.
     qmdp_q: Vec<Add>,
+    /// One-step lookahead bounds against the set being backed up (see
+    /// [`prepare_backups`]): per action `sum_{s',o} T_a O_a U(s')` with exact
+    /// strategies, `[U]` itself with predictive ones (evaluated at the predicted
+    /// beliefs), where `U = max_k alpha_k`; empty when not computed.
+    lookahead: Vec<Add>,
+    /// Range of the values of the set being backed up.
+    span: f64,
+    /// The vectors of the set being backed up, flattened (predictive strategies).
+    flat: add::FlatSet,
     gamma: f64,
     cur: Vec<Var>,
     obs: Vec<Var>,
@@ -454,6 +464,7 @@ struct IterationRoots<'a> {
     proj: &'a mut Projections,
     pv: &'a mut PointValues,
     qmdp_q: &'a mut Vec<Add>,
+    lookahead: &'a mut Vec<Add>,
     extra: &'a mut dyn Roots,
 }
 
@@ -483,7 +494,7 @@ impl IterationRoots<'_> {
                     &mut *self.new_set,
                     &mut *self.proj,
                     &mut *self.pv,
-                    &mut *self.qmdp_q,
+                    (&mut *self.qmdp_q, &mut *self.lookahead),
                     &mut *self.extra,
                 ))
             },
@@ -523,6 +534,50 @@ fn h_combination(
     }
 }
 
+/// An action of a backup, with an upper bound on its Q-value at the point.
+struct Candidate {
+    action: usize,
+    bound: f64,
+    /// `E_b[R_a]` plus the IR values.
+    reward: f64,
+    /// Predicted next-state marginals (predictive strategies only).
+    predicted: Option<Vec<Vec<f64>>>,
+}
+
+/// Prepares backups against `set`: the range of its values (`ctx.span`, for the
+/// predictive tree's cutoff) and the lookahead bounds (`ctx.lookahead`). With `U = max_k alpha_k`
+/// (pointwise), `max_k E_{b^{a,o}}[alpha_k] <= E_{b^{a,o}}[U]`, so summing over
+/// observations `Q(b, a) <= E_b[R_a] + gamma * E_b[sum_{s',o} T_a O_a U]`: exact
+/// strategies store that function per action. Predictive ones store `U`, whose
+/// expectation at the predicted marginals bounds the tree's estimate (exactly
+/// when each observation function depends on one next-state variable; with
+/// wider supports the tree's product-of-marginals posteriors can exceed it a
+/// little, which at worst costs a better action, never a wrong vector).
+fn prepare_backups(model: &mut Model, ctx: &mut Ctx, set: &[Vector]) -> AddResult<()> {
+    ctx.lookahead.clear();
+    ctx.flat = add::FlatSet::default();
+    ctx.span = value_span(model, set)?;
+    let Some(first) = set.first() else {
+        return Ok(());
+    };
+    let mut u = first.alpha;
+    for v in &set[1..] {
+        u = model.mgr.max(u, v.alpha)?;
+    }
+    if ctx.predictive {
+        ctx.lookahead.push(u);
+        let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+        ctx.flat = model.mgr.flatten(&alphas)?;
+        return Ok(());
+    }
+    for a in 0..model.actions.len() {
+        let g = project(model, a, u)?;
+        let l = model.mgr.sum_out(g, &ctx.obs)?;
+        ctx.lookahead.push(l);
+    }
+    Ok(())
+}
+
 /// The point backup at `b` against the vector set `set` (with projections `proj`).
 fn backup(
     model: &mut Model,
@@ -533,29 +588,50 @@ fn backup(
 ) -> AddResult<(Vector, f64)> {
     let (ir_choice, ir_value, ir_diagram) = best_ir(model, b)?;
     let mut best: Option<(f64, usize, Add)> = None;
-    // Actions in decreasing order of their QMDP upper bound; an action whose bound
-    // is below the best Q-value found cannot win and is skipped (exact pruning).
+    // Actions in decreasing order of an upper bound on their Q-value (the QMDP
+    // bound and the lookahead bound, whichever is lower); an action whose bound
+    // is below the best Q-value found cannot win and is skipped.
     let na = model.actions.len();
-    let mut order: Vec<(usize, f64)> = Vec::with_capacity(na);
+    let mut order: Vec<Candidate> = Vec::with_capacity(na);
     for a in 0..na {
-        let ub = match ctx.qmdp_q.get(a) {
+        let reward = b.expect(model, model.actions[a].reward)? + ir_value;
+        let mut ub = match ctx.qmdp_q.get(a) {
             Some(&q) => b.expect(model, q)? + ir_value,
             None => f64::INFINITY,
         };
-        order.push((a, ub));
+        let predicted = if ctx.predictive {
+            let m = super::predictive::predict(model, a, b)?;
+            if let Some(&u) = ctx.lookahead.first() {
+                let pb = FactoredBelief::new(model, m.clone());
+                ub = ub.min(reward + ctx.gamma * pb.expect(model, u)?);
+            }
+            Some(m)
+        } else {
+            if let Some(&l) = ctx.lookahead.get(a) {
+                ub = ub.min(reward + ctx.gamma * b.expect(model, l)?);
+            }
+            None
+        };
+        order.push(Candidate {
+            action: a,
+            bound: ub,
+            reward,
+            predicted,
+        });
     }
-    order.sort_by(|x, y| y.1.total_cmp(&x.1));
+    order.sort_by(|x, y| y.bound.total_cmp(&x.bound));
     if ctx.predictive {
-        return predictive_backup(model, ctx, b, set, order, (ir_choice, ir_value, ir_diagram));
+        return predictive_backup(model, ctx, set, order, (ir_choice, ir_diagram));
     }
-    for (a, ub) in order {
+    for c in order {
+        let (a, ub) = (c.action, c.bound);
         if let Some((bq, _, _)) = &best {
             if ub < *bq - 1e-9 * bq.abs().max(1.0) {
+                TIMERS.with(|x| x.borrow_mut().pruned += 1);
                 continue;
             }
         }
-        let r = model.actions[a].reward;
-        let mut q = b.expect(model, r)? + ir_value;
+        let mut q = c.reward;
         let t_c = Instant::now();
         let mut combos = Vec::with_capacity(set.len());
         for v in set {
@@ -645,20 +721,19 @@ fn value_span(model: &mut Model, set: &[Vector]) -> AddResult<f64> {
 fn predictive_tree(
     model: &mut Model,
     ctx: &Ctx,
-    b: &FactoredBelief,
-    set: &[Vector],
+    predicted: Vec<Vec<f64>>,
+    flat: &add::FlatSet,
     action: usize,
     span: f64,
 ) -> AddResult<super::predictive::Tree> {
-    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
     timed(
         |t| &mut t.strategy,
         || {
             super::predictive::Tree::grow(
                 model,
                 action,
-                b,
-                &alphas,
+                predicted,
+                flat,
                 span,
                 ctx.min_gain,
                 PREDICTIVE_BUDGET,
@@ -672,25 +747,26 @@ fn predictive_tree(
 fn predictive_backup(
     model: &mut Model,
     ctx: &Ctx,
-    b: &FactoredBelief,
     set: &[Vector],
-    order: Vec<(usize, f64)>,
-    (ir_choice, ir_value, ir_diagram): (Vec<usize>, f64, Option<Add>),
+    order: Vec<Candidate>,
+    (ir_choice, ir_diagram): (Vec<usize>, Option<Add>),
 ) -> AddResult<(Vector, f64)> {
-    let span = value_span(model, set)?;
+    let span = ctx.span;
     let mut best: Option<(f64, usize, super::predictive::Tree)> = None;
-    for (a, ub) in order {
+    for c in order {
+        let (a, ub) = (c.action, c.bound);
         if let Some((bq, _, _)) = &best {
             if ub < *bq - 1e-9 * bq.abs().max(1.0) {
+                TIMERS.with(|x| x.borrow_mut().pruned += 1);
                 continue;
             }
         }
-        let r = model.actions[a].reward;
-        let mut q = b.expect(model, r)? + ir_value;
+        let mut q = c.reward;
         let tree = if set.is_empty() {
             None
         } else {
-            let t = predictive_tree(model, ctx, b, set, a, span)?;
+            let m = c.predicted.expect("predicted marginals");
+            let t = predictive_tree(model, ctx, m, &ctx.flat, a, span)?;
             q += ctx.gamma * t.future_value();
             Some(t)
         };
@@ -1045,6 +1121,9 @@ pub fn solve(
         start: None,
         min_gain: tol * MIN_GAIN_FRACTION,
         qmdp_q,
+        lookahead: Vec::new(),
+        span: 0.0,
+        flat: add::FlatSet::default(),
         gamma,
         cur: model.current_vars(),
         obs: model.observation_vars(),
@@ -1220,6 +1299,7 @@ fn infinite(
                 ),
             });
             timed(|t| &mut t.writing, || on_iteration(model, &sol));
+            ctx.lookahead.clear();
             proj.retain(&set);
             pv.retain(&set, &[]);
             model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut pv, &mut ctx.qmdp_q))?;
@@ -1246,6 +1326,7 @@ fn infinite(
     // The rest must finish: no more interruptions, and room beyond the node limit
     // (after a collection) to build the final strategies.
     model.mgr.set_interrupt(None, None);
+    ctx.lookahead.clear();
     model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut ctx.qmdp_q))?;
     proj.retain(&set);
     clock.arm(model);
@@ -1288,6 +1369,7 @@ fn perseus_iteration(
         old.push(pv.best(model, points, set, i)?);
     }
     TIMERS.with(|x| x.borrow_mut().evaluation += t_eval.elapsed().as_secs_f64());
+    prepare_backups(model, ctx, set)?;
     let mut new_set: Vec<Vector> = Vec::new();
     // cur[i]: value of point i under new_set.
     let mut cur = vec![f64::NEG_INFINITY; points.len()];
@@ -1307,6 +1389,7 @@ fn perseus_iteration(
                 proj: &mut *proj,
                 pv: &mut *pv,
                 qmdp_q: &mut ctx.qmdp_q,
+                lookahead: &mut ctx.lookahead,
                 extra: &mut *extra,
             }
             .collect_if_due(model, &mut trigger)?;
@@ -1326,6 +1409,7 @@ fn perseus_iteration(
             proj: &mut *proj,
             pv: &mut *pv,
             qmdp_q: &mut ctx.qmdp_q,
+            lookahead: &mut ctx.lookahead,
             extra: &mut *extra,
         }
         .collect_if_due(model, &mut trigger)?;
@@ -1408,10 +1492,11 @@ fn with_strategies(
         witness[k].get_or_insert(i);
     }
     let mut out = set.clone();
-    let span = if ctx.predictive {
-        value_span(model, &set)?
+    let (span, flat) = if ctx.predictive {
+        let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+        (value_span(model, &set)?, model.mgr.flatten(&alphas)?)
     } else {
-        0.0
+        (0.0, add::FlatSet::default())
     };
     for (k, v) in out.iter_mut().enumerate() {
         v.strategy = None;
@@ -1421,11 +1506,16 @@ fn with_strategies(
 
         let b = &points[i];
         if ctx.predictive {
-            let sigma =
-                match unless_interrupted(predictive_tree(model, ctx, b, &set, v.action, span))? {
-                    Some(t) => unless_interrupted(t.strategy(model))?,
-                    None => None,
-                };
+            let tree = match unless_interrupted(super::predictive::predict(model, v.action, b))? {
+                Some(m) => {
+                    unless_interrupted(predictive_tree(model, ctx, m, &flat, v.action, span))?
+                }
+                None => None,
+            };
+            let sigma = match tree {
+                Some(t) => unless_interrupted(t.strategy(model))?,
+                None => None,
+            };
             match sigma {
                 Some(s) => v.strategy = Some(s),
                 None => return Ok(out),
@@ -1502,6 +1592,13 @@ fn finite(
             let mut proj = Projections::new();
             let mut set: Vec<Vector> = Vec::new();
             let mut cut = false;
+            match unless_interrupted(prepare_backups(model, ctx, &prev_set))? {
+                Some(()) => {}
+                None => {
+                    interrupted = Some(clock.cut_reason());
+                    break;
+                }
+            }
             for b in &points {
                 if clock.interrupted().is_some() {
                     cut = true;
@@ -1551,6 +1648,7 @@ fn finite(
                 elapsed: clock.elapsed(),
                 note: format!("round {}  {k} of {h} steps to go  V(b0) {v0:.6}", round + 1),
             });
+            ctx.lookahead.clear();
             let mut roots = (&mut by_togo, &mut *qmdp, &mut best);
             model.gc(&mut roots)?;
         }

@@ -28,7 +28,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use add::{Add, AddResult, Var};
+use add::{Add, AddResult, FlatSet, Var};
 
 use super::factored::FactoredBelief;
 use crate::model::Model;
@@ -83,7 +83,9 @@ struct Node {
     mass: f64,
     /// Next observation variable to split on.
     next_obs: usize,
-    /// The best vector at the posterior and its value.
+    /// The best vector at the posterior and its value (computed once the tree
+    /// is grown, for the nodes that need it: leaves, and nodes with a child of
+    /// probability zero).
     best: (usize, f64),
     /// `(observation variable, child per value)`; `None` for a child of
     /// probability zero. Empty for a leaf.
@@ -115,22 +117,20 @@ impl Ord for ByMass {
     }
 }
 
-/// The best of `alphas` under the next-state marginals `m` (first of equals).
-fn best_under(model: &mut Model, m: &[Vec<f64>], alphas: &[Add]) -> AddResult<(usize, f64)> {
+/// The best vector of `flat` under the next-state marginals `m` (first of
+/// equals).
+fn best_under(model: &Model, m: &[Vec<f64>], flat: &FlatSet) -> AddResult<(usize, f64)> {
     let fb = FactoredBelief::new(model, m.to_vec());
-    let values = model.mgr.expectations(alphas, fb.weights())?;
-    let mut best = (0usize, f64::NEG_INFINITY);
-    for (k, x) in values.into_iter().enumerate() {
-        if x > best.1 {
-            best = (k, x);
-        }
-    }
-    Ok(best)
+    Ok(flat.best(fb.weights())?.unwrap_or((0, f64::NEG_INFINITY)))
 }
 
 /// Predicted next-state marginals after `action` from the factored belief `b`
 /// (exact for the product prior when CPTs have no synchronic arcs).
-fn predict(model: &mut Model, action: usize, b: &FactoredBelief) -> AddResult<Vec<Vec<f64>>> {
+pub(crate) fn predict(
+    model: &mut Model,
+    action: usize,
+    b: &FactoredBelief,
+) -> AddResult<Vec<Vec<f64>>> {
     let mut weights = b.weights().to_vec();
     let mut out = Vec::with_capacity(model.state_vars.len());
     for i in 0..model.state_vars.len() {
@@ -221,26 +221,25 @@ fn condition(
 }
 
 impl Tree {
-    /// Grows the strategy tree of `action` at `b` against the vectors `alphas`:
-    /// best-first by probability, at most `budget` splits, not splitting nodes
-    /// whose probability times `span` (the range of vector values) is at most
-    /// `cutoff`.
+    /// Grows the strategy tree of `action` against the vectors `flat`, from the
+    /// next-state marginals `marginals` ([`predict`]ed at a belief): best-first by
+    /// probability, at most `budget` splits, not splitting nodes whose probability
+    /// times `span` (the range of vector values) is at most `cutoff`.
     pub(crate) fn grow(
         model: &mut Model,
         action: usize,
-        b: &FactoredBelief,
-        alphas: &[Add],
+        marginals: Vec<Vec<f64>>,
+        flat: &FlatSet,
         span: f64,
         cutoff: f64,
         budget: usize,
     ) -> AddResult<Tree> {
-        let marginals = predict(model, action, b)?;
-        let best = best_under(model, &marginals, alphas)?;
+        let unknown = (0usize, f64::NAN);
         let mut nodes = vec![Node {
             marginals,
             mass: 1.0,
             next_obs: 0,
-            best,
+            best: unknown,
             split: None,
         }];
         let n_obs = model.obs_vars.len();
@@ -271,20 +270,28 @@ impl Tree {
                     ids.push(None);
                     continue;
                 }
-                let best = best_under(model, &marg, alphas)?;
                 let id = nodes.len();
                 let child_mass = mass * p;
                 nodes.push(Node {
                     marginals: marg,
                     mass: child_mass,
                     next_obs: j + 1,
-                    best,
+                    best: unknown,
                     split: None,
                 });
                 heap.push(ByMass(child_mass, id));
                 ids.push(Some(id));
             }
             nodes[n].split = Some((j, ids));
+        }
+        for node in &mut nodes {
+            let needed = match &node.split {
+                None => true,
+                Some((_, kids)) => kids.iter().any(Option::is_none),
+            };
+            if needed {
+                node.best = best_under(model, &node.marginals, flat)?;
+            }
         }
         Ok(Tree { nodes })
     }
