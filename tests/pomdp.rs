@@ -214,6 +214,13 @@ fn snapshot_patrol_ir_policy() {
     // The best IR reward per step is 1 (a right report), so V <= 1 / (1 - gamma).
     let v = s.value();
     assert!(v <= 1.0 / (1.0 - 0.95) + 1e-9, "V(b0) {v}");
+    // With QMDP bounds that left out the IR rewards of later steps, backups
+    // skipped the best actions and this budget reached only V(b0) 2.95; without
+    // any pruning it reaches 4.45.
+    assert!(
+        v > 4.0,
+        "V(b0) {v}: were actions pruned by a bound that is too low?"
+    );
     insta::assert_snapshot!("patrol_ir_policy", snapshot_text(&s));
 }
 

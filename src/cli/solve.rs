@@ -371,26 +371,24 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
     let options = args.options_list();
-    let output = args.output.clone();
-    let mut write_error = None;
+    // Written after every iteration, so an interrupted solve keeps its policy;
+    // the solver hands each file to a writer thread and goes on (writing is
+    // serialisation and I/O, several percent of a short solve).
+    let writer = IterationWriter::start(args.output.clone());
+    let mut build_error = None;
     let result = perseus::solve(
         &mut model,
         &opts,
         &limits,
         &mut |e| progress.show(e),
-        &mut |model, sol| {
-            // Written after every iteration, so an interrupted solve keeps its policy.
-            match PolicyFile::from_perseus(model, sol, options.clone()) {
-                Ok(f) => {
-                    if let Err(e) = f.write_unsynced(&output) {
-                        write_error = Some(e.to_string());
-                    }
-                }
-                Err(e) => write_error = Some(e.to_string()),
-            }
+        &mut |model, sol| match PolicyFile::from_perseus(model, sol, options.clone()) {
+            Ok(f) => writer.send(f),
+            Err(e) => build_error = Some(e.to_string()),
         },
     );
     progress.finish();
+    // Every iteration's file is on disk (or failed) before the final one is written.
+    let write_error = build_error.or(writer.finish());
     if let Some(e) = write_error {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
@@ -445,4 +443,52 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
 
 fn set_len(sol: &PerseusSolution) -> usize {
     sol.steps[0].len()
+}
+
+/// Writes the policy files of a solve's iterations on a thread of its own: each
+/// file is written atomically; files that arrive while one is being written are
+/// superseded by the newest.
+struct IterationWriter {
+    tx: Option<std::sync::mpsc::Sender<PolicyFile>>,
+    handle: Option<std::thread::JoinHandle<Option<String>>>,
+}
+
+impl IterationWriter {
+    fn start(path: std::path::PathBuf) -> Self {
+        let (tx, rx) = std::sync::mpsc::channel::<PolicyFile>();
+        let handle = std::thread::spawn(move || {
+            let mut error = None;
+            while let Ok(mut f) = rx.recv() {
+                // Only the newest of the files waiting is worth writing.
+                while let Ok(newer) = rx.try_recv() {
+                    f = newer;
+                }
+                if let Err(e) = f.write_unsynced(&path) {
+                    error.get_or_insert(e.to_string());
+                }
+            }
+            error
+        });
+        IterationWriter {
+            tx: Some(tx),
+            handle: Some(handle),
+        }
+    }
+
+    fn send(&self, f: PolicyFile) {
+        if let Some(tx) = &self.tx {
+            // The writer only stops when the channel closes.
+            let _ = tx.send(f);
+        }
+    }
+
+    /// Waits for the last file; the first write error, if any.
+    fn finish(mut self) -> Option<String> {
+        drop(self.tx.take());
+        match self.handle.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(e)) => e,
+            Some(Err(_)) => Some("the policy writer thread panicked".into()),
+            None => None,
+        }
+    }
 }

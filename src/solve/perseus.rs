@@ -213,6 +213,7 @@ struct Timers {
     writing: f64,
     combinations: f64,
     pruned: u64,
+    rejected: u64,
     point_values: f64,
     evaluation: f64,
 }
@@ -238,10 +239,16 @@ struct Ctx<'a> {
     /// that cannot win a backup; empty for finite horizons.
     qmdp_q: Vec<Add>,
     /// One-step lookahead bounds against the set being backed up (see
-    /// [`prepare_backups`]): per action `sum_{s',o} T_a O_a U(s')` with exact
-    /// strategies, `[U]` itself with predictive ones (evaluated at the predicted
-    /// beliefs), where `U = max_k alpha_k`; empty when not computed.
-    lookahead: Vec<Add>,
+    /// [`prepare_backups`]), flattened: per action `sum_{s',o} T_a O_a U(s')`
+    /// with exact strategies, `[U]` itself with predictive ones (evaluated at the
+    /// predicted beliefs), where `U = max_k alpha_k`; empty when not computed.
+    lookahead: add::FlatSet,
+    /// Per action its reward, then (infinite horizons) its QMDP Q-function,
+    /// flattened: one sweep per backup gives every action's `E_b[R_a]` and
+    /// QMDP bound.
+    fixed: add::FlatSet,
+    /// Next-state marginals from beliefs (predictive strategies only).
+    predictor: Option<super::predictive::Predictor>,
     /// Range of the values of the set being backed up.
     span: f64,
     /// The vectors of the set being backed up, flattened (predictive strategies).
@@ -464,7 +471,6 @@ struct IterationRoots<'a> {
     proj: &'a mut Projections,
     pv: &'a mut PointValues,
     qmdp_q: &'a mut Vec<Add>,
-    lookahead: &'a mut Vec<Add>,
     extra: &'a mut dyn Roots,
 }
 
@@ -494,7 +500,7 @@ impl IterationRoots<'_> {
                     &mut *self.new_set,
                     &mut *self.proj,
                     &mut *self.pv,
-                    (&mut *self.qmdp_q, &mut *self.lookahead),
+                    &mut *self.qmdp_q,
                     &mut *self.extra,
                 ))
             },
@@ -554,7 +560,7 @@ struct Candidate {
 /// wider supports the tree's product-of-marginals posteriors can exceed it a
 /// little, which at worst costs a better action, never a wrong vector).
 fn prepare_backups(model: &mut Model, ctx: &mut Ctx, set: &[Vector]) -> AddResult<()> {
-    ctx.lookahead.clear();
+    ctx.lookahead = add::FlatSet::default();
     ctx.flat = add::FlatSet::default();
     ctx.span = value_span(model, set)?;
     let Some(first) = set.first() else {
@@ -565,52 +571,67 @@ fn prepare_backups(model: &mut Model, ctx: &mut Ctx, set: &[Vector]) -> AddResul
         u = model.mgr.max(u, v.alpha)?;
     }
     if ctx.predictive {
-        ctx.lookahead.push(u);
+        ctx.lookahead = model.mgr.flatten(&[u])?;
         let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
         ctx.flat = model.mgr.flatten(&alphas)?;
         return Ok(());
     }
+    let mut bounds = Vec::with_capacity(model.actions.len());
     for a in 0..model.actions.len() {
         let g = project(model, a, u)?;
-        let l = model.mgr.sum_out(g, &ctx.obs)?;
-        ctx.lookahead.push(l);
+        bounds.push(model.mgr.sum_out(g, &ctx.obs)?);
     }
+    ctx.lookahead = model.mgr.flatten(&bounds)?;
     Ok(())
 }
 
-/// The point backup at `b` against the vector set `set` (with projections `proj`).
+/// The point backup at `b` against the vector set `set` (with projections
+/// `proj`): the new vector and its (estimated) value at `b`. With exact
+/// strategies the value is exact, and the vector is not built (`None`) when its
+/// value cannot exceed `wanted` (the caller would discard it).
 fn backup(
     model: &mut Model,
     ctx: &Ctx,
     b: &FactoredBelief,
     set: &[Vector],
     proj: &mut Projections,
-) -> AddResult<(Vector, f64)> {
+    wanted: Option<f64>,
+) -> AddResult<(Option<Vector>, f64)> {
     let (ir_choice, ir_value, ir_diagram) = best_ir(model, b)?;
     let mut best: Option<(f64, usize, Add)> = None;
     // Actions in decreasing order of an upper bound on their Q-value (the QMDP
     // bound and the lookahead bound, whichever is lower); an action whose bound
     // is below the best Q-value found cannot win and is skipped.
     let na = model.actions.len();
+    let fixed = ctx.fixed.expectations(b.weights())?;
+    let look = if ctx.predictive || ctx.lookahead.is_empty() {
+        Vec::new()
+    } else {
+        ctx.lookahead.expectations(b.weights())?
+    };
     let mut order: Vec<Candidate> = Vec::with_capacity(na);
     for a in 0..na {
-        let reward = b.expect(model, model.actions[a].reward)? + ir_value;
-        let mut ub = match ctx.qmdp_q.get(a) {
-            Some(&q) => b.expect(model, q)? + ir_value,
+        let reward = fixed[a] + ir_value;
+        let mut ub = match fixed.get(na + a) {
+            Some(&q) => q + ir_value,
             None => f64::INFINITY,
         };
-        let predicted = if ctx.predictive {
-            let m = super::predictive::predict(model, a, b)?;
-            if let Some(&u) = ctx.lookahead.first() {
-                let pb = FactoredBelief::new(model, m.clone());
-                ub = ub.min(reward + ctx.gamma * pb.expect(model, u)?);
+        let predicted = match &ctx.predictor {
+            Some(p) => {
+                let m = p.predict(a, b)?;
+                if !ctx.lookahead.is_empty() {
+                    let pb = FactoredBelief::new(model, m.clone());
+                    let u = ctx.lookahead.expectations(pb.weights())?[0];
+                    ub = ub.min(reward + ctx.gamma * u);
+                }
+                Some(m)
             }
-            Some(m)
-        } else {
-            if let Some(&l) = ctx.lookahead.get(a) {
-                ub = ub.min(reward + ctx.gamma * b.expect(model, l)?);
+            None => {
+                if let Some(&l) = look.get(a) {
+                    ub = ub.min(reward + ctx.gamma * l);
+                }
+                None
             }
-            None
         };
         order.push(Candidate {
             action: a,
@@ -621,15 +642,21 @@ fn backup(
     }
     order.sort_by(|x, y| y.bound.total_cmp(&x.bound));
     if ctx.predictive {
-        return predictive_backup(model, ctx, set, order, (ir_choice, ir_diagram));
+        let (v, q) = predictive_backup(model, ctx, set, order, (ir_choice, ir_diagram))?;
+        return Ok((Some(v), q));
     }
+    // An action whose bound is below `wanted` cannot give a vector the caller
+    // keeps either (so when no action reaches it, nothing is built).
+    let floor = wanted.map_or(f64::NEG_INFINITY, |w| w - 1e-9 * w.abs().max(1.0));
     for c in order {
         let (a, ub) = (c.action, c.bound);
-        if let Some((bq, _, _)) = &best {
-            if ub < *bq - 1e-9 * bq.abs().max(1.0) {
-                TIMERS.with(|x| x.borrow_mut().pruned += 1);
-                continue;
-            }
+        let bar = match &best {
+            Some((bq, _, _)) => floor.max(*bq - 1e-9 * bq.abs().max(1.0)),
+            None => floor,
+        };
+        if ub < bar {
+            TIMERS.with(|x| x.borrow_mut().pruned += 1);
+            continue;
         }
         let mut q = c.reward;
         let t_c = Instant::now();
@@ -655,7 +682,13 @@ fn backup(
             best = Some((q, a, sigma));
         }
     }
-    let (q, a, sigma) = best.expect("at least one action");
+    let Some((q, a, sigma)) = best else {
+        return Ok((None, f64::NEG_INFINITY));
+    };
+    // E_b[alpha] = q (merging leaves only lowers it), up to rounding.
+    if wanted.is_some_and(|w| q < w - 1e-9 * q.abs().max(1.0)) {
+        return Ok((None, q));
+    }
     // alpha = R_a + IR + gamma * sum_o sum_k [sigma(o) = k] g_ak(s, o)
     let t_new = Instant::now();
     TIMERS.with(|x| x.borrow_mut().backups += 1);
@@ -672,7 +705,7 @@ fn backup(
     let future = model.mgr.sum_out(acc, &ctx.obs)?;
     let v = finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)?;
     TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
-    Ok((v, q))
+    Ok((Some(v), q))
 }
 
 /// `R_a + IR + gamma * future`, leaves merged, as a vector with strategy `sigma`.
@@ -1111,9 +1144,20 @@ pub fn solve(
         let vp = model.mgr.rename(mdp_sol.steps[0].0, &model.prime_map())?;
         // The MDP value is within its error bound of V*: add it so Q stays an upper bound.
         let slack = mdp_sol.error_bound.unwrap_or(0.0);
+        // The MDP has no information rewards; the IR values of later steps are at
+        // most the largest IR rewards, every step (the backup adds this step's).
+        let mut ir_max = 0.0;
+        for f in &model.ir_factors {
+            let mut best = f64::NEG_INFINITY;
+            for &r in &f.rewards {
+                best = best.max(model.mgr.leaf_max(r)?);
+            }
+            ir_max += best;
+        }
+        let future_ir = gamma / (1.0 - gamma) * ir_max;
         for a in 0..model.actions.len() {
             let q = super::backup::q_function(model, a, vp, gamma)?;
-            let q = model.mgr.add_const(q, gamma * slack)?;
+            let q = model.mgr.add_const(q, gamma * slack + future_ir)?;
             qmdp_q.push(q);
         }
     }
@@ -1121,7 +1165,9 @@ pub fn solve(
         start: None,
         min_gain: tol * MIN_GAIN_FRACTION,
         qmdp_q,
-        lookahead: Vec::new(),
+        lookahead: add::FlatSet::default(),
+        fixed: add::FlatSet::default(),
+        predictor: None,
         span: 0.0,
         flat: add::FlatSet::default(),
         gamma,
@@ -1148,6 +1194,12 @@ pub fn solve(
         },
         opts,
     };
+    let mut fixed: Vec<Add> = model.actions.iter().map(|a| a.reward).collect();
+    fixed.extend_from_slice(&ctx.qmdp_q);
+    ctx.fixed = model.mgr.flatten(&fixed)?;
+    if ctx.predictive {
+        ctx.predictor = Some(super::predictive::Predictor::new(model)?);
+    }
     let b0 = FactoredBelief::from_joint(model, model.init)?;
     let mut rng = StdRng::seed_from_u64(opts.seed);
     if let Some(p) = &opts.resume {
@@ -1299,7 +1351,6 @@ fn infinite(
                 ),
             });
             timed(|t| &mut t.writing, || on_iteration(model, &sol));
-            ctx.lookahead.clear();
             proj.retain(&set);
             pv.retain(&set, &[]);
             model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut pv, &mut ctx.qmdp_q))?;
@@ -1326,7 +1377,6 @@ fn infinite(
     // The rest must finish: no more interruptions, and room beyond the node limit
     // (after a collection) to build the final strategies.
     model.mgr.set_interrupt(None, None);
-    ctx.lookahead.clear();
     model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut ctx.qmdp_q))?;
     proj.retain(&set);
     clock.arm(model);
@@ -1389,7 +1439,6 @@ fn perseus_iteration(
                 proj: &mut *proj,
                 pv: &mut *pv,
                 qmdp_q: &mut ctx.qmdp_q,
-                lookahead: &mut ctx.lookahead,
                 extra: &mut *extra,
             }
             .collect_if_due(model, &mut trigger)?;
@@ -1409,21 +1458,26 @@ fn perseus_iteration(
             proj: &mut *proj,
             pv: &mut *pv,
             qmdp_q: &mut ctx.qmdp_q,
-            lookahead: &mut ctx.lookahead,
             extra: &mut *extra,
         }
         .collect_if_due(model, &mut trigger)?;
         let pick = rng.gen_range(0..todo.len());
         let i = todo[pick];
-        let (v, _q) = backup(model, ctx, &points[i], set, proj)?;
-        let value = points[i].expect(model, v.alpha)?;
         // A new vector must improve the point by more than `min_gain`; otherwise
         // the old best vector (whose back-projections are already computed) is
         // kept. Either way V_{n+1}(b) >= V_n(b).
-        let chosen = if value > old[i].1 + ctx.min_gain {
-            v
-        } else {
-            set[old[i].0].clone()
+        let wanted = old[i].1 + ctx.min_gain;
+        let (v, _q) = backup(model, ctx, &points[i], set, proj, Some(wanted))?;
+        let v = match v {
+            Some(v) if points[i].expect(model, v.alpha)? > wanted => Some(v),
+            _ => None,
+        };
+        let chosen = match v {
+            Some(v) => v,
+            None => {
+                TIMERS.with(|x| x.borrow_mut().rejected += 1);
+                set[old[i].0].clone()
+            }
         };
         if !new_set
             .iter()
@@ -1506,7 +1560,8 @@ fn with_strategies(
 
         let b = &points[i];
         if ctx.predictive {
-            let tree = match unless_interrupted(super::predictive::predict(model, v.action, b))? {
+            let predictor = ctx.predictor.as_ref().expect("predictive");
+            let tree = match unless_interrupted(predictor.predict(v.action, b))? {
                 Some(m) => {
                     unless_interrupted(predictive_tree(model, ctx, m, &flat, v.action, span))?
                 }
@@ -1604,7 +1659,8 @@ fn finite(
                     cut = true;
                     break;
                 }
-                let Some((v, _)) = unless_interrupted(backup(model, ctx, b, &prev_set, &mut proj))?
+                let Some((Some(v), _)) =
+                    unless_interrupted(backup(model, ctx, b, &prev_set, &mut proj, None))?
                 else {
                     cut = true;
                     break;
@@ -1648,7 +1704,6 @@ fn finite(
                 elapsed: clock.elapsed(),
                 note: format!("round {}  {k} of {h} steps to go  V(b0) {v0:.6}", round + 1),
             });
-            ctx.lookahead.clear();
             let mut roots = (&mut by_togo, &mut *qmdp, &mut best);
             model.gc(&mut roots)?;
         }

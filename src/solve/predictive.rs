@@ -124,34 +124,51 @@ fn best_under(model: &Model, m: &[Vec<f64>], flat: &FlatSet) -> AddResult<(usize
     Ok(flat.best(fb.weights())?.unwrap_or((0, f64::NEG_INFINITY)))
 }
 
-/// Predicted next-state marginals after `action` from the factored belief `b`
-/// (exact for the product prior when CPTs have no synchronic arcs).
-pub(crate) fn predict(
-    model: &mut Model,
-    action: usize,
-    b: &FactoredBelief,
-) -> AddResult<Vec<Vec<f64>>> {
-    let mut weights = b.weights().to_vec();
-    let mut out = Vec::with_capacity(model.state_vars.len());
-    for i in 0..model.state_vars.len() {
-        let nx = model.state_vars[i].next.index();
-        let arity = model.state_vars[i].values.len();
-        let cpt = model.actions[action].cpts[i];
-        let mut row = Vec::with_capacity(arity);
-        for v in 0..arity {
-            let mut onehot = vec![0.0; arity];
-            onehot[v] = 1.0;
-            weights[nx] = onehot;
-            row.push(model.mgr.expectation(cpt, &weights)?.max(0.0));
+/// Next-state marginals predicted from factored beliefs: per action, every
+/// `P(x_i' = v | s)` (the CPT restricted to one value of its next variable)
+/// flattened into one [`FlatSet`], so a prediction is one sweep.
+pub(crate) struct Predictor {
+    /// Per action: roots `(i, v)` in order of variable, then value.
+    flats: Vec<FlatSet>,
+    arity: Vec<usize>,
+}
+
+impl Predictor {
+    /// The predictor of `model`'s actions.
+    pub(crate) fn new(model: &mut Model) -> AddResult<Self> {
+        let arity: Vec<usize> = model.state_vars.iter().map(|s| s.values.len()).collect();
+        let mut flats = Vec::with_capacity(model.actions.len());
+        for a in 0..model.actions.len() {
+            let mut rows = Vec::new();
+            for (i, &n) in arity.iter().enumerate() {
+                let nx = model.state_vars[i].next;
+                let cpt = model.actions[a].cpts[i];
+                for v in 0..n {
+                    rows.push(model.mgr.restrict(cpt, &[(nx, v)])?);
+                }
+            }
+            flats.push(model.mgr.flatten(&rows)?);
         }
-        weights[nx] = Vec::new();
-        let t: f64 = row.iter().sum();
-        if t > 0.0 {
-            row.iter_mut().for_each(|x| *x /= t);
-        }
-        out.push(row);
+        Ok(Predictor { flats, arity })
     }
-    Ok(out)
+
+    /// Predicted next-state marginals after `action` from the factored belief
+    /// `b` (exact for the product prior when CPTs have no synchronic arcs).
+    pub(crate) fn predict(&self, action: usize, b: &FactoredBelief) -> AddResult<Vec<Vec<f64>>> {
+        let all = self.flats[action].expectations(b.weights())?;
+        let mut out = Vec::with_capacity(self.arity.len());
+        let mut at = 0;
+        for &n in &self.arity {
+            let mut row: Vec<f64> = all[at..at + n].iter().map(|x| x.max(0.0)).collect();
+            at += n;
+            let t: f64 = row.iter().sum();
+            if t > 0.0 {
+                row.iter_mut().for_each(|x| *x /= t);
+            }
+            out.push(row);
+        }
+        Ok(out)
+    }
 }
 
 /// The children of a node split on observation variable `j`: per value, the
