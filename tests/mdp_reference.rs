@@ -368,3 +368,60 @@ fn max_error_half_converges() {
 fn max_error_small() {
     assert_eq!(max_error_case(0.05), StopReason::Converged);
 }
+
+/// Merging inside backups (`merge_inside`) on IPPC sysadmin_1 (no synchronic
+/// arcs, horizon 40): the value with 40 steps to go is within the reported bound
+/// of the exact one at every state, the merges inside count in that bound (it is
+/// wider than with the final merges alone), and a model with synchronic arcs is
+/// refused.
+#[test]
+fn merge_inside_backups_stays_within_its_bound() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let mut model = load(&corpus.join("ippc2011/mdp/sysadmin_inst_mdp__1.spudd"));
+    assert!(!model.has_synchronic_arcs().unwrap());
+    let exact = run(&mut model, &MdpOptions::default(), "sysadmin_1 exact");
+    let exact_table = model.mgr.export(&[exact.steps[0].0]).unwrap();
+    let opts = |inside| MdpOptions {
+        max_error: Some(0.5),
+        merge_inside: inside,
+        ..MdpOptions::default()
+    };
+    let outside = run(&mut model, &opts(false), "sysadmin_1 merged after backups");
+    let outside_bound = outside.error_bound.expect("a bound");
+    let approx = run(&mut model, &opts(true), "sysadmin_1 merged inside backups");
+    let bound = approx.error_bound.expect("a bound");
+    assert!(
+        bound > outside_bound,
+        "merges inside must widen the bound: {bound} vs {outside_bound}"
+    );
+    let ve = model.mgr.import(&exact_table).unwrap()[0];
+    let d = sup_distance(&mut model, ve, approx.steps[0].0);
+    println!("sup |V_exact - V_approx| = {d}, reported bound {bound} (merges after backups only: {outside_bound})");
+    assert!(d > 0.0, "the approximation changed nothing");
+    assert!(d <= bound, "sup |V_exact - V_approx| = {d} > bound {bound}");
+
+    // A CPT of y' that mentions x': refused with a clear message.
+    let mut sync = Model::from_bytes("sync.spudd", SYNCHRONIC.as_bytes()).unwrap();
+    assert!(sync.has_synchronic_arcs().unwrap());
+    let e = solve(&mut sync, &opts(true), &Limits::default(), &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("synchronic"), "{e}");
+    let plain = solve(&mut sync, &opts(false), &Limits::default(), &mut |_| {});
+    assert!(
+        plain.is_ok(),
+        "merging after backups only works with synchronic arcs"
+    );
+}
+
+/// Two variables; y' depends on x' (a synchronic arc).
+const SYNCHRONIC: &str = "
+(variables (x a b) (y a b))
+action go
+  x (x (a (0.8 0.2)) (b (0.3 0.7)))
+  y (x' (a (0.9 0.1)) (b (0.2 0.8)))
+endaction
+reward (y (a (1.0)) (b (0.0)))
+discount 0.9
+tolerance 0.01
+";

@@ -335,18 +335,42 @@ impl Manager {
     /// factors are eliminated in one pass. A variable that no factor mentions
     /// multiplies the result by its number of values.
     pub fn multiply_sum_out(&mut self, factors: &[Add], order: &[Var]) -> AddResult<Add> {
+        Ok(self.multiply_sum_out_merging(factors, order, 0.0)?.0)
+    }
+
+    /// [`multiply_sum_out`](Self::multiply_sum_out) that merges the leaves of every
+    /// intermediate result derived from `factors[0]` within `eps`
+    /// ([`approximate`](Self::approximate)), as soon as it is formed: the
+    /// approximation of APRICODD, applied inside the eliminations, where exact
+    /// intermediate diagrams can be far larger than the result. Returns the result
+    /// and the sum of the largest leaf changes of those merges. When the other
+    /// factors are conditional distributions of the eliminated variables (each
+    /// mentions one of them, like CPTs without synchronic arcs), what remains to be
+    /// done to an intermediate result is an expectation, so the result is within
+    /// that sum of the exact one. `eps = 0` merges nothing.
+    pub fn multiply_sum_out_merging(
+        &mut self,
+        factors: &[Add],
+        order: &[Var],
+        eps: f64,
+    ) -> AddResult<(Add, f64)> {
+        if eps.is_nan() || eps < 0.0 {
+            return Err(AddError::Invalid(format!("approximation tolerance {eps}")));
+        }
         for &f in factors {
             self.raw(f)?;
         }
         for &v in order {
             self.check_var(v)?;
         }
-        let mut pool: Vec<(Add, Vec<bool>)> = Vec::with_capacity(factors.len());
+        // (factor, support, derived from factors[0])
+        let mut pool: Vec<(Add, Vec<bool>, bool)> = Vec::with_capacity(factors.len());
         let nv = self.var_count();
-        for &f in factors {
+        for (k, &f) in factors.iter().enumerate() {
             let sup = self.support_mask(f)?;
-            pool.push((f, sup));
+            pool.push((f, sup, k == 0));
         }
+        let mut merged = 0.0;
         let mut i = 0;
         let mut scale = 1.0f64;
         while i < order.len() {
@@ -369,14 +393,15 @@ impl Manager {
                 group.push(w);
                 j += 1;
             }
-            let mut taken: Vec<(Add, Vec<bool>)> = Vec::with_capacity(users.len());
+            let mut taken: Vec<(Add, Vec<bool>, bool)> = Vec::with_capacity(users.len());
             for &k in users.iter().rev() {
                 taken.push(pool.swap_remove(k));
             }
             taken.reverse();
-            let (last, _) = taken.pop().expect("non-empty");
+            let carries = taken.iter().any(|t| t.2);
+            let (last, _, _) = taken.pop().expect("non-empty");
             let mut prod = None;
-            for (f, _) in &taken {
+            for (f, _, _) in &taken {
                 prod = Some(match prod {
                     None => *f,
                     Some(p) => self.times(p, *f)?,
@@ -386,18 +411,25 @@ impl Manager {
                 None => self.sum_out(last, &group)?,
                 Some(p) => self.mul_sum_out(p, last, &group)?,
             };
+            let r = if carries && eps > 0.0 {
+                let (r, change) = self.approximate(r, eps, &[])?;
+                merged += change;
+                r
+            } else {
+                r
+            };
             let sup = self.support_mask(r)?;
-            pool.push((r, sup));
+            pool.push((r, sup, carries));
             i = j;
         }
         let mut acc = self.one();
-        for (f, _) in pool {
+        for (f, _, _) in pool {
             acc = self.times(acc, f)?;
         }
         if scale != 1.0 {
             acc = self.scale(acc, scale)?;
         }
         debug_assert!(nv == self.var_count());
-        Ok(acc)
+        Ok((acc, merged))
     }
 }

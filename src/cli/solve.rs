@@ -45,6 +45,11 @@ pub struct SolveArgs {
     /// MDPs: merge value leaves within this distance after each backup (APRICODD).
     #[arg(long)]
     pub max_error: Option<f64>,
+    /// MDPs, with --max-error: merge within the same distance inside each
+    /// backup too (every intermediate result of its eliminations), for models
+    /// where one exact backup does not fit in memory; slower otherwise.
+    #[arg(long, requires = "max_error")]
+    pub merge_inside: bool,
     /// POMDPs: seed of every random choice.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -119,6 +124,10 @@ impl SolveArgs {
         put("discount", self.discount.map(|x| x.to_string()));
         put("horizon", self.horizon.map(|x| x.to_string()));
         put("max_error", self.max_error.map(|x| x.to_string()));
+        put(
+            "merge_inside",
+            self.merge_inside.then(|| "true".to_string()),
+        );
         put("seed", Some(self.seed.to_string()));
         put("rounds", self.rounds.map(|x| x.to_string()));
         put("beliefs", self.beliefs.map(|x| x.to_string()));
@@ -234,6 +243,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
         horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
         tolerance: args.tolerance,
         max_error: args.max_error,
+        merge_inside: args.merge_inside,
     };
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();

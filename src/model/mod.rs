@@ -141,6 +141,21 @@ impl Model {
         })
     }
 
+    /// True when some action's CPT of a state variable mentions another
+    /// variable's next-step value (a synchronic arc).
+    pub fn has_synchronic_arcs(&mut self) -> AddResult<bool> {
+        let next: Vec<usize> = self.state_vars.iter().map(|s| s.next.index()).collect();
+        for a in 0..self.actions.len() {
+            for i in 0..next.len() {
+                let sup = self.mgr.support_mask(self.actions[a].cpts[i])?;
+                if next.iter().enumerate().any(|(k, &x)| k != i && sup[x]) {
+                    return Ok(true);
+                }
+            }
+        }
+        Ok(false)
+    }
+
     /// True when the model has observation variables.
     pub fn is_pomdp(&self) -> bool {
         !self.obs_vars.is_empty()
@@ -252,6 +267,20 @@ pub fn sum_over_next(
     cpts: &[Add],
     next: &[Var],
 ) -> AddResult<Add> {
+    Ok(sum_over_next_merging(mgr, factors, cpts, next, 0.0)?.0)
+}
+
+/// [`sum_over_next`] that merges the leaves of intermediate results derived from
+/// `factors[0]` within `eps` ([`add::Manager::multiply_sum_out_merging`]), with
+/// the sum of the largest changes made: the result's error when the CPTs have
+/// no synchronic arcs and `factors` is one function.
+pub fn sum_over_next_merging(
+    mgr: &mut add::Manager,
+    factors: &[Add],
+    cpts: &[Add],
+    next: &[Var],
+    eps: f64,
+) -> AddResult<(Add, f64)> {
     let n = next.len();
     let mut needed = vec![false; n];
     let mut work = Vec::new();
@@ -260,7 +289,7 @@ pub fn sum_over_next(
         work.extend((0..n).filter(|&i| sup[next[i].index()]));
     }
     if work.is_empty() && factors.len() == 1 {
-        return Ok(factors[0]);
+        return Ok((factors[0], 0.0));
     }
     while let Some(i) = work.pop() {
         if needed[i] {
@@ -277,7 +306,7 @@ pub fn sum_over_next(
         order.push(next[i]);
     }
     let order = greedy_order(mgr, &all, &order)?;
-    mgr.multiply_sum_out(&all, &order)
+    mgr.multiply_sum_out_merging(&all, &order, eps)
 }
 
 /// An elimination order for `vars` over the product of `factors`: greedily the

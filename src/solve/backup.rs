@@ -32,22 +32,46 @@ pub fn q_function(model: &mut Model, action: usize, v_next: Add, gamma: f64) -> 
 /// Q-values closer than this (relative to the value scale) count as ties.
 pub const TIE_TOLERANCE: f64 = 1e-12;
 
+/// [`q_function`] that merges intermediate leaves of the regression within
+/// `eps` ([`crate::model::sum_over_next_merging`]); with the sum of the changes
+/// made, times `gamma` (the error of `Q_a` when the CPTs have no synchronic arcs).
+pub fn q_function_merging(
+    model: &mut Model,
+    action: usize,
+    v_next: Add,
+    gamma: f64,
+    eps: f64,
+) -> AddResult<(Add, f64)> {
+    let r = model.actions[action].reward;
+    let next_vars = model.next_vars();
+    let cpts = model.actions[action].cpts.clone();
+    let (e, err) =
+        crate::model::sum_over_next_merging(&mut model.mgr, &[v_next], &cpts, &next_vars, eps)?;
+    let e = model.mgr.scale(e, gamma)?;
+    Ok((model.mgr.plus(r, e)?, gamma * err))
+}
+
 /// One full backup: the new value `max_a Q_a` and the greedy policy (leaves are
 /// action indices; ties go to the last-declared action, as in SPUDD). Q-values
 /// within [`TIE_TOLERANCE`] times the value scale are ties, so that rounding
 /// differences in the last bit do not decide between equally good actions.
 pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
-    Ok(bellman_until(model, v, gamma, &|| false)?.expect("never stopped"))
+    let (v, p, _) = bellman_until(model, v, gamma, 0.0, &|| false)?.expect("never stopped");
+    Ok((v, p))
 }
 
 /// [`bellman`] that checks `stop` before each action's Q-function and gives up
 /// (returning `None`) when it says so, so that long backups can be interrupted.
+/// With `eps > 0` the regressions merge intermediate leaves within `eps`
+/// ([`q_function_merging`]); the third value is the largest error that caused
+/// in a Q-function (so in the new value).
 pub fn bellman_until(
     model: &mut Model,
     v: Add,
     gamma: f64,
+    eps: f64,
     stop: &dyn Fn() -> bool,
-) -> AddResult<Option<(Add, Add)>> {
+) -> AddResult<Option<(Add, Add, f64)>> {
     let prime = model.prime_map();
     let vp = model.mgr.rename(v, &prime)?;
     let scale = model
@@ -56,24 +80,27 @@ pub fn bellman_until(
         .abs()
         .max(model.mgr.leaf_min(v)?.abs())
         .max(1.0);
-    let eps = TIE_TOLERANCE * scale;
+    let tie = TIE_TOLERANCE * scale;
     let mut best: Option<(Add, Add)> = None;
+    let mut err = 0.0f64;
     for a in 0..model.actions.len() {
         if stop() {
             return Ok(None);
         }
-        let q = q_function(model, a, vp, gamma)?;
+        let (q, e) = q_function_merging(model, a, vp, gamma, eps)?;
+        err = err.max(e);
         let m = &mut model.mgr;
         best = Some(match best {
             None => (q, m.constant(a as f64)?),
             Some((bv, bp)) => {
                 let diff = m.minus(q, bv)?;
-                let wins = m.threshold(diff, -eps)?;
+                let wins = m.threshold(diff, -tie)?;
                 let idx = m.constant(a as f64)?;
                 let pol = m.ite(wins, idx, bp)?;
                 (m.max(bv, q)?, pol)
             }
         });
     }
-    Ok(Some(best.expect("a model has at least one action")))
+    let (v, p) = best.expect("a model has at least one action");
+    Ok(Some((v, p, err)))
 }

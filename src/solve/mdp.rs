@@ -24,6 +24,12 @@ pub struct MdpOptions {
     pub tolerance: Option<f64>,
     /// Merge value leaves within this distance after each backup.
     pub max_error: Option<f64>,
+    /// Also merge within `max_error` inside each backup: every intermediate
+    /// result of the regressions' eliminations
+    /// ([`crate::model::sum_over_next_merging`]; ignored with synchronic arcs,
+    /// where the error of such merges is not bounded that way). For models where
+    /// an exact backup does not fit (IPPC sysadmin_3); slower where it does.
+    pub merge_inside: bool,
 }
 
 /// The result of value iteration.
@@ -95,14 +101,35 @@ pub fn solve(
             "--max-error {delta} must be >= 0"
         )));
     }
+    let merge = Merge {
+        delta,
+        inside: if opts.merge_inside && delta > 0.0 {
+            if model.has_synchronic_arcs()? {
+                return Err(SolveError::Options(
+                    "merging inside backups needs CPTs without synchronic arcs".into(),
+                ));
+            }
+            delta
+        } else {
+            0.0
+        },
+    };
     let clock = Clock::start(limits.clone());
     clock.arm(model);
     let r = match horizon {
-        Some(h) => finite(model, gamma, h, delta, tolerance, &clock, progress),
-        None => infinite(model, gamma, tolerance, delta, &clock, progress),
+        Some(h) => finite(model, gamma, h, merge, tolerance, &clock, progress),
+        None => infinite(model, gamma, tolerance, merge, &clock, progress),
     };
     model.mgr.set_interrupt(None, None);
     r
+}
+
+/// Leaf merging: of the new value after each backup (`delta`, APRICODD), and of
+/// the intermediate results inside the backup (`inside`; 0: none).
+#[derive(Clone, Copy)]
+struct Merge {
+    delta: f64,
+    inside: f64,
 }
 
 /// [`sweep`] that treats an interrupted operation as a stop.
@@ -110,10 +137,10 @@ fn sweep_or_stop(
     model: &mut Model,
     v: Add,
     gamma: f64,
-    delta: f64,
+    merge: Merge,
     clock: &Clock,
 ) -> Result<Option<Sweep>, AddError> {
-    Ok(super::unless_interrupted(sweep(model, v, gamma, delta, clock))?.flatten())
+    Ok(super::unless_interrupted(sweep(model, v, gamma, merge, clock))?.flatten())
 }
 
 struct Sweep {
@@ -128,19 +155,22 @@ fn sweep(
     model: &mut Model,
     v: Add,
     gamma: f64,
-    delta: f64,
+    merge: Merge,
     clock: &Clock,
 ) -> Result<Option<Sweep>, AddError> {
-    let Some((mut nv, pol)) = bellman_until(model, v, gamma, &|| clock.interrupted().is_some())?
+    let delta = merge.delta;
+    let Some((mut nv, pol, inner_err)) = bellman_until(model, v, gamma, merge.inside, &|| {
+        clock.interrupted().is_some()
+    })?
     else {
         return Ok(None);
     };
     let change = sup_distance(model, nv, v)?;
-    let mut approx = 0.0;
+    let mut approx = inner_err;
     if delta > 0.0 {
         let (a, e) = model.mgr.approximate(nv, delta, &[])?;
         nv = a;
-        approx = e;
+        approx += e;
     }
     Ok(Some(Sweep {
         value: nv,
@@ -173,7 +203,7 @@ fn infinite(
     model: &mut Model,
     gamma: f64,
     tolerance: f64,
-    delta: f64,
+    merge: Merge,
     clock: &Clock,
     progress: &mut dyn FnMut(&ProgressEvent),
 ) -> Result<MdpSolution, SolveError> {
@@ -192,7 +222,7 @@ fn infinite(
             reason = Some(StopReason::IterationLimit);
             break;
         }
-        let Some(s) = sweep_or_stop(model, v, gamma, delta, clock)? else {
+        let Some(s) = sweep_or_stop(model, v, gamma, merge, clock)? else {
             reason = Some(clock.cut_reason());
             break;
         };
@@ -206,14 +236,16 @@ fn infinite(
         // With merging, successive changes obey c_{n+1} <= 2 delta + gamma c_n, so
         // they need not fall below 2 delta / (1 - gamma): stop there (APRICODD);
         // the reported error bound accounts for it.
-        let threshold = if delta > 0.0 && gamma < 1.0 {
-            tolerance.max(2.0 * delta / (1.0 - gamma) * 1.01)
+        // (delta: the merge's largest change; merges inside add theirs.)
+        let a = merge.delta.max(max_approx);
+        let threshold = if a > 0.0 && gamma < 1.0 {
+            tolerance.max(2.0 * a / (1.0 - gamma) * 1.01)
         } else {
             tolerance
         };
         if err <= threshold {
             // One more sweep for the policy (SPUDD).
-            let Some(s) = sweep_or_stop(model, v, gamma, delta, clock)? else {
+            let Some(s) = sweep_or_stop(model, v, gamma, merge, clock)? else {
                 reason = Some(clock.cut_reason());
                 break;
             };
@@ -254,7 +286,7 @@ fn finite(
     model: &mut Model,
     gamma: f64,
     h: u32,
-    delta: f64,
+    merge: Merge,
     tolerance: f64,
     clock: &Clock,
     progress: &mut dyn FnMut(&ProgressEvent),
@@ -274,7 +306,7 @@ fn finite(
             reason = StopReason::IterationLimit;
             break;
         }
-        let Some(s) = sweep_or_stop(model, v, gamma, delta, clock)? else {
+        let Some(s) = sweep_or_stop(model, v, gamma, merge, clock)? else {
             reason = clock.cut_reason();
             break;
         };

@@ -1115,6 +1115,7 @@ pub fn solve(
         horizon: Some(horizon),
         tolerance: Some(qmdp_tol),
         max_error: None,
+        merge_inside: false,
     };
     let mdp_sol = timed(
         |t| &mut t.qmdp,

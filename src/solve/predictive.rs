@@ -45,13 +45,10 @@ pub(crate) fn applicable(model: &mut Model) -> AddResult<bool> {
     let n = model.state_vars.len();
     let cur: Vec<usize> = model.state_vars.iter().map(|s| s.var.index()).collect();
     let next: Vec<usize> = model.state_vars.iter().map(|s| s.next.index()).collect();
+    if model.has_synchronic_arcs()? {
+        return Ok(false);
+    }
     for a in 0..model.actions.len() {
-        for i in 0..n {
-            let sup = model.mgr.support_mask(model.actions[a].cpts[i])?;
-            if (0..n).any(|k| k != i && sup[next[k]]) {
-                return Ok(false);
-            }
-        }
         for j in 0..model.obs_vars.len() {
             let sup = model.mgr.support_mask(model.actions[a].obs[j])?;
             let own = model.obs_vars[j].var.index();
