@@ -235,8 +235,9 @@ struct Ctx<'a> {
     start: Option<Vec<Vector>>,
     /// Smallest improvement at a point for which a new vector is kept.
     min_gain: f64,
-    /// QMDP Q-functions (upper bounds on the true Q-values) used to skip actions
-    /// that cannot win a backup; empty for finite horizons.
+    /// QMDP Q-functions (upper bounds on the true Q-values, future IR rewards
+    /// included), used to skip actions that cannot win a backup through their
+    /// flattened copy in `fixed`; empty for finite horizons.
     qmdp_q: Vec<Add>,
     /// One-step lookahead bounds against the set being backed up (see
     /// [`prepare_backups`]), flattened: per action `sum_{s',o} T_a O_a U(s')`
