@@ -23,10 +23,7 @@ pub fn regress_with(model: &mut Model, cpts: &[Add], next: Add) -> AddResult<Add
 /// `Q_a = R_a + gamma * regress(a, V')` where `v_next` is V over next-step
 /// variables.
 pub fn q_function(model: &mut Model, action: usize, v_next: Add, gamma: f64) -> AddResult<Add> {
-    let r = model.actions[action].reward;
-    let e = regress(model, action, v_next)?;
-    let e = model.mgr.scale(e, gamma)?;
-    model.mgr.plus(r, e)
+    Ok(q_function_merging(model, action, v_next, gamma, 0.0)?.0)
 }
 
 /// Q-values closer than this (relative to the value scale) count as ties.

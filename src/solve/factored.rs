@@ -20,11 +20,18 @@ pub struct FactoredBelief {
 impl FactoredBelief {
     /// A belief from marginals (one per state variable, in declaration order).
     pub fn new(model: &Model, marginals: Vec<Vec<f64>>) -> Self {
+        let weights = Self::weights_of(model, &marginals);
+        FactoredBelief { marginals, weights }
+    }
+
+    /// Marginals of the state variables (in declaration order) as weights
+    /// indexed by manager variable, like [`weights`](Self::weights).
+    pub fn weights_of(model: &Model, marginals: &[Vec<f64>]) -> Vec<Vec<f64>> {
         let mut weights = vec![Vec::new(); model.mgr.var_count()];
         for (i, s) in model.state_vars.iter().enumerate() {
             weights[s.var.index()] = marginals[i].clone();
         }
-        FactoredBelief { marginals, weights }
+        weights
     }
 
     /// The marginals of a joint distribution over current state variables.

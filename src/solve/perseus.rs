@@ -235,18 +235,14 @@ struct Ctx<'a> {
     start: Option<Vec<Vector>>,
     /// Smallest improvement at a point for which a new vector is kept.
     min_gain: f64,
-    /// QMDP Q-functions (upper bounds on the true Q-values, future IR rewards
-    /// included), used to skip actions that cannot win a backup through their
-    /// flattened copy in `fixed`; empty for finite horizons.
-    qmdp_q: Vec<Add>,
     /// One-step lookahead bounds against the set being backed up (see
     /// [`prepare_backups`]), flattened: per action `sum_{s',o} T_a O_a U(s')`
     /// with exact strategies, `[U]` itself with predictive ones (evaluated at the
     /// predicted beliefs), where `U = max_k alpha_k`; empty when not computed.
     lookahead: add::FlatSet,
-    /// Per action its reward, then (infinite horizons) its QMDP Q-function,
-    /// flattened: one sweep per backup gives every action's `E_b[R_a]` and
-    /// QMDP bound.
+    /// Per action its reward, then (infinite horizons) its QMDP Q-function (an
+    /// upper bound on its Q-value, future IR rewards included), flattened: one
+    /// sweep per backup gives every action's `E_b[R_a]` and QMDP bound.
     fixed: add::FlatSet,
     /// Next-state marginals from beliefs (predictive strategies only).
     predictor: Option<super::predictive::Predictor>,
@@ -471,7 +467,6 @@ struct IterationRoots<'a> {
     new_set: &'a mut Vec<Vector>,
     proj: &'a mut Projections,
     pv: &'a mut PointValues,
-    qmdp_q: &'a mut Vec<Add>,
     extra: &'a mut dyn Roots,
 }
 
@@ -501,7 +496,6 @@ impl IterationRoots<'_> {
                     &mut *self.new_set,
                     &mut *self.proj,
                     &mut *self.pv,
-                    &mut *self.qmdp_q,
                     &mut *self.extra,
                 ))
             },
@@ -621,8 +615,8 @@ fn backup(
             Some(p) => {
                 let m = p.predict(a, b)?;
                 if !ctx.lookahead.is_empty() {
-                    let pb = FactoredBelief::new(model, m.clone());
-                    let u = ctx.lookahead.expectations(pb.weights())?[0];
+                    let w = FactoredBelief::weights_of(model, &m);
+                    let u = ctx.lookahead.expectations(&w)?[0];
                     ub = ub.min(reward + ctx.gamma * u);
                 }
                 Some(m)
@@ -745,8 +739,9 @@ fn finish_vector(
 fn value_span(model: &mut Model, set: &[Vector]) -> AddResult<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in set {
-        lo = lo.min(model.mgr.leaf_min(v.alpha)?);
-        hi = hi.max(model.mgr.leaf_max(v.alpha)?);
+        let leaves = model.mgr.leaf_values(v.alpha)?;
+        lo = lo.min(leaves[0]);
+        hi = hi.max(leaves[leaves.len() - 1]);
     }
     Ok(if hi >= lo { hi - lo } else { 0.0 })
 }
@@ -1166,7 +1161,6 @@ pub fn solve(
     let mut ctx = Ctx {
         start: None,
         min_gain: tol * MIN_GAIN_FRACTION,
-        qmdp_q,
         lookahead: add::FlatSet::default(),
         fixed: add::FlatSet::default(),
         predictor: None,
@@ -1197,7 +1191,7 @@ pub fn solve(
         opts,
     };
     let mut fixed: Vec<Add> = model.actions.iter().map(|a| a.reward).collect();
-    fixed.extend_from_slice(&ctx.qmdp_q);
+    fixed.extend_from_slice(&qmdp_q);
     ctx.fixed = model.mgr.flatten(&fixed)?;
     if ctx.predictive {
         ctx.predictor = Some(super::predictive::Predictor::new(model)?);
@@ -1263,7 +1257,7 @@ fn infinite(
             |t| &mut t.pure,
             || {
                 let gamma = ctx.gamma;
-                pure_strategies(model, gamma, tol, clock, &mut (&mut *qmdp, &mut ctx.qmdp_q))
+                pure_strategies(model, gamma, tol, clock, &mut *qmdp)
             },
         ))? {
             Some(v) => v,
@@ -1355,7 +1349,7 @@ fn infinite(
             timed(|t| &mut t.writing, || on_iteration(model, &sol));
             proj.retain(&set);
             pv.retain(&set, &[]);
-            model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut pv, &mut ctx.qmdp_q))?;
+            model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut pv))?;
             proj.retain(&set);
             pv.retain(&set, &[]);
             if improvement < tol {
@@ -1379,7 +1373,7 @@ fn infinite(
     // The rest must finish: no more interruptions, and room beyond the node limit
     // (after a collection) to build the final strategies.
     model.mgr.set_interrupt(None, None);
-    model.gc(&mut (&mut set, &mut *qmdp, &mut proj, &mut ctx.qmdp_q))?;
+    model.gc(&mut (&mut set, &mut *qmdp, &mut proj))?;
     proj.retain(&set);
     clock.arm(model);
     let set = with_strategies(model, ctx, set, &points, &mut proj)?;
@@ -1440,7 +1434,6 @@ fn perseus_iteration(
                 new_set: &mut new_set,
                 proj: &mut *proj,
                 pv: &mut *pv,
-                qmdp_q: &mut ctx.qmdp_q,
                 extra: &mut *extra,
             }
             .collect_if_due(model, &mut trigger)?;
@@ -1459,7 +1452,6 @@ fn perseus_iteration(
             new_set: &mut new_set,
             proj: &mut *proj,
             pv: &mut *pv,
-            qmdp_q: &mut ctx.qmdp_q,
             extra: &mut *extra,
         }
         .collect_if_due(model, &mut trigger)?;

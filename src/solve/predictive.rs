@@ -117,8 +117,8 @@ impl Ord for ByMass {
 /// The best vector of `flat` under the next-state marginals `m` (first of
 /// equals).
 fn best_under(model: &Model, m: &[Vec<f64>], flat: &FlatSet) -> AddResult<(usize, f64)> {
-    let fb = FactoredBelief::new(model, m.to_vec());
-    Ok(flat.best(fb.weights())?.unwrap_or((0, f64::NEG_INFINITY)))
+    let w = FactoredBelief::weights_of(model, m);
+    Ok(flat.best(&w)?.unwrap_or((0, f64::NEG_INFINITY)))
 }
 
 /// Next-state marginals predicted from factored beliefs: per action, every
