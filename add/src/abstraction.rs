@@ -399,6 +399,20 @@ impl Manager {
             }
             taken.reverse();
             let carries = taken.iter().any(|t| t.2);
+            // The result's support is within the union of the factors' supports,
+            // less the eliminated variables. A superset is safe (a factor that
+            // does not depend on a variable is merely multiplied in before that
+            // variable is summed out), and it saves a traversal of every
+            // intermediate result, which can be the largest diagrams of a backup.
+            let mut sup = vec![false; nv];
+            for (_, s, _) in &taken {
+                for (u, &b) in sup.iter_mut().zip(s) {
+                    *u |= b;
+                }
+            }
+            for w in &group {
+                sup[w.index()] = false;
+            }
             let (last, _, _) = taken.pop().expect("non-empty");
             let mut prod = None;
             for (f, _, _) in &taken {
@@ -418,7 +432,6 @@ impl Manager {
             } else {
                 r
             };
-            let sup = self.support_mask(r)?;
             pool.push((r, sup, carries));
             i = j;
         }

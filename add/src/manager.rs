@@ -110,6 +110,10 @@ pub struct Manager {
     /// generation is `memo_gen`): stamp and value side by side, one cache line.
     pub(crate) memo: Vec<MemoSlot>,
     pub(crate) memo_gen: u32,
+    /// Supports of diagrams asked for since the last collection (node ids are
+    /// stable until then), so that solvers that ask for the support of one big
+    /// diagram once per action do not traverse it every time.
+    pub(crate) supports: HashMap<u32, Vec<bool>>,
 }
 
 /// One entry of [`Manager::memo`].
@@ -171,6 +175,7 @@ impl Manager {
             stamp_gen: 0,
             memo: Vec::new(),
             memo_gen: 0,
+            supports: HashMap::new(),
         };
         // Leaves 0.0 and 1.0 live at fixed indices 0 and 1.
         m.leaf_raw(0.0).expect("fresh manager");
@@ -211,6 +216,7 @@ impl Manager {
             arity: values.len() as u32,
         });
         self.var_by_name.insert(name.to_string(), v);
+        self.supports.clear();
         Ok(Var(v))
     }
 
@@ -674,6 +680,7 @@ impl Manager {
         }
         let before_nodes = self.nodes.len();
         let before_leaves = self.leaves.len();
+        self.supports.clear();
         // Mark.
         let mut live = vec![false; self.nodes.len()];
         let mut live_leaf = vec![false; self.leaves.len()];

@@ -9,6 +9,8 @@ use crate::manager::{Add, Manager, Var};
 /// Largest store (in nodes) for which expectations memoise in an array indexed
 /// by node id (16 bytes per node) instead of a hash map.
 const SCRATCH_NODES: usize = 1 << 22;
+/// Most supports remembered between collections ([`Manager::support_mask`]).
+const SUPPORT_MEMO: usize = 1024;
 
 /// One memoised expectation pass over the store (split borrows of the manager,
 /// so the hot loop touches plain slices). `Err(v)`: variable `v` has no marginal
@@ -197,6 +199,9 @@ impl Manager {
     /// `mask[v]` is true when `f` depends on variable `v`.
     pub fn support_mask(&mut self, f: Add) -> AddResult<Vec<bool>> {
         let id = self.raw(f)?;
+        if let Some(m) = self.supports.get(&id) {
+            return Ok(m.clone());
+        }
         let mut mask = vec![false; self.var_count()];
         self.new_visit();
         let mut stack = vec![id];
@@ -207,6 +212,11 @@ impl Manager {
             mask[self.level(x) as usize] = true;
             stack.extend_from_slice(self.kids(x));
         }
+        // Bounded: a long run between collections asks about many diagrams.
+        if self.supports.len() >= SUPPORT_MEMO {
+            self.supports.clear();
+        }
+        self.supports.insert(id, mask.clone());
         Ok(mask)
     }
 
