@@ -67,6 +67,7 @@
 
 mod abstraction;
 mod apply;
+mod argmax;
 mod cache;
 mod combine;
 mod dot;

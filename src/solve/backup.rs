@@ -89,13 +89,7 @@ pub fn bellman_until(
         let m = &mut model.mgr;
         best = Some(match best {
             None => (q, m.constant(a as f64)?),
-            Some((bv, bp)) => {
-                let diff = m.minus(q, bv)?;
-                let wins = m.threshold(diff, -tie)?;
-                let idx = m.constant(a as f64)?;
-                let pol = m.ite(wins, idx, bp)?;
-                (m.max(bv, q)?, pol)
-            }
+            Some((bv, bp)) => m.max_with_choice(bv, bp, q, a as f64, tie)?,
         });
     }
     let (v, p) = best.expect("a model has at least one action");

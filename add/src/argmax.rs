@@ -1,0 +1,98 @@
+//! The running maximum and its argument in one pass: the step of a Bellman
+//! backup that folds one more Q-function into the value and the policy.
+
+use hashbrown::HashMap;
+
+use crate::error::{AddError, AddResult};
+use crate::manager::{Add, Manager};
+
+/// Memo of one [`Manager::max_with_choice`] call.
+type Memo = HashMap<(u32, u32, u32), (u32, u32)>;
+
+impl Manager {
+    /// Folds `f` into a running maximum `best` whose argument is `choice`:
+    /// returns `max(best, f)` and the diagram that is `index` where
+    /// `f - best >= -tie` and `choice` elsewhere. The same as
+    /// `max(best, f)` and `ite(threshold(f - best, -tie), index, choice)`,
+    /// in one traversal instead of four (`f - best` being NaN, as `inf - inf`,
+    /// is [`AddError::NaN`] as there).
+    pub fn max_with_choice(
+        &mut self,
+        best: Add,
+        choice: Add,
+        f: Add,
+        index: f64,
+        tie: f64,
+    ) -> AddResult<(Add, Add)> {
+        let (b, c, g) = (self.raw(best)?, self.raw(choice)?, self.raw(f)?);
+        if tie.is_nan() {
+            return Err(AddError::NaN);
+        }
+        let idx = self.leaf(index)?;
+        let mut memo = Memo::new();
+        let (v, p) = self.max_choice_rec(b, c, g, idx, tie, &mut memo)?;
+        Ok((self.wrap(v), self.wrap(p)))
+    }
+
+    fn max_choice_rec(
+        &mut self,
+        b: u32,
+        c: u32,
+        g: u32,
+        idx: u32,
+        tie: f64,
+        memo: &mut Memo,
+    ) -> AddResult<(u32, u32)> {
+        if Self::is_leaf(b) && Self::is_leaf(g) {
+            let (x, y) = (self.leaf_value(b), self.leaf_value(g));
+            let d = y - x;
+            if d.is_nan() {
+                return Err(AddError::NaN);
+            }
+            let v = if y > x { g } else { b };
+            return Ok((v, if d >= -tie { idx } else { c }));
+        }
+        if let Some(&r) = memo.get(&(b, c, g)) {
+            return Ok(r);
+        }
+        let v = self.level(b).min(self.level(g)).min(self.level(c));
+        let ar = self.arity_of_level(v);
+        let r = if ar == 2 {
+            let (v0, p0) = self.max_choice_rec(
+                self.cof(b, v, 0),
+                self.cof(c, v, 0),
+                self.cof(g, v, 0),
+                idx,
+                tie,
+                memo,
+            )?;
+            let (v1, p1) = self.max_choice_rec(
+                self.cof(b, v, 1),
+                self.cof(c, v, 1),
+                self.cof(g, v, 1),
+                idx,
+                tie,
+                memo,
+            )?;
+            (self.mk2(v, v0, v1)?, self.mk2(v, p0, p1)?)
+        } else {
+            let mut vs = Vec::with_capacity(ar);
+            let mut ps = Vec::with_capacity(ar);
+            for j in 0..ar {
+                let (x, y) = self.max_choice_rec(
+                    self.cof(b, v, j),
+                    self.cof(c, v, j),
+                    self.cof(g, v, j),
+                    idx,
+                    tie,
+                    memo,
+                )?;
+                vs.push(x);
+                ps.push(y);
+            }
+            (self.mk(v, &vs)?, self.mk(v, &ps)?)
+        };
+        memo.insert((b, c, g), r);
+        Ok(r)
+    }
+}

@@ -1,0 +1,95 @@
+//! `Manager::max_with_choice` (the fused running maximum and argument of a
+//! Bellman backup) against dense evaluation on random diagrams (seeded), folding
+//! several functions in turn over shared operands: the maximum is pointwise, the
+//! choice follows the sequential rule (the later function wins where it is
+//! within `tie` of the running maximum), and both diagrams are the ones the four
+//! separate operations build.
+
+mod common;
+
+use add::{AddError, Manager};
+use common::Space;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+#[test]
+fn fused_max_and_choice_match_dense_and_the_separate_operations() {
+    // Few distinct values, so that exact ties are common; near ties within `tie`.
+    let pool = [-2.0, -1.0, 0.0, 0.5, 1.0, 1.0 + 1e-13, 3.0];
+    for seed in 0..40 {
+        let mut rng = StdRng::seed_from_u64(9100 + seed);
+        let mut m = Manager::new();
+        let arities: Vec<usize> = (0..rng.gen_range(2..=5))
+            .map(|_| rng.gen_range(2..=3))
+            .collect();
+        let sp = Space::declare(&mut m, &arities);
+        let tie = if rng.gen_bool(0.5) { 1e-12 } else { 0.0 };
+        let (mut best, mut best_d) = sp.random_add(&mut m, &mut rng, 4, &pool);
+        let mut choice = m.constant(0.0).unwrap();
+        let mut choice_d = sp.constant(0.0);
+        let (mut sep_best, mut sep_choice) = (best, choice);
+        let n = rng.gen_range(2..=6);
+        let mut fs: Vec<(add::Add, Vec<f64>)> = Vec::new();
+        for k in 1..n {
+            // Sometimes reuse an earlier function (shared operands, equal values).
+            let (f, fd) = if k > 1 && rng.gen_bool(0.3) {
+                fs[rng.gen_range(0..fs.len())].clone()
+            } else {
+                sp.random_add(&mut m, &mut rng, 4, &pool)
+            };
+            fs.push((f, fd.clone()));
+            let (nb, nc) = m.max_with_choice(best, choice, f, k as f64, tie).unwrap();
+            for i in 0..sp.size {
+                if fd[i] - best_d[i] >= -tie {
+                    choice_d[i] = k as f64;
+                }
+                best_d[i] = best_d[i].max(fd[i]);
+            }
+            for i in 0..sp.size {
+                let x = sp.assignment(i);
+                assert_eq!(
+                    m.eval(nb, &x).unwrap(),
+                    best_d[i],
+                    "seed {seed} step {k}: max"
+                );
+                assert_eq!(
+                    m.eval(nc, &x).unwrap(),
+                    choice_d[i],
+                    "seed {seed} step {k}: choice"
+                );
+            }
+            // The separate operations give the same diagrams (hash-consing).
+            let diff = m.minus(f, sep_best).unwrap();
+            let wins = m.threshold(diff, -tie).unwrap();
+            let idx = m.constant(k as f64).unwrap();
+            sep_choice = m.ite(wins, idx, sep_choice).unwrap();
+            sep_best = m.max(sep_best, f).unwrap();
+            assert_eq!(nb, sep_best, "seed {seed} step {k}");
+            assert_eq!(nc, sep_choice, "seed {seed} step {k}");
+            best = nb;
+            choice = nc;
+        }
+    }
+}
+
+#[test]
+fn infinities_that_cannot_be_compared_are_an_error() {
+    let mut m = Manager::new();
+    let x = m.new_var("x", 2).unwrap();
+    let f = m.var_table(x, &[f64::INFINITY, 1.0]).unwrap();
+    let zero = m.zero();
+    assert!(matches!(
+        m.max_with_choice(f, zero, f, 1.0, 0.0),
+        Err(AddError::NaN)
+    ));
+    assert!(matches!(m.minus(f, f), Err(AddError::NaN)));
+    let g = m.var_table(x, &[0.0, 1.0]).unwrap();
+    let (b, c) = m.max_with_choice(f, zero, g, 1.0, 0.0).unwrap();
+    assert_eq!(m.eval(b, &[0]).unwrap(), f64::INFINITY);
+    assert_eq!(m.eval(c, &[0]).unwrap(), 0.0);
+    assert_eq!(m.eval(c, &[1]).unwrap(), 1.0);
+    assert!(matches!(
+        m.max_with_choice(f, zero, g, 1.0, f64::NAN),
+        Err(AddError::NaN)
+    ));
+}
