@@ -425,3 +425,88 @@ reward (y (a (1.0)) (b (0.0)))
 discount 0.9
 tolerance 0.01
 ";
+
+// ---------------------------------------------------------------------------------
+// Threads.
+
+/// Every step's value and policy of `sol`, as one table (node numbering is
+/// canonical: children first, in export order).
+fn steps_table(model: &Model, sol: &MdpSolution) -> add::AddTable {
+    let roots: Vec<add::Add> = sol.steps.iter().flat_map(|&(v, p)| [v, p]).collect();
+    model.mgr.export(&roots).unwrap()
+}
+
+/// Backups on worker threads (each with its own copy of the model's diagrams)
+/// give the same values, policies, iteration counts and error bounds as on one
+/// thread: finite horizon (with merges inside backups, so the merges' errors
+/// come back from the workers too), infinite horizon, and more threads than a
+/// range of one action each would need.
+#[test]
+fn threads_give_the_same_solution() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let cases: [(&str, MdpOptions); 3] = [
+        (
+            "ippc2011/mdp/sysadmin_inst_mdp__1.spudd",
+            MdpOptions::default(),
+        ),
+        (
+            "ippc2011/mdp/sysadmin_inst_mdp__1.spudd",
+            MdpOptions {
+                max_error: Some(0.5),
+                merge_inside: true,
+                ..MdpOptions::default()
+            },
+        ),
+        ("spudd/mv/coffee/coffee3.cost.dat", MdpOptions::default()),
+    ];
+    for (rel, opts) in cases {
+        let mut model = load(&corpus.join(rel));
+        let one = run(&mut model, &opts, &format!("{rel} 1 thread"));
+        let reference = steps_table(&model, &one);
+        for threads in [2, 3, 64] {
+            let o = MdpOptions {
+                threads,
+                ..opts.clone()
+            };
+            let many = run(&mut model, &o, &format!("{rel} {threads} threads"));
+            assert_eq!(many.iterations, one.iterations, "{rel} {threads} threads");
+            assert_eq!(many.stop_reason, one.stop_reason, "{rel} {threads} threads");
+            assert_eq!(many.error_bound, one.error_bound, "{rel} {threads} threads");
+            assert_eq!(
+                many.bellman_error, one.bellman_error,
+                "{rel} {threads} threads"
+            );
+            assert!(
+                steps_table(&model, &many) == reference,
+                "{rel}: {threads} threads give other diagrams"
+            );
+        }
+    }
+}
+
+/// A time limit stops a solve on threads cleanly: the workers are told through
+/// their own managers, and the steps done so far make a policy.
+#[test]
+fn threads_stop_at_the_time_limit() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let mut model = load(&corpus.join("ippc2011/mdp/recon_inst_mdp__1.spudd"));
+    let opts = MdpOptions {
+        threads: 2,
+        ..MdpOptions::default()
+    };
+    let limits = Limits {
+        time_limit: Some(std::time::Duration::from_millis(1500)),
+        ..Limits::default()
+    };
+    let t = Instant::now();
+    let sol = solve(&mut model, &opts, &limits, &mut |_| {}).unwrap();
+    let took = t.elapsed().as_secs_f64();
+    assert_eq!(sol.stop_reason, StopReason::TimeLimit);
+    assert!(sol.iterations < 40, "recon_1 is not solved in 1.5 s");
+    assert_eq!(sol.steps.len(), 40, "a policy for every decision");
+    assert!(took < 10.0, "stopped {took:.1} s after the start");
+}

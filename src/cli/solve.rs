@@ -68,7 +68,11 @@ pub struct SolveArgs {
     /// POMDPs: probability of a random action while sampling beliefs.
     #[arg(long)]
     pub explore: Option<f64>,
-    /// Worker threads (the solver is single-threaded for now; only 1 is used).
+    /// Threads: MDP value iteration (and a POMDP's QMDP bound) computes the
+    /// actions' Q-functions on this many threads, each with its own copy of the
+    /// model's diagrams; Perseus point backups run on one. Results do not depend
+    /// on it, except how Q-values equal up to rounding break ties. `--max-nodes`
+    /// applies to each thread.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// POMDPs: continue from the vectors of this policy file.
@@ -127,6 +131,10 @@ impl SolveArgs {
         put(
             "merge_inside",
             self.merge_inside.then(|| "true".to_string()),
+        );
+        put(
+            "threads",
+            (self.threads > 1).then(|| self.threads.to_string()),
         );
         put("seed", Some(self.seed.to_string()));
         put("rounds", self.rounds.map(|x| x.to_string()));
@@ -244,6 +252,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
         tolerance: args.tolerance,
         max_error: args.max_error,
         merge_inside: args.merge_inside,
+        threads: args.threads,
     };
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
@@ -342,12 +351,6 @@ pub fn pomdp_report(
 }
 
 fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
-    if args.threads > 1 {
-        eprintln!(
-            "warning: --threads {}: the solver is single-threaded; using 1 thread",
-            args.threads
-        );
-    }
     let d = PerseusOptions::default();
     let mut opts = PerseusOptions {
         seed: args.seed,
@@ -361,6 +364,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         discount: args.discount,
         horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
         strategy_search: args.strategy_search.into(),
+        threads: args.threads,
         ..d
     };
     if let Some(path) = &args.resume {

@@ -204,6 +204,12 @@ impl Model {
     /// Collects garbage in the model's manager, keeping the model's diagrams and
     /// the caller's `extra` roots (which are renumbered in place).
     pub fn gc(&mut self, extra: &mut dyn Roots) -> AddResult<GcStats> {
+        let (mgr, mut own) = self.split_roots();
+        mgr.gc(&mut (&mut own, extra))
+    }
+
+    /// The manager, and the model's own diagrams as roots.
+    fn split_roots(&mut self) -> (&mut Manager, ModelRoots<'_>) {
         let Model {
             mgr,
             actions,
@@ -213,14 +219,55 @@ impl Model {
             adjuncts,
             ..
         } = self;
-        let mut own = ModelRoots {
-            actions,
-            ir_factors,
-            init,
-            extra_inits,
-            adjuncts,
+        (
+            mgr,
+            ModelRoots {
+                actions,
+                ir_factors,
+                init,
+                extra_inits,
+                adjuncts,
+            },
+        )
+    }
+
+    /// A copy of the model in a manager of its own (the same variables in the
+    /// same order, so `Var`s carry over; diagrams are copied through an
+    /// [`add::AddTable`]), for a worker thread. The node limit is copied too.
+    pub fn replica(&mut self) -> AddResult<Model> {
+        let mut handles = Vec::new();
+        let (mgr, mut own) = self.split_roots();
+        own.for_each_root(&mut |f| handles.push(*f));
+        let table = mgr.export(&handles)?;
+        let mut copy_mgr = Manager::new();
+        for i in 0..mgr.var_count() {
+            let v = Var(i as u32);
+            let values: Vec<&str> = mgr.var_values(v).iter().map(String::as_str).collect();
+            copy_mgr.new_var_with_values(mgr.var_name(v), &values)?;
+        }
+        copy_mgr.set_node_limit(mgr.node_limit());
+        let copied = copy_mgr.import(&table)?;
+        let mut copy = Model {
+            file: self.file.clone(),
+            mgr: copy_mgr,
+            state_vars: self.state_vars.clone(),
+            obs_vars: self.obs_vars.clone(),
+            actions: self.actions.clone(),
+            ir_factors: self.ir_factors.clone(),
+            init: self.init,
+            extra_inits: self.extra_inits.clone(),
+            adjuncts: self.adjuncts.clone(),
+            discount: self.discount,
+            tolerance: self.tolerance,
+            tolerance_given: self.tolerance_given,
+            horizon: self.horizon,
+            warnings: self.warnings.clone(),
+            fingerprint: self.fingerprint.clone(),
         };
-        mgr.gc(&mut (&mut own, extra))
+        let mut it = copied.into_iter();
+        let (_, mut own) = copy.split_roots();
+        own.for_each_root(&mut |f| *f = it.next().expect("one handle per root"));
+        Ok(copy)
     }
 }
 

@@ -1,7 +1,11 @@
 //! The symbolic Bellman backup shared by the MDP solver and QMDP:
 //! `Q_a = R_a + gamma * sum_{x'} prod_i P_a(x_i' | ...) * V(x')`.
 
+use std::ops::Range;
+
 use add::{Add, AddResult};
+
+use super::workers::Workers;
 
 use crate::model::Model;
 
@@ -53,7 +57,7 @@ pub fn q_function_merging(
 /// within [`TIE_TOLERANCE`] times the value scale are ties, so that rounding
 /// differences in the last bit do not decide between equally good actions.
 pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
-    let (v, p, _) = bellman_until(model, v, gamma, 0.0, &|| false)?.expect("never stopped");
+    let (v, p, _) = bellman_until(model, v, gamma, 0.0, &|| false, None)?.expect("never stopped");
     Ok((v, p))
 }
 
@@ -61,13 +65,16 @@ pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
 /// (returning `None`) when it says so, so that long backups can be interrupted.
 /// With `eps > 0` the regressions merge intermediate leaves within `eps`
 /// ([`q_function_merging`]); the third value is the largest error that caused
-/// in a Q-function (so in the new value).
-pub fn bellman_until(
+/// in a Q-function (so in the new value). With `workers`, the actions beyond
+/// the caller's range are backed up on their threads
+/// ([`super::workers::Workers`]).
+pub(crate) fn bellman_until(
     model: &mut Model,
     v: Add,
     gamma: f64,
     eps: f64,
     stop: &dyn Fn() -> bool,
+    workers: Option<&Workers>,
 ) -> AddResult<Option<(Add, Add, f64)>> {
     let prime = model.prime_map();
     let vp = model.mgr.rename(v, &prime)?;
@@ -78,12 +85,43 @@ pub fn bellman_until(
         .max(model.mgr.leaf_min(v)?.abs())
         .max(1.0);
     let tie = TIE_TOLERANCE * scale;
+    if stop() {
+        return Ok(None);
+    }
+    let Some(w) = workers else {
+        let all = 0..model.actions.len();
+        return Ok(Some(fold_actions(model, vp, all, gamma, eps, tie)?));
+    };
+    w.send(model, vp, gamma, eps, tie)?;
+    let own = fold_actions(model, vp, w.own_range(), gamma, eps, tie);
+    let parts = w.receive(model);
+    let (mut bv, mut bp, mut err) = own?;
+    for (pv, pp, e) in parts? {
+        let m = &mut model.mgr;
+        let diff = m.minus(pv, bv)?;
+        let wins = m.threshold(diff, -tie)?;
+        bp = m.ite(wins, pp, bp)?;
+        bv = m.max(bv, pv)?;
+        err = err.max(e);
+    }
+    Ok(Some((bv, bp, err)))
+}
+
+/// The Q-functions of the actions of `range` (non-empty) against `vp` (the
+/// value over next-step variables), folded into their maximum and the policy
+/// that attains it (ties within `tie` to the later action), with the largest
+/// error of the merges within `eps`.
+pub(crate) fn fold_actions(
+    model: &mut Model,
+    vp: Add,
+    range: Range<usize>,
+    gamma: f64,
+    eps: f64,
+    tie: f64,
+) -> AddResult<(Add, Add, f64)> {
     let mut best: Option<(Add, Add)> = None;
     let mut err = 0.0f64;
-    for a in 0..model.actions.len() {
-        if stop() {
-            return Ok(None);
-        }
+    for a in range {
         let (q, e) = q_function_merging(model, a, vp, gamma, eps)?;
         err = err.max(e);
         let m = &mut model.mgr;
@@ -92,6 +130,6 @@ pub fn bellman_until(
             Some((bv, bp)) => m.max_with_choice(bv, bp, q, a as f64, tie)?,
         });
     }
-    let (v, p) = best.expect("a model has at least one action");
-    Ok(Some((v, p, err)))
+    let (v, p) = best.expect("a non-empty range of actions");
+    Ok((v, p, err))
 }

@@ -10,6 +10,7 @@
 use add::{Add, AddError};
 
 use super::backup::bellman_until;
+use super::workers::Workers;
 use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
 
@@ -30,6 +31,9 @@ pub struct MdpOptions {
     /// where the error of such merges is not bounded that way). For models where
     /// an exact backup does not fit (IPPC sysadmin_3); slower where it does.
     pub merge_inside: bool,
+    /// Threads for the backups (0 or 1: the caller's only; see
+    /// [`super::workers`]).
+    pub threads: usize,
 }
 
 /// The result of value iteration.
@@ -116,12 +120,33 @@ pub fn solve(
     };
     let clock = Clock::start(limits.clone());
     clock.arm(model);
-    let r = match horizon {
-        Some(h) => finite(model, gamma, h, merge, tolerance, &clock, progress),
-        None => infinite(model, gamma, tolerance, merge, &clock, progress),
-    };
+    let r = std::thread::scope(|scope| {
+        let workers = if opts.threads > 1 && model.actions.len() > 1 {
+            Some(Workers::start(scope, model, opts.threads, &clock)?)
+        } else {
+            None
+        };
+        let run = Run {
+            gamma,
+            merge,
+            clock: &clock,
+            workers: workers.as_ref(),
+        };
+        match horizon {
+            Some(h) => finite(model, &run, h, tolerance, progress),
+            None => infinite(model, &run, tolerance, progress),
+        }
+    });
     model.mgr.set_interrupt(None, None);
     r
+}
+
+/// What every backup of one solve needs.
+struct Run<'a> {
+    gamma: f64,
+    merge: Merge,
+    clock: &'a Clock,
+    workers: Option<&'a Workers>,
 }
 
 /// Leaf merging: of the new value after each backup (`delta`, APRICODD), and of
@@ -133,14 +158,8 @@ struct Merge {
 }
 
 /// [`sweep`] that treats an interrupted operation as a stop.
-fn sweep_or_stop(
-    model: &mut Model,
-    v: Add,
-    gamma: f64,
-    merge: Merge,
-    clock: &Clock,
-) -> Result<Option<Sweep>, AddError> {
-    Ok(super::unless_interrupted(sweep(model, v, gamma, merge, clock))?.flatten())
+fn sweep_or_stop(model: &mut Model, v: Add, run: &Run) -> Result<Option<Sweep>, AddError> {
+    Ok(super::unless_interrupted(sweep(model, v, run))?.flatten())
 }
 
 struct Sweep {
@@ -151,17 +170,17 @@ struct Sweep {
 }
 
 /// One backup of `v` with optional leaf merging; `None` when stopped.
-fn sweep(
-    model: &mut Model,
-    v: Add,
-    gamma: f64,
-    merge: Merge,
-    clock: &Clock,
-) -> Result<Option<Sweep>, AddError> {
-    let delta = merge.delta;
-    let Some((mut nv, pol, inner_err)) = bellman_until(model, v, gamma, merge.inside, &|| {
-        clock.interrupted().is_some()
-    })?
+fn sweep(model: &mut Model, v: Add, run: &Run) -> Result<Option<Sweep>, AddError> {
+    let delta = run.merge.delta;
+    let clock = run.clock;
+    let Some((mut nv, pol, inner_err)) = bellman_until(
+        model,
+        v,
+        run.gamma,
+        run.merge.inside,
+        &|| clock.interrupted().is_some(),
+        run.workers,
+    )?
     else {
         return Ok(None);
     };
@@ -201,12 +220,11 @@ fn event(
 
 fn infinite(
     model: &mut Model,
-    gamma: f64,
+    run: &Run,
     tolerance: f64,
-    merge: Merge,
-    clock: &Clock,
     progress: &mut dyn FnMut(&ProgressEvent),
 ) -> Result<MdpSolution, SolveError> {
+    let (gamma, merge, clock) = (run.gamma, run.merge, run.clock);
     let mut v = model.mgr.zero();
     let mut pol = model.mgr.zero();
     let mut it = 0u64;
@@ -222,7 +240,7 @@ fn infinite(
             reason = Some(StopReason::IterationLimit);
             break;
         }
-        let Some(s) = sweep_or_stop(model, v, gamma, merge, clock)? else {
+        let Some(s) = sweep_or_stop(model, v, run)? else {
             reason = Some(clock.cut_reason());
             break;
         };
@@ -245,7 +263,7 @@ fn infinite(
         };
         if err <= threshold {
             // One more sweep for the policy (SPUDD).
-            let Some(s) = sweep_or_stop(model, v, gamma, merge, clock)? else {
+            let Some(s) = sweep_or_stop(model, v, run)? else {
                 reason = Some(clock.cut_reason());
                 break;
             };
@@ -284,13 +302,12 @@ fn infinite(
 
 fn finite(
     model: &mut Model,
-    gamma: f64,
+    run: &Run,
     h: u32,
-    merge: Merge,
     tolerance: f64,
-    clock: &Clock,
     progress: &mut dyn FnMut(&ProgressEvent),
 ) -> Result<MdpSolution, SolveError> {
+    let (gamma, clock) = (run.gamma, run.clock);
     // by_togo[k-1] = (V_k, pi_k): k steps to go.
     let mut by_togo: Vec<(Add, Add)> = Vec::with_capacity(h as usize);
     let mut v = model.mgr.zero();
@@ -306,7 +323,7 @@ fn finite(
             reason = StopReason::IterationLimit;
             break;
         }
-        let Some(s) = sweep_or_stop(model, v, gamma, merge, clock)? else {
+        let Some(s) = sweep_or_stop(model, v, run)? else {
             reason = clock.cut_reason();
             break;
         };

@@ -8,6 +8,7 @@ pub mod factored;
 pub mod mdp;
 pub mod perseus;
 mod predictive;
+mod workers;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -71,6 +71,8 @@ pub struct PerseusOptions {
     pub resume: Option<crate::policy::PolicyFile>,
     /// How backups choose observation strategies.
     pub strategy_search: StrategySearch,
+    /// Threads for the QMDP bound's value iteration (point backups use one).
+    pub threads: usize,
 }
 
 /// How a backup chooses its observation strategy.
@@ -127,6 +129,7 @@ impl Default for PerseusOptions {
             merge: 1e-6,
             resume: None,
             strategy_search: StrategySearch::Auto,
+            threads: 1,
         }
     }
 }
@@ -1112,6 +1115,7 @@ pub fn solve(
         tolerance: Some(qmdp_tol),
         max_error: None,
         merge_inside: false,
+        threads: opts.threads,
     };
     let mdp_sol = timed(
         |t| &mut t.qmdp,

@@ -1,0 +1,137 @@
+//! Worker threads for MDP backups (`--threads`).
+//!
+//! A diagram manager is single-threaded by design, so each worker owns a
+//! replica of the model ([`Model::replica`]) in a manager of its own. A backup
+//! splits the actions into contiguous ranges, one per thread: the solver's
+//! thread folds the first range itself, each worker imports the value (an
+//! [`AddTable`]), folds its range into a partial value and policy and sends
+//! them back the same way, and the solver's thread folds the partial results in
+//! action order. The value is the same maximum as with one thread. So is the
+//! policy, except where Q-values are within the tie tolerance of each other
+//! without being equal (rounding differences): such near ties may break
+//! differently, so a policy file depends on the thread count (as the issue's
+//! reproducibility rule allows: same seed and thread count, same file).
+
+use std::ops::Range;
+use std::sync::mpsc::{channel, Receiver, Sender};
+use std::sync::Arc;
+use std::thread::Scope;
+
+use add::{Add, AddError, AddResult, AddTable};
+
+use super::backup::fold_actions;
+use super::Clock;
+use crate::model::Model;
+
+/// One backup's work for a worker.
+struct Job {
+    /// The value over next-step variables.
+    v_next: Arc<AddTable>,
+    gamma: f64,
+    eps: f64,
+    tie: f64,
+}
+
+/// A worker's answer: its partial value and policy (roots 0 and 1 of the
+/// table) and the largest error of its merges.
+type Reply = AddResult<(AddTable, f64)>;
+
+/// Workers for the actions beyond the first range.
+pub(crate) struct Workers {
+    links: Vec<(Sender<Job>, Receiver<Reply>)>,
+    /// `ranges[0]` is folded by the caller, `ranges[k]` by worker `k - 1`.
+    ranges: Vec<Range<usize>>,
+}
+
+impl Workers {
+    /// Starts `threads - 1` workers in `scope` (none when there is one action
+    /// or one thread), each with a replica of `model` armed with `clock`'s
+    /// limits.
+    pub(crate) fn start<'scope>(
+        scope: &'scope Scope<'scope, '_>,
+        model: &mut Model,
+        threads: usize,
+        clock: &Clock,
+    ) -> AddResult<Workers> {
+        let na = model.actions.len();
+        let t = threads.clamp(1, na.max(1));
+        let ranges: Vec<Range<usize>> = (0..t).map(|k| k * na / t..(k + 1) * na / t).collect();
+        let mut links = Vec::with_capacity(t.saturating_sub(1));
+        for range in &ranges[1..] {
+            let range = range.clone();
+            let mut replica = model.replica()?;
+            clock.arm(&mut replica);
+            let (job_tx, job_rx) = channel::<Job>();
+            let (reply_tx, reply_rx) = channel::<Reply>();
+            scope.spawn(move || {
+                while let Ok(job) = job_rx.recv() {
+                    let reply = work(&mut replica, &job, range.clone());
+                    if reply_tx.send(reply).is_err() {
+                        break;
+                    }
+                }
+            });
+            links.push((job_tx, reply_rx));
+        }
+        Ok(Workers { links, ranges })
+    }
+
+    /// The actions the caller folds itself.
+    pub(crate) fn own_range(&self) -> Range<usize> {
+        self.ranges[0].clone()
+    }
+
+    /// Sends a backup of `v_next` to every worker.
+    pub(crate) fn send(
+        &self,
+        model: &Model,
+        v_next: Add,
+        gamma: f64,
+        eps: f64,
+        tie: f64,
+    ) -> AddResult<()> {
+        let table = Arc::new(model.mgr.export(&[v_next])?);
+        for (tx, _) in &self.links {
+            tx.send(Job {
+                v_next: Arc::clone(&table),
+                gamma,
+                eps,
+                tie,
+            })
+            .map_err(|_| AddError::Invalid("a backup worker stopped".into()))?;
+        }
+        Ok(())
+    }
+
+    /// Receives every worker's partial result (all of them, so that the next
+    /// backup starts clean even after an error) into `model`'s manager, in
+    /// action order.
+    pub(crate) fn receive(&self, model: &mut Model) -> AddResult<Vec<(Add, Add, f64)>> {
+        let mut replies = Vec::with_capacity(self.links.len());
+        for (_, rx) in &self.links {
+            replies.push(
+                rx.recv()
+                    .map_err(|_| AddError::Invalid("a backup worker stopped".into()))
+                    .and_then(|r| r),
+            );
+        }
+        let mut out = Vec::with_capacity(replies.len());
+        for r in replies {
+            let (table, err) = r?;
+            let h = model.mgr.import(&table)?;
+            out.push((h[0], h[1], err));
+        }
+        Ok(out)
+    }
+}
+
+/// A worker's part of one backup; its manager keeps only the model afterwards.
+fn work(model: &mut Model, job: &Job, range: Range<usize>) -> Reply {
+    let r = (|| {
+        let v = model.mgr.import(&job.v_next)?[0];
+        let (pv, pp, err) = fold_actions(model, v, range, job.gamma, job.eps, job.tie)?;
+        Ok((model.mgr.export(&[pv, pp])?, err))
+    })();
+    model.gc(&mut ())?;
+    r
+}
