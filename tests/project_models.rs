@@ -119,3 +119,37 @@ fn tiger_text_summary_names_the_essentials() {
     assert!(text.contains("actions: 3"), "{text}");
     assert!(text.contains("warnings: none"), "{text}");
 }
+
+/// `Model::replica` (the per-thread copy of a model) holds the same diagrams in a
+/// manager of its own: CPTs, observation functions, rewards, information rewards
+/// and the initial belief export to the same table, and the copy is independent
+/// (a collection in the original leaves it intact).
+#[test]
+fn a_replica_holds_the_same_diagrams() {
+    fn all(m: &Model) -> Vec<add::Add> {
+        let mut v = Vec::new();
+        for a in &m.actions {
+            v.extend_from_slice(&a.cpts);
+            v.extend_from_slice(&a.obs);
+            v.push(a.reward);
+        }
+        for f in &m.ir_factors {
+            v.extend_from_slice(&f.rewards);
+        }
+        v.push(m.init);
+        v
+    }
+    for name in ["tiger.sp", "patrol-ir.sp", "machine.spudd"] {
+        let mut model = Model::load(&common::project_model(name)).unwrap();
+        let copy = model.replica().unwrap();
+        let original = model.mgr.export(&all(&model)).unwrap();
+        model.gc(&mut ()).unwrap();
+        assert_eq!(copy.mgr.export(&all(&copy)).unwrap(), original, "{name}");
+        assert_eq!(copy.fingerprint, model.fingerprint, "{name}");
+        assert_eq!(copy.mgr.var_count(), model.mgr.var_count(), "{name}");
+        assert!(
+            !model.mgr.is_valid(copy.actions[0].reward),
+            "{name}: separate managers"
+        );
+    }
+}
