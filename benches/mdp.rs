@@ -2,7 +2,10 @@
 //! (SPUDD value iteration with the file's settings) per sample, on a freshly
 //! loaded model (loading is not timed).
 //! - spudd/mv/factory/factory1.dat: infinite horizon, 45 iterations + policy sweep;
-//! - ippc2011/mdp/sysadmin_inst_mdp__1.spudd: discount 1, horizon 40.
+//! - ippc2011/mdp/sysadmin_inst_mdp__1.spudd: discount 1, horizon 40;
+//!
+//! each on one thread and on two (`--threads 2`: actions split between the
+//! caller and a worker with its own copy of the model), side by side.
 //!
 //! `cargo bench --bench mdp`; prints a note and measures nothing when the corpus is
 //! absent.
@@ -40,23 +43,24 @@ fn benches(c: &mut Criterion) {
     for &(name, rel) in FILES {
         let path = root.join(rel);
         let load = || Model::load(&path).unwrap_or_else(|d| panic!("{}", d.render()));
-        g.bench_function(name, |b| {
-            b.iter_batched(
-                load,
-                |mut model| {
-                    let sol = solve(
-                        &mut model,
-                        &MdpOptions::default(),
-                        &Limits::default(),
-                        &mut |_| {},
-                    )
-                    .expect("solves");
-                    assert!(sol.converged());
-                    (model, sol)
-                },
-                BatchSize::PerIteration,
-            )
-        });
+        for threads in [1, 2] {
+            let opts = MdpOptions {
+                threads,
+                ..MdpOptions::default()
+            };
+            g.bench_function(format!("{name}/threads_{threads}"), |b| {
+                b.iter_batched(
+                    load,
+                    |mut model| {
+                        let sol = solve(&mut model, &opts, &Limits::default(), &mut |_| {})
+                            .expect("solves");
+                        assert!(sol.converged());
+                        (model, sol)
+                    },
+                    BatchSize::PerIteration,
+                )
+            });
+        }
     }
     g.finish();
 }
