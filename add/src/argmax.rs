@@ -57,39 +57,29 @@ impl Manager {
         }
         let v = self.level(b).min(self.level(g)).min(self.level(c));
         let ar = self.arity_of_level(v);
-        let r = if ar == 2 {
-            let (v0, p0) = self.max_choice_rec(
-                self.cof(b, v, 0),
-                self.cof(c, v, 0),
-                self.cof(g, v, 0),
+        // Binary children in place; wider nodes in vectors (which allocate only
+        // when pushed to).
+        let (mut two_v, mut two_p) = ([0u32; 2], [0u32; 2]);
+        let (mut vs, mut ps) = (Vec::new(), Vec::new());
+        for j in 0..ar {
+            let (x, y) = self.max_choice_rec(
+                self.cof(b, v, j),
+                self.cof(c, v, j),
+                self.cof(g, v, j),
                 idx,
                 tie,
                 memo,
             )?;
-            let (v1, p1) = self.max_choice_rec(
-                self.cof(b, v, 1),
-                self.cof(c, v, 1),
-                self.cof(g, v, 1),
-                idx,
-                tie,
-                memo,
-            )?;
-            (self.mk2(v, v0, v1)?, self.mk2(v, p0, p1)?)
-        } else {
-            let mut vs = Vec::with_capacity(ar);
-            let mut ps = Vec::with_capacity(ar);
-            for j in 0..ar {
-                let (x, y) = self.max_choice_rec(
-                    self.cof(b, v, j),
-                    self.cof(c, v, j),
-                    self.cof(g, v, j),
-                    idx,
-                    tie,
-                    memo,
-                )?;
+            if ar == 2 {
+                (two_v[j], two_p[j]) = (x, y);
+            } else {
                 vs.push(x);
                 ps.push(y);
             }
+        }
+        let r = if ar == 2 {
+            (self.mk(v, &two_v)?, self.mk(v, &two_p)?)
+        } else {
             (self.mk(v, &vs)?, self.mk(v, &ps)?)
         };
         memo.insert((b, c, g), r);
