@@ -14,8 +14,11 @@ impl Manager {
     /// returns `max(best, f)` and the diagram that is `index` where
     /// `f - best >= -tie` and `choice` elsewhere. The same as
     /// `max(best, f)` and `ite(threshold(f - best, -tie), index, choice)`,
-    /// in one traversal instead of four (`f - best` being NaN, as `inf - inf`,
-    /// is [`AddError::NaN`] as there).
+    /// in one traversal instead of four, except that equal values count as a
+    /// difference of 0 even when they are infinite (where `minus` would give
+    /// NaN), and sub-diagrams that `best` and `f` share are not traversed (Q-functions
+    /// of different actions often share most of their structure). A NaN `tie` is
+    /// [`AddError::NaN`].
     pub fn max_with_choice(
         &mut self,
         best: Add,
@@ -43,14 +46,14 @@ impl Manager {
         tie: f64,
         memo: &mut Memo,
     ) -> AddResult<(u32, u32)> {
+        if b == g {
+            return Ok((b, if 0.0 >= -tie { idx } else { c }));
+        }
         if Self::is_leaf(b) && Self::is_leaf(g) {
             let (x, y) = (self.leaf_value(b), self.leaf_value(g));
-            let d = y - x;
-            if d.is_nan() {
-                return Err(AddError::NaN);
-            }
+            // Distinct leaves: `y - x` is a number (NaN needs equal infinities).
             let v = if y > x { g } else { b };
-            return Ok((v, if d >= -tie { idx } else { c }));
+            return Ok((v, if y - x >= -tie { idx } else { c }));
         }
         if let Some(&r) = memo.get(&(b, c, g)) {
             return Ok(r);

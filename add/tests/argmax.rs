@@ -3,7 +3,8 @@
 //! several functions in turn over shared operands: the maximum is pointwise, the
 //! choice follows the sequential rule (the later function wins where it is
 //! within `tie` of the running maximum), and both diagrams are the ones the four
-//! separate operations build.
+//! separate operations build (finite values; equal infinities tie, where the
+//! separate operations give NaN).
 
 mod common;
 
@@ -73,19 +74,29 @@ fn fused_max_and_choice_match_dense_and_the_separate_operations() {
 }
 
 #[test]
-fn infinities_that_cannot_be_compared_are_an_error() {
+fn equal_infinities_tie_and_shared_diagrams_are_ties() {
     let mut m = Manager::new();
     let x = m.new_var("x", 2).unwrap();
     let f = m.var_table(x, &[f64::INFINITY, 1.0]).unwrap();
     let zero = m.zero();
-    assert!(matches!(
-        m.max_with_choice(f, zero, f, 1.0, 0.0),
-        Err(AddError::NaN)
-    ));
+    // f against itself: a tie everywhere (the separate operations give NaN).
+    let (b, c) = m.max_with_choice(f, zero, f, 1.0, 0.0).unwrap();
+    assert_eq!(b, f);
+    assert_eq!(m.constant_value(c).unwrap(), Some(1.0));
     assert!(matches!(m.minus(f, f), Err(AddError::NaN)));
-    let g = m.var_table(x, &[0.0, 1.0]).unwrap();
+    // Strict improvement wanted (negative tie): a tie keeps the old choice.
+    let (_, c) = m.max_with_choice(f, zero, f, 1.0, -1e-9).unwrap();
+    assert_eq!(c, zero);
+    // Equal infinite leaves in distinct diagrams tie too.
+    let g = m.var_table(x, &[f64::INFINITY, 0.0]).unwrap();
     let (b, c) = m.max_with_choice(f, zero, g, 1.0, 0.0).unwrap();
+    assert_eq!(b, f);
+    assert_eq!(m.eval(c, &[0]).unwrap(), 1.0);
+    assert_eq!(m.eval(c, &[1]).unwrap(), 0.0);
+    let ninf = m.var_table(x, &[f64::NEG_INFINITY, 2.0]).unwrap();
+    let (b, c) = m.max_with_choice(f, zero, ninf, 1.0, 0.0).unwrap();
     assert_eq!(m.eval(b, &[0]).unwrap(), f64::INFINITY);
+    assert_eq!(m.eval(b, &[1]).unwrap(), 2.0);
     assert_eq!(m.eval(c, &[0]).unwrap(), 0.0);
     assert_eq!(m.eval(c, &[1]).unwrap(), 1.0);
     assert!(matches!(
