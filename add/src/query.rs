@@ -327,13 +327,57 @@ impl Manager {
 
     /// Smallest leaf of `f`.
     pub fn leaf_min(&mut self, f: Add) -> AddResult<f64> {
-        Ok(self.leaf_values(f)?[0])
+        Ok(self.leaf_range(f)?.0)
     }
 
     /// Largest leaf of `f`.
     pub fn leaf_max(&mut self, f: Add) -> AddResult<f64> {
-        let v = self.leaf_values(f)?;
-        Ok(v[v.len() - 1])
+        Ok(self.leaf_range(f)?.1)
+    }
+
+    /// The smallest and the largest leaf of `f`, in one traversal (no sort).
+    pub fn leaf_range(&mut self, f: Add) -> AddResult<(f64, f64)> {
+        let root = self.raw(f)?;
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        self.reach(&[root], |m, x| {
+            if Self::is_leaf(x) {
+                let v = m.leaf_value(x);
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        });
+        Ok((lo, hi))
+    }
+
+    /// `max |f - g|` over all assignments, without building `f - g`: the
+    /// sup-norm distance of two value functions. Equal values are at distance
+    /// 0, also when infinite (where `minus` would give NaN); sub-diagrams the
+    /// two share are not traversed.
+    pub fn max_abs_difference(&mut self, f: Add, g: Add) -> AddResult<f64> {
+        let (a, b) = (self.raw(f)?, self.raw(g)?);
+        let mut memo: HashMap<(u32, u32), f64> = HashMap::new();
+        Ok(self.mad_rec(a, b, &mut memo))
+    }
+
+    fn mad_rec(&self, f: u32, g: u32, memo: &mut HashMap<(u32, u32), f64>) -> f64 {
+        if f == g {
+            return 0.0;
+        }
+        if Self::is_leaf(f) && Self::is_leaf(g) {
+            // Distinct leaves: the difference is a number.
+            return (self.leaf_value(f) - self.leaf_value(g)).abs();
+        }
+        let (f, g) = if f < g { (f, g) } else { (g, f) };
+        if let Some(&d) = memo.get(&(f, g)) {
+            return d;
+        }
+        let v = self.level(f).min(self.level(g));
+        let mut d = 0.0f64;
+        for j in 0..self.arity_of_level(v) {
+            d = d.max(self.mad_rec(self.cof(f, v, j), self.cof(g, v, j), memo));
+        }
+        memo.insert((f, g), d);
+        d
     }
 
     /// The top variable of `f` (`None` for a constant).

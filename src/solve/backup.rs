@@ -78,12 +78,8 @@ pub(crate) fn bellman_until(
 ) -> AddResult<Option<(Add, Add, f64)>> {
     let prime = model.prime_map();
     let vp = model.mgr.rename(v, &prime)?;
-    let scale = model
-        .mgr
-        .leaf_max(v)?
-        .abs()
-        .max(model.mgr.leaf_min(v)?.abs())
-        .max(1.0);
+    let (lo, hi) = model.mgr.leaf_range(v)?;
+    let scale = hi.abs().max(lo.abs()).max(1.0);
     let tie = TIE_TOLERANCE * scale;
     if stop() {
         return Ok(None);

@@ -72,10 +72,7 @@ impl MdpSolution {
 
 /// `max |f - g|`.
 fn sup_distance(model: &mut Model, f: Add, g: Add) -> Result<f64, AddError> {
-    let d = model.mgr.minus(f, g)?;
-    let lo = model.mgr.leaf_min(d)?;
-    let hi = model.mgr.leaf_max(d)?;
-    Ok(lo.abs().max(hi.abs()))
+    model.mgr.max_abs_difference(f, g)
 }
 
 /// Runs value iteration on `model` (its observations, if any, are ignored: this
