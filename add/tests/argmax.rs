@@ -20,10 +20,7 @@ fn fused_max_and_choice_match_dense_and_the_separate_operations() {
     for seed in 0..40 {
         let mut rng = StdRng::seed_from_u64(9100 + seed);
         let mut m = Manager::new();
-        let arities: Vec<usize> = (0..rng.gen_range(2..=5))
-            .map(|_| rng.gen_range(2..=3))
-            .collect();
-        let sp = Space::declare(&mut m, &arities);
+        let sp = Space::random(&mut m, &mut rng, 2, 5);
         let tie = if rng.gen_bool(0.5) { 1e-12 } else { 0.0 };
         let (mut best, mut best_d) = sp.random_add(&mut m, &mut rng, 4, &pool);
         let mut choice = m.constant(0.0).unwrap();

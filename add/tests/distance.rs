@@ -15,10 +15,7 @@ fn distance_and_leaf_range_match_dense() {
     for seed in 0..60 {
         let mut rng = StdRng::seed_from_u64(9300 + seed);
         let mut m = Manager::new();
-        let arities: Vec<usize> = (0..rng.gen_range(1..=5))
-            .map(|_| rng.gen_range(2..=3))
-            .collect();
-        let sp = Space::declare(&mut m, &arities);
+        let sp = Space::random(&mut m, &mut rng, 1, 5);
         let (f, fd) = sp.random_add(&mut m, &mut rng, 4, &pool);
         let (g, gd) = if rng.gen_bool(0.4) {
             // f with one more term on part of the space: much shared structure.

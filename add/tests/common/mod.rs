@@ -19,6 +19,15 @@ pub struct Space {
 }
 
 impl Space {
+    /// Declares between `lo` and `hi` variables of 2 or 3 values (drawn from `rng`)
+    /// in `m`.
+    pub fn random(m: &mut Manager, rng: &mut StdRng, lo: usize, hi: usize) -> Space {
+        let arities: Vec<usize> = (0..rng.gen_range(lo..=hi))
+            .map(|_| rng.gen_range(2..=3))
+            .collect();
+        Space::declare(m, &arities)
+    }
+
     /// Declares variables `v0, v1, ...` with the given arities in `m`.
     pub fn declare(m: &mut Manager, arities: &[usize]) -> Space {
         let vars: Vec<Var> = arities
