@@ -242,6 +242,17 @@ pub fn lex<'a>(src: &Source<'a>, interner: &mut Interner<'a>) -> Result<Vec<Toke
                             .ok()
                             .and_then(|s| s.parse::<f64>().ok())
                         {
+                            Some(v) if v.is_infinite() => {
+                                return Err(src.error(
+                                    ErrorKind::BadNumber,
+                                    Span::new(start, i),
+                                    format!(
+                                        "number `{}` is out of range",
+                                        String::from_utf8_lossy(word)
+                                    ),
+                                    "expected a number of magnitude below 1.8e308",
+                                ))
+                            }
                             Some(v) => TokenKind::Number(v),
                             None => TokenKind::DigitWord,
                         }

@@ -526,6 +526,13 @@ fn e_bad_number() {
         &base_with("discount 0.9", "discount 0.9\ntolerance 1e"),
         ErrorKind::BadNumber,
     );
+    // A literal that overflows to infinity is refused where it is written.
+    let e = err(&base_with("(1.0 0.0)", "(1e400 0.0)"), ErrorKind::BadNumber);
+    assert!(e.contains("`1e400` is out of range"), "{e}");
+    err(
+        &base_with("discount 0.9", "discount -2e308"),
+        ErrorKind::BadNumber,
+    );
 }
 
 #[test]

@@ -61,8 +61,9 @@ pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
     Ok((v, p))
 }
 
-/// [`bellman`] that checks `stop` before each action's Q-function and gives up
-/// (returning `None`) when it says so, so that long backups can be interrupted.
+/// [`bellman`] that checks `stop` first and gives up (returning `None`) when it
+/// says so (a long backup is cut by the managers' interrupt, armed with the
+/// same limits, as [`add::AddError::Interrupted`]).
 /// With `eps > 0` the regressions merge intermediate leaves within `eps`
 /// ([`q_function_merging`]); the third value is the largest error that caused
 /// in a Q-function (so in the new value). With `workers`, the actions beyond
