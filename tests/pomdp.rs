@@ -562,3 +562,32 @@ fn time_limits_at_every_phase_of_a_large_finite_horizon_solve() {
         assert!(s.report["initial_value"].as_f64().is_some());
     }
 }
+
+/// `--threads 2` (back-projections of new vectors split with a worker that has
+/// its own copy of the model, and the QMDP bound's backups) writes the same
+/// policy as one thread, apart from the recorded option: on Tiger, and on
+/// coffee3po (exact strategy search, 9 actions) from the corpus.
+#[test]
+fn threads_write_the_same_policy() {
+    let dir = temp_dir("threads");
+    let mut models = vec![(common::project_model("tiger.sp"), "40")];
+    if let Some(c) = common::corpus() {
+        models.push((c.join("symbolic-perseus/coffee/coffee3po.txt"), "12"));
+    }
+    for (i, (m, its)) in models.iter().enumerate() {
+        let one = solve(m, &dir, &format!("one{i}"), &["--iterations", its]);
+        let two = solve(
+            m,
+            &dir,
+            &format!("two{i}"),
+            &["--iterations", its, "--threads", "2"],
+        );
+        let (mut a, mut b) = (one.file(), two.file());
+        assert!(b.solver.options.contains(&("threads".into(), "2".into())));
+        b.solver.options.retain(|(k, _)| k != "threads");
+        a.model.file.clear();
+        b.model.file.clear();
+        assert_eq!(a.to_ron(), b.to_ron(), "{}", m.display());
+        assert_eq!(one.value(), two.value(), "{}", m.display());
+    }
+}

@@ -68,11 +68,12 @@ pub struct SolveArgs {
     /// POMDPs: probability of a random action while sampling beliefs.
     #[arg(long)]
     pub explore: Option<f64>,
-    /// Threads: MDP value iteration (and a POMDP's QMDP bound) computes the
-    /// actions' Q-functions on this many threads, each with its own copy of the
-    /// model's diagrams; Perseus point backups run on one. Results do not depend
-    /// on it, except how Q-values equal up to rounding break ties. `--max-nodes`
-    /// applies to each thread.
+    /// Threads, each with its own copy of the model's diagrams: MDP value
+    /// iteration (and a POMDP's QMDP bound) splits each backup's actions among
+    /// them; Perseus with exact strategies (infinite horizon) splits the
+    /// back-projections of new vectors; point backups run on one. Results do
+    /// not depend on it, except how Q-values equal up to rounding break ties.
+    /// `--max-nodes` applies to each thread.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// POMDPs: continue from the vectors of this policy file.

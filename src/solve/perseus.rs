@@ -32,6 +32,7 @@ use rand::{Rng, SeedableRng};
 
 use super::factored::{sample_state, sample_step, sampling_order, FactoredBelief};
 use super::mdp::{self, MdpOptions};
+use super::workers::Projectors;
 use super::{unless_interrupted, Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
 
@@ -71,7 +72,9 @@ pub struct PerseusOptions {
     pub resume: Option<crate::policy::PolicyFile>,
     /// How backups choose observation strategies.
     pub strategy_search: StrategySearch,
-    /// Threads for the QMDP bound's value iteration (point backups use one).
+    /// Threads for the QMDP bound's value iteration and, with exact strategies
+    /// and an infinite horizon, for the back-projections of new vectors (point
+    /// backups use one); see [`super::workers`].
     pub threads: usize,
 }
 
@@ -370,6 +373,23 @@ impl Projections {
         Ok(i)
     }
 
+    /// Whether `g_a(alpha)` is there.
+    fn has(&self, a: usize, alpha: Add) -> bool {
+        self.index.contains_key(&(a, alpha))
+    }
+
+    /// Adds `g = g_a(alpha)` computed elsewhere (on a worker thread).
+    fn insert(&mut self, a: usize, alpha: Add, g: Add) {
+        TIMERS.with(|x| x.borrow_mut().projected += 1);
+        self.index.insert((a, alpha), self.entries.len());
+        self.entries.push(Projection {
+            action: a,
+            alpha,
+            g,
+            plan: None,
+        });
+    }
+
     /// Forgets projections of vectors not in `keep`, and rebuilds the index (after
     /// a garbage collection renumbered the handles).
     fn retain(&mut self, keep: &[Vector]) {
@@ -519,6 +539,41 @@ fn project(model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
     let next = model.next_vars();
     let cpts = model.actions[a].cpts.clone();
     crate::model::sum_over_next(&mut model.mgr, &factors, &cpts, &next)
+}
+
+/// The missing back-projections of `set` through every action, split between
+/// this thread and the workers of `p` (the same functions as computed here).
+fn project_on_workers(
+    model: &mut Model,
+    p: &Projectors,
+    set: &[Vector],
+    proj: &mut Projections,
+) -> AddResult<()> {
+    let na = model.actions.len();
+    let missing: Vec<(usize, usize)> = (0..set.len())
+        .flat_map(|k| (0..na).map(move |a| (a, k)))
+        .filter(|&(a, k)| !proj.has(a, set[k].alpha))
+        .collect();
+    if missing.len() < 2 {
+        return Ok(());
+    }
+    let t = p.workers() + 1;
+    let n = missing.len();
+    let share = |i: usize| missing[i * n / t..(i + 1) * n / t].to_vec();
+    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+    p.send(model, &alphas, (1..t).map(share).collect())?;
+    let own = share(0).into_iter().try_for_each(|(a, k)| {
+        proj.get(model, a, set[k].alpha)?;
+        Ok(())
+    });
+    let got = p.receive(model);
+    own?;
+    for (i, gs) in got?.into_iter().enumerate() {
+        for ((a, k), g) in share(i + 1).into_iter().zip(gs) {
+            proj.insert(a, set[k].alpha, g);
+        }
+    }
+    Ok(())
 }
 
 /// `h(o) = E_b[g(., o)]` as a linear combination of diagrams over observation
@@ -1209,30 +1264,43 @@ pub fn solve(
         );
     }
     clock.arm(model);
-    let r = match horizon {
-        Some(h) => finite(
-            model,
-            &mut ctx,
-            h,
-            &b0,
-            &mut rng,
-            &mut qmdp,
-            &clock,
-            progress,
-            on_iteration,
-        ),
-        None => infinite(
-            model,
-            &mut ctx,
-            tol,
-            &b0,
-            &mut rng,
-            &mut qmdp,
-            &clock,
-            progress,
-            on_iteration,
-        ),
-    };
+    let r = std::thread::scope(|scope| {
+        let projectors = if opts.threads > 1 && !ctx.predictive && horizon.is_none() {
+            Some(Projectors::start(
+                scope,
+                model,
+                opts.threads,
+                &clock,
+                project,
+            )?)
+        } else {
+            None
+        };
+        match horizon {
+            Some(h) => finite(
+                model,
+                &mut ctx,
+                h,
+                &b0,
+                &mut rng,
+                &mut qmdp,
+                &clock,
+                progress,
+                on_iteration,
+            ),
+            None => infinite(
+                model,
+                &mut ctx,
+                tol,
+                &b0,
+                &mut rng,
+                &mut qmdp,
+                (&clock, projectors.as_ref()),
+                progress,
+                on_iteration,
+            ),
+        }
+    });
     model.mgr.set_interrupt(None, None);
     if std::env::var_os("SPERSEUS_PROFILE").is_some() {
         TIMERS.with(|x| eprintln!("profile: {:?}, total {:.3}s", x.borrow(), clock.elapsed()));
@@ -1248,7 +1316,7 @@ fn infinite(
     b0: &FactoredBelief,
     rng: &mut StdRng,
     qmdp: &mut Vec<Add>,
-    clock: &Clock,
+    (clock, projectors): (&Clock, Option<&Projectors>),
     progress: &mut dyn FnMut(&ProgressEvent),
     on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
 ) -> Result<PerseusSolution, SolveError> {
@@ -1314,7 +1382,15 @@ fn infinite(
                 break 'rounds;
             }
             let Some(Some((new_set, imp))) = unless_interrupted(perseus_iteration(
-                model, ctx, &points, &mut set, rng, &mut proj, clock, &mut pv, &mut *qmdp,
+                model,
+                ctx,
+                &points,
+                &mut set,
+                rng,
+                &mut proj,
+                (clock, projectors),
+                &mut pv,
+                &mut *qmdp,
             ))?
             else {
                 reason = clock.cut_reason();
@@ -1409,7 +1485,7 @@ fn perseus_iteration(
     set: &mut Vec<Vector>,
     rng: &mut StdRng,
     proj: &mut Projections,
-    clock: &Clock,
+    (clock, projectors): (&Clock, Option<&Projectors>),
     pv: &mut PointValues,
     extra: &mut dyn Roots,
 ) -> AddResult<Option<(Vec<Vector>, f64)>> {
@@ -1430,6 +1506,9 @@ fn perseus_iteration(
     // (backups would ask for all of them anyway; measured: the QMDP bound skips
     // almost no action), so that garbage can be collected between projections.
     let eager = if ctx.predictive { 0 } else { set.len() };
+    if let Some(p) = projectors {
+        project_on_workers(model, p, &set[..eager], proj)?;
+    }
     for k in 0..eager {
         for a in 0..model.actions.len() {
             proj.get(model, a, set[k].alpha)?;

@@ -1,4 +1,5 @@
-//! Worker threads for MDP backups (`--threads`).
+//! Worker threads (`--threads`): for MDP backups ([`Workers`]) and for
+//! Perseus back-projections ([`Projectors`]).
 //!
 //! A diagram manager is single-threaded by design, so each worker owns a
 //! replica of the model ([`Model::replica`]) in a manager of its own. A backup
@@ -134,4 +135,96 @@ fn work(model: &mut Model, job: &Job, range: Range<usize>) -> Reply {
     })();
     model.gc(&mut ())?;
     r
+}
+
+/// Back-projections for Perseus on worker threads: each worker owns a replica
+/// of the model and projects the vectors it is sent through the actions it is
+/// asked for ([`super::perseus`] imports the results).
+pub(crate) struct Projectors {
+    links: Vec<(Sender<ProjectJob>, Receiver<AddResult<AddTable>>)>,
+}
+
+/// Vectors (roots of `alphas`) and the (action, vector) pairs to project.
+struct ProjectJob {
+    alphas: Arc<AddTable>,
+    pairs: Vec<(usize, usize)>,
+}
+
+impl Projectors {
+    /// Starts `threads - 1` projectors in `scope`.
+    pub(crate) fn start<'scope>(
+        scope: &'scope Scope<'scope, '_>,
+        model: &mut Model,
+        threads: usize,
+        clock: &Clock,
+        project: fn(&mut Model, usize, Add) -> AddResult<Add>,
+    ) -> AddResult<Projectors> {
+        let mut links = Vec::new();
+        for _ in 1..threads.max(1) {
+            let mut replica = model.replica()?;
+            clock.arm(&mut replica);
+            let (job_tx, job_rx) = channel::<ProjectJob>();
+            let (reply_tx, reply_rx) = channel::<AddResult<AddTable>>();
+            scope.spawn(move || {
+                while let Ok(job) = job_rx.recv() {
+                    let r = (|| {
+                        let alphas = replica.mgr.import(&job.alphas)?;
+                        let mut gs = Vec::with_capacity(job.pairs.len());
+                        for &(a, k) in &job.pairs {
+                            gs.push(project(&mut replica, a, alphas[k])?);
+                        }
+                        replica.mgr.export(&gs)
+                    })();
+                    let r = r.and_then(|t| replica.gc(&mut ()).map(|_| t));
+                    if reply_tx.send(r).is_err() {
+                        break;
+                    }
+                }
+            });
+            links.push((job_tx, reply_rx));
+        }
+        Ok(Projectors { links })
+    }
+
+    /// How many workers there are (the caller makes one more share).
+    pub(crate) fn workers(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Sends `shares[k]` (pairs of action and index into `alphas`) to worker `k`.
+    pub(crate) fn send(
+        &self,
+        model: &Model,
+        alphas: &[Add],
+        shares: Vec<Vec<(usize, usize)>>,
+    ) -> AddResult<()> {
+        let table = Arc::new(model.mgr.export(alphas)?);
+        for ((tx, _), pairs) in self.links.iter().zip(shares) {
+            tx.send(ProjectJob {
+                alphas: Arc::clone(&table),
+                pairs,
+            })
+            .map_err(|_| AddError::Invalid("a projection worker stopped".into()))?;
+        }
+        Ok(())
+    }
+
+    /// Every worker's projections, imported into `model`'s manager, in the
+    /// order of their shares (all are received, even after an error).
+    pub(crate) fn receive(&self, model: &mut Model) -> AddResult<Vec<Vec<Add>>> {
+        let replies: Vec<AddResult<AddTable>> = self
+            .links
+            .iter()
+            .map(|(_, rx)| {
+                rx.recv()
+                    .map_err(|_| AddError::Invalid("a projection worker stopped".into()))
+                    .and_then(|r| r)
+            })
+            .collect();
+        let mut out = Vec::with_capacity(replies.len());
+        for r in replies {
+            out.push(model.mgr.import(&r?)?);
+        }
+        Ok(out)
+    }
 }
