@@ -10,8 +10,8 @@
 //! action order. The value is the same maximum as with one thread. So is the
 //! policy, except where Q-values are within the tie tolerance of each other
 //! without being equal (rounding differences): such near ties may break
-//! differently, so a policy file depends on the thread count (as the issue's
-//! reproducibility rule allows: same seed and thread count, same file).
+//! differently, so a policy file is reproducible for a given seed and thread
+//! count (none differed in the corpus runs).
 
 use std::ops::Range;
 use std::sync::mpsc::{channel, Receiver, Sender};
