@@ -6,8 +6,8 @@ use hashbrown::HashMap;
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager};
 
-/// Memo of one [`Manager::max_with_choice`] call.
-type Memo = HashMap<(u32, u32, u32), (u32, u32)>;
+/// Memo of one [`Manager::max_with_choices`] call.
+type Memo = HashMap<(u32, u32, u32, u32), (u32, u32)>;
 
 impl Manager {
     /// Folds `f` into a running maximum `best` whose argument is `choice`:
@@ -27,52 +27,68 @@ impl Manager {
         index: f64,
         tie: f64,
     ) -> AddResult<(Add, Add)> {
-        let (b, c, g) = (self.raw(best)?, self.raw(choice)?, self.raw(f)?);
+        let idx = self.constant(index)?;
+        self.max_with_choices(best, choice, f, idx, tie)
+    }
+
+    /// [`max_with_choice`](Self::max_with_choice) where `f` brings a choice
+    /// diagram of its own (`f_choice`, taken where `f` wins) instead of one
+    /// index: how partial maxima, each with its argument, are combined.
+    pub fn max_with_choices(
+        &mut self,
+        best: Add,
+        choice: Add,
+        f: Add,
+        f_choice: Add,
+        tie: f64,
+    ) -> AddResult<(Add, Add)> {
+        let (b, c, g, gc) = (
+            self.raw(best)?,
+            self.raw(choice)?,
+            self.raw(f)?,
+            self.raw(f_choice)?,
+        );
         if tie.is_nan() {
             return Err(AddError::NaN);
         }
-        let idx = self.leaf(index)?;
         let mut memo = Memo::new();
-        let (v, p) = self.max_choice_rec(b, c, g, idx, tie, &mut memo)?;
+        let (v, p) = self.max_choice_rec([b, c, g, gc], tie, &mut memo)?;
         Ok((self.wrap(v), self.wrap(p)))
     }
 
+    /// `ops` = (best, choice, f, f's choice).
     fn max_choice_rec(
         &mut self,
-        b: u32,
-        c: u32,
-        g: u32,
-        idx: u32,
+        ops: [u32; 4],
         tie: f64,
         memo: &mut Memo,
     ) -> AddResult<(u32, u32)> {
+        let [b, c, g, gc] = ops;
         if b == g {
-            return Ok((b, if 0.0 >= -tie { idx } else { c }));
+            return Ok((b, if 0.0 >= -tie { gc } else { c }));
         }
         if Self::is_leaf(b) && Self::is_leaf(g) {
             let (x, y) = (self.leaf_value(b), self.leaf_value(g));
             // Distinct leaves: `y - x` is a number (NaN needs equal infinities).
             let v = if y > x { g } else { b };
-            return Ok((v, if y - x >= -tie { idx } else { c }));
+            return Ok((v, if y - x >= -tie { gc } else { c }));
         }
-        if let Some(&r) = memo.get(&(b, c, g)) {
+        if let Some(&r) = memo.get(&(b, c, g, gc)) {
             return Ok(r);
         }
-        let v = self.level(b).min(self.level(g)).min(self.level(c));
+        let v = ops
+            .iter()
+            .map(|&x| self.level(x))
+            .min()
+            .expect("four operands");
         let ar = self.arity_of_level(v);
         // Binary children in place; wider nodes in vectors (which allocate only
         // when pushed to).
         let (mut two_v, mut two_p) = ([0u32; 2], [0u32; 2]);
         let (mut vs, mut ps) = (Vec::new(), Vec::new());
         for j in 0..ar {
-            let (x, y) = self.max_choice_rec(
-                self.cof(b, v, j),
-                self.cof(c, v, j),
-                self.cof(g, v, j),
-                idx,
-                tie,
-                memo,
-            )?;
+            let sub = ops.map(|x| self.cof(x, v, j));
+            let (x, y) = self.max_choice_rec(sub, tie, memo)?;
             if ar == 2 {
                 (two_v[j], two_p[j]) = (x, y);
             } else {
@@ -85,7 +101,7 @@ impl Manager {
         } else {
             (self.mk(v, &vs)?, self.mk(v, &ps)?)
         };
-        memo.insert((b, c, g), r);
+        memo.insert((b, c, g, gc), r);
         Ok(r)
     }
 }

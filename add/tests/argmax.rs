@@ -101,3 +101,32 @@ fn equal_infinities_tie_and_shared_diagrams_are_ties() {
         Err(AddError::NaN)
     ));
 }
+
+/// The general form, where the new function brings its own choice diagram (how
+/// partial maxima from worker threads are combined): dense rule and the
+/// separate operations.
+#[test]
+fn partial_maxima_combine_with_their_choices() {
+    let pool = [-1.0, 0.0, 0.5, 1.0, 2.0];
+    let idx = [0.0, 1.0, 2.0, 3.0];
+    for seed in 0..40 {
+        let mut rng = StdRng::seed_from_u64(9500 + seed);
+        let mut m = Manager::new();
+        let sp = Space::random(&mut m, &mut rng, 2, 5);
+        let (b, bd) = sp.random_add(&mut m, &mut rng, 4, &pool);
+        let (c, cd) = sp.random_add(&mut m, &mut rng, 3, &idx);
+        let (f, fd) = sp.random_add(&mut m, &mut rng, 4, &pool);
+        let (fc, fcd) = sp.random_add(&mut m, &mut rng, 3, &idx);
+        let (v, p) = m.max_with_choices(b, c, f, fc, 0.0).unwrap();
+        for i in 0..sp.size {
+            let x = sp.assignment(i);
+            assert_eq!(m.eval(v, &x).unwrap(), bd[i].max(fd[i]), "seed {seed}");
+            let want = if fd[i] - bd[i] >= 0.0 { fcd[i] } else { cd[i] };
+            assert_eq!(m.eval(p, &x).unwrap(), want, "seed {seed}");
+        }
+        let diff = m.minus(f, b).unwrap();
+        let wins = m.threshold(diff, 0.0).unwrap();
+        assert_eq!(p, m.ite(wins, fc, c).unwrap(), "seed {seed}");
+        assert_eq!(v, m.max(b, f).unwrap(), "seed {seed}");
+    }
+}

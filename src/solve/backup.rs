@@ -94,11 +94,7 @@ pub(crate) fn bellman_until(
     let parts = w.receive(model);
     let (mut bv, mut bp, mut err) = own?;
     for (pv, pp, e) in parts? {
-        let m = &mut model.mgr;
-        let diff = m.minus(pv, bv)?;
-        let wins = m.threshold(diff, -tie)?;
-        bp = m.ite(wins, pp, bp)?;
-        bv = m.max(bv, pv)?;
+        (bv, bp) = model.mgr.max_with_choices(bv, bp, pv, pp, tie)?;
         err = err.max(e);
     }
     Ok(Some((bv, bp, err)))
