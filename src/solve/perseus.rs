@@ -560,8 +560,22 @@ fn project_on_workers(
     let t = p.workers() + 1;
     let n = missing.len();
     let share = |i: usize| missing[i * n / t..(i + 1) * n / t].to_vec();
-    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-    p.send(model, &alphas, (1..t).map(share).collect())?;
+    // Only the vectors the workers' shares project are sent (most of the set
+    // carries over, with its projections, from the last iteration).
+    let mut sent: Vec<usize> = missing[n / t..].iter().map(|&(_, k)| k).collect();
+    sent.sort_unstable();
+    sent.dedup();
+    let alphas: Vec<Add> = sent.iter().map(|&k| set[k].alpha).collect();
+    let position = |k: usize| sent.binary_search(&k).expect("a sent vector");
+    let shares = (1..t)
+        .map(|i| {
+            share(i)
+                .into_iter()
+                .map(|(a, k)| (a, position(k)))
+                .collect()
+        })
+        .collect();
+    p.send(model, &alphas, shares)?;
     let own = share(0).into_iter().try_for_each(|(a, k)| {
         proj.get(model, a, set[k].alpha)?;
         Ok(())

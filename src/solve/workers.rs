@@ -24,22 +24,86 @@ use super::backup::fold_actions;
 use super::Clock;
 use crate::model::Model;
 
+/// Threads that each own a replica of the model and answer jobs of type `J`
+/// with `handle`; after each job a worker's manager keeps only the model.
+struct Pool<J, R> {
+    links: Vec<(Sender<J>, Receiver<AddResult<R>>)>,
+}
+
+impl<J: Send, R: Send> Pool<J, R> {
+    /// Starts `n` workers in `scope`, each with a replica of `model` armed with
+    /// `clock`'s limits.
+    fn start<'scope>(
+        scope: &'scope Scope<'scope, '_>,
+        model: &mut Model,
+        n: usize,
+        clock: &Clock,
+        handle: fn(&mut Model, J) -> AddResult<R>,
+    ) -> AddResult<Self>
+    where
+        J: 'scope,
+        R: 'scope,
+    {
+        let mut links = Vec::with_capacity(n);
+        for _ in 0..n {
+            let mut replica = model.replica()?;
+            clock.arm(&mut replica);
+            let (job_tx, job_rx) = channel::<J>();
+            let (reply_tx, reply_rx) = channel::<AddResult<R>>();
+            scope.spawn(move || {
+                while let Ok(job) = job_rx.recv() {
+                    let r = handle(&mut replica, job);
+                    // Collect even after an error (the replica may be full).
+                    let collected = replica.gc(&mut ());
+                    let r = r.and_then(|x| collected.map(|_| x));
+                    if reply_tx.send(r).is_err() {
+                        break;
+                    }
+                }
+            });
+            links.push((job_tx, reply_rx));
+        }
+        Ok(Pool { links })
+    }
+
+    /// Sends one job to each worker, in order.
+    fn send(&self, jobs: impl IntoIterator<Item = J>) -> AddResult<()> {
+        for ((tx, _), job) in self.links.iter().zip(jobs) {
+            tx.send(job)
+                .map_err(|_| AddError::Invalid("a worker thread stopped".into()))?;
+        }
+        Ok(())
+    }
+
+    /// Every worker's answer, in order: all of them are received, even after an
+    /// error, so that the next round starts clean.
+    fn receive(&self) -> Vec<AddResult<R>> {
+        self.links
+            .iter()
+            .map(|(_, rx)| {
+                rx.recv()
+                    .map_err(|_| AddError::Invalid("a worker thread stopped".into()))
+                    .and_then(|r| r)
+            })
+            .collect()
+    }
+}
+
 /// One backup's work for a worker.
 struct Job {
     /// The value over next-step variables.
     v_next: Arc<AddTable>,
+    range: Range<usize>,
     gamma: f64,
     eps: f64,
     tie: f64,
 }
 
-/// A worker's answer: its partial value and policy (roots 0 and 1 of the
-/// table) and the largest error of its merges.
-type Reply = AddResult<(AddTable, f64)>;
-
 /// Workers for the actions beyond the first range.
 pub(crate) struct Workers {
-    links: Vec<(Sender<Job>, Receiver<Reply>)>,
+    /// Answers: the partial value and policy (roots 0 and 1 of the table) and
+    /// the largest error of the merges.
+    pool: Pool<Job, (AddTable, f64)>,
     /// `ranges[0]` is folded by the caller, `ranges[k]` by worker `k - 1`.
     ranges: Vec<Range<usize>>,
 }
@@ -56,25 +120,9 @@ impl Workers {
     ) -> AddResult<Workers> {
         let na = model.actions.len();
         let t = threads.clamp(1, na.max(1));
-        let ranges: Vec<Range<usize>> = (0..t).map(|k| k * na / t..(k + 1) * na / t).collect();
-        let mut links = Vec::with_capacity(t.saturating_sub(1));
-        for range in &ranges[1..] {
-            let range = range.clone();
-            let mut replica = model.replica()?;
-            clock.arm(&mut replica);
-            let (job_tx, job_rx) = channel::<Job>();
-            let (reply_tx, reply_rx) = channel::<Reply>();
-            scope.spawn(move || {
-                while let Ok(job) = job_rx.recv() {
-                    let reply = work(&mut replica, &job, range.clone());
-                    if reply_tx.send(reply).is_err() {
-                        break;
-                    }
-                }
-            });
-            links.push((job_tx, reply_rx));
-        }
-        Ok(Workers { links, ranges })
+        let ranges = (0..t).map(|k| k * na / t..(k + 1) * na / t).collect();
+        let pool = Pool::start(scope, model, t - 1, clock, backup_part)?;
+        Ok(Workers { pool, ranges })
     }
 
     /// The actions the caller folds itself.
@@ -92,32 +140,20 @@ impl Workers {
         tie: f64,
     ) -> AddResult<()> {
         let table = Arc::new(model.mgr.export(&[v_next])?);
-        for (tx, _) in &self.links {
-            tx.send(Job {
-                v_next: Arc::clone(&table),
-                gamma,
-                eps,
-                tie,
-            })
-            .map_err(|_| AddError::Invalid("a backup worker stopped".into()))?;
-        }
-        Ok(())
+        self.pool.send(self.ranges[1..].iter().map(|range| Job {
+            v_next: Arc::clone(&table),
+            range: range.clone(),
+            gamma,
+            eps,
+            tie,
+        }))
     }
 
-    /// Receives every worker's partial result (all of them, so that the next
-    /// backup starts clean even after an error) into `model`'s manager, in
+    /// Receives every worker's partial result into `model`'s manager, in
     /// action order.
     pub(crate) fn receive(&self, model: &mut Model) -> AddResult<Vec<(Add, Add, f64)>> {
-        let mut replies = Vec::with_capacity(self.links.len());
-        for (_, rx) in &self.links {
-            replies.push(
-                rx.recv()
-                    .map_err(|_| AddError::Invalid("a backup worker stopped".into()))
-                    .and_then(|r| r),
-            );
-        }
-        let mut out = Vec::with_capacity(replies.len());
-        for r in replies {
+        let mut out = Vec::with_capacity(self.ranges.len() - 1);
+        for r in self.pool.receive() {
             let (table, err) = r?;
             let h = model.mgr.import(&table)?;
             out.push((h[0], h[1], err));
@@ -126,32 +162,31 @@ impl Workers {
     }
 }
 
-/// A worker's part of one backup; its manager keeps only the model afterwards.
-fn work(model: &mut Model, job: &Job, range: Range<usize>) -> Reply {
-    let r = (|| {
-        let v = model.mgr.import(&job.v_next)?[0];
-        let (pv, pp, err) = fold_actions(model, v, range, job.gamma, job.eps, job.tie)?;
-        Ok((model.mgr.export(&[pv, pp])?, err))
-    })();
-    model.gc(&mut ())?;
-    r
+/// A worker's part of one backup.
+fn backup_part(model: &mut Model, job: Job) -> AddResult<(AddTable, f64)> {
+    let v = model.mgr.import(&job.v_next)?[0];
+    let (pv, pp, err) = fold_actions(model, v, job.range, job.gamma, job.eps, job.tie)?;
+    Ok((model.mgr.export(&[pv, pp])?, err))
 }
 
 /// Back-projections for Perseus on worker threads: each worker owns a replica
 /// of the model and projects the vectors it is sent through the actions it is
 /// asked for ([`super::perseus`] imports the results).
 pub(crate) struct Projectors {
-    links: Vec<(Sender<ProjectJob>, Receiver<AddResult<AddTable>>)>,
+    pool: Pool<ProjectJob, AddTable>,
+    project: fn(&mut Model, usize, Add) -> AddResult<Add>,
 }
 
-/// Vectors (roots of `alphas`) and the (action, vector) pairs to project.
+/// Vectors (roots of `alphas`), the (action, vector) pairs to project, and the
+/// projection.
 struct ProjectJob {
     alphas: Arc<AddTable>,
     pairs: Vec<(usize, usize)>,
+    project: fn(&mut Model, usize, Add) -> AddResult<Add>,
 }
 
 impl Projectors {
-    /// Starts `threads - 1` projectors in `scope`.
+    /// Starts `threads - 1` projectors in `scope`, which compute `project`.
     pub(crate) fn start<'scope>(
         scope: &'scope Scope<'scope, '_>,
         model: &mut Model,
@@ -159,36 +194,13 @@ impl Projectors {
         clock: &Clock,
         project: fn(&mut Model, usize, Add) -> AddResult<Add>,
     ) -> AddResult<Projectors> {
-        let mut links = Vec::new();
-        for _ in 1..threads.max(1) {
-            let mut replica = model.replica()?;
-            clock.arm(&mut replica);
-            let (job_tx, job_rx) = channel::<ProjectJob>();
-            let (reply_tx, reply_rx) = channel::<AddResult<AddTable>>();
-            scope.spawn(move || {
-                while let Ok(job) = job_rx.recv() {
-                    let r = (|| {
-                        let alphas = replica.mgr.import(&job.alphas)?;
-                        let mut gs = Vec::with_capacity(job.pairs.len());
-                        for &(a, k) in &job.pairs {
-                            gs.push(project(&mut replica, a, alphas[k])?);
-                        }
-                        replica.mgr.export(&gs)
-                    })();
-                    let r = r.and_then(|t| replica.gc(&mut ()).map(|_| t));
-                    if reply_tx.send(r).is_err() {
-                        break;
-                    }
-                }
-            });
-            links.push((job_tx, reply_rx));
-        }
-        Ok(Projectors { links })
+        let pool = Pool::start(scope, model, threads.max(1) - 1, clock, projections)?;
+        Ok(Projectors { pool, project })
     }
 
     /// How many workers there are (the caller makes one more share).
     pub(crate) fn workers(&self) -> usize {
-        self.links.len()
+        self.pool.links.len()
     }
 
     /// Sends `shares[k]` (pairs of action and index into `alphas`) to worker `k`.
@@ -199,32 +211,30 @@ impl Projectors {
         shares: Vec<Vec<(usize, usize)>>,
     ) -> AddResult<()> {
         let table = Arc::new(model.mgr.export(alphas)?);
-        for ((tx, _), pairs) in self.links.iter().zip(shares) {
-            tx.send(ProjectJob {
-                alphas: Arc::clone(&table),
-                pairs,
-            })
-            .map_err(|_| AddError::Invalid("a projection worker stopped".into()))?;
-        }
-        Ok(())
+        self.pool.send(shares.into_iter().map(|pairs| ProjectJob {
+            alphas: Arc::clone(&table),
+            pairs,
+            project: self.project,
+        }))
     }
 
     /// Every worker's projections, imported into `model`'s manager, in the
-    /// order of their shares (all are received, even after an error).
+    /// order of their shares.
     pub(crate) fn receive(&self, model: &mut Model) -> AddResult<Vec<Vec<Add>>> {
-        let replies: Vec<AddResult<AddTable>> = self
-            .links
-            .iter()
-            .map(|(_, rx)| {
-                rx.recv()
-                    .map_err(|_| AddError::Invalid("a projection worker stopped".into()))
-                    .and_then(|r| r)
-            })
-            .collect();
-        let mut out = Vec::with_capacity(replies.len());
-        for r in replies {
+        let mut out = Vec::with_capacity(self.workers());
+        for r in self.pool.receive() {
             out.push(model.mgr.import(&r?)?);
         }
         Ok(out)
     }
+}
+
+/// A projector's share: the projections of its pairs, as one table.
+fn projections(model: &mut Model, job: ProjectJob) -> AddResult<AddTable> {
+    let alphas = model.mgr.import(&job.alphas)?;
+    let mut gs = Vec::with_capacity(job.pairs.len());
+    for &(a, k) in &job.pairs {
+        gs.push((job.project)(model, a, alphas[k])?);
+    }
+    model.mgr.export(&gs)
 }
