@@ -10,6 +10,7 @@
 use crate::apply::BinOp;
 use hashbrown::HashMap;
 
+use crate::dense::size_of;
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, Var, ZERO};
 
@@ -47,6 +48,25 @@ impl AbstractOp {
 }
 
 const OP_MULSUM: u32 = 60;
+
+/// One step of a bucket elimination ([`Manager::bucket_plan`]).
+pub(crate) struct BucketStep {
+    /// The slots multiplied (factors first, then earlier steps' results).
+    pub(crate) taken: Vec<usize>,
+    /// The variables summed out.
+    pub(crate) group: Vec<Var>,
+    /// The union of the taken slots' supports (before the sum).
+    pub(crate) bucket: Vec<bool>,
+}
+
+/// A bucket elimination: its steps, the slots left to multiply at the end, the
+/// union of their supports, and the factor for variables no slot mentions.
+pub(crate) struct BucketPlan {
+    pub(crate) steps: Vec<BucketStep>,
+    pub(crate) rest: Vec<usize>,
+    pub(crate) last: Vec<bool>,
+    pub(crate) scale: f64,
+}
 
 impl Manager {
     /// Eliminates every variable of `vars` from `f` by `op`.
@@ -363,16 +383,72 @@ impl Manager {
         for &v in order {
             self.check_var(v)?;
         }
-        // (factor, support, derived from factors[0])
-        let mut pool: Vec<(Add, Vec<bool>, bool)> = Vec::with_capacity(factors.len());
-        let nv = self.var_count();
-        for (k, &f) in factors.iter().enumerate() {
-            let sup = self.support_mask(f)?;
-            pool.push((f, sup, k == 0));
+        let mut sups = Vec::with_capacity(factors.len());
+        for &f in factors {
+            sups.push(self.support_mask(f)?);
         }
+        let plan = self.bucket_plan(sups, order);
+        let limit = self.dense_limit;
+        if eps == 0.0 && self.fits_dense(&plan, limit) {
+            if let Some(e) = self.dense_eliminator(None, factors, order, None, limit)? {
+                let t = self.run_dense(&e, &[])?;
+                let levels: Vec<u32> = e.vars().iter().map(|v| v.0).collect();
+                return Ok((self.build_table(&levels, &t)?, 0.0));
+            }
+        }
+        // The slots: the factors, then each step's result; whether each derives
+        // from factors[0].
+        let mut slots: Vec<Add> = factors.to_vec();
+        let mut carries: Vec<bool> = (0..factors.len()).map(|k| k == 0).collect();
         let mut merged = 0.0;
-        let mut i = 0;
+        for step in &plan.steps {
+            let (&last, rest) = step.taken.split_last().expect("non-empty");
+            let mut prod = None;
+            for &k in rest {
+                prod = Some(match prod {
+                    None => slots[k],
+                    Some(p) => self.times(p, slots[k])?,
+                });
+            }
+            let r = match prod {
+                None => self.sum_out(slots[last], &step.group)?,
+                Some(p) => self.mul_sum_out(p, slots[last], &step.group)?,
+            };
+            let carry = step.taken.iter().any(|&k| carries[k]);
+            let r = if carry && eps > 0.0 {
+                let (r, change) = self.approximate(r, eps, &[])?;
+                merged += change;
+                r
+            } else {
+                r
+            };
+            slots.push(r);
+            carries.push(carry);
+        }
+        let mut acc = self.one();
+        for &k in &plan.rest {
+            acc = self.times(acc, slots[k])?;
+        }
+        if plan.scale != 1.0 {
+            acc = self.scale(acc, plan.scale)?;
+        }
+        Ok((acc, merged))
+    }
+
+    /// The buckets of `sum_{order} prod_i f_i` from the supports of the `f_i`:
+    /// for each variable, the factors that mention it are taken out of the pool
+    /// and replaced by their product with the variable summed out. Consecutive
+    /// variables of the order that are mentioned by exactly the same factors are
+    /// eliminated in one step; a variable that no factor mentions multiplies the
+    /// result by its number of values.
+    pub(crate) fn bucket_plan(&self, sups: Vec<Vec<bool>>, order: &[Var]) -> BucketPlan {
+        let nv = self.var_count();
+        let mut next_slot = sups.len();
+        // (slot, support)
+        let mut pool: Vec<(usize, Vec<bool>)> = sups.into_iter().enumerate().collect();
+        let mut steps = Vec::new();
         let mut scale = 1.0f64;
+        let mut i = 0;
         while i < order.len() {
             let v = order[i];
             let users: Vec<usize> = (0..pool.len()).filter(|&k| pool[k].1[v.index()]).collect();
@@ -381,7 +457,6 @@ impl Manager {
                 i += 1;
                 continue;
             }
-            // Extend the group with following variables used by exactly these factors.
             let mut group = vec![v];
             let mut j = i + 1;
             while j < order.len() {
@@ -393,56 +468,59 @@ impl Manager {
                 group.push(w);
                 j += 1;
             }
-            let mut taken: Vec<(Add, Vec<bool>, bool)> = Vec::with_capacity(users.len());
+            let mut taken: Vec<(usize, Vec<bool>)> = Vec::with_capacity(users.len());
             for &k in users.iter().rev() {
                 taken.push(pool.swap_remove(k));
             }
             taken.reverse();
-            let carries = taken.iter().any(|t| t.2);
             // The result's support is within the union of the factors' supports,
             // less the eliminated variables. A superset is safe (a factor that
             // does not depend on a variable is merely multiplied in before that
             // variable is summed out), and it saves a traversal of every
             // intermediate result, which can be the largest diagrams of a backup.
-            let mut sup = vec![false; nv];
-            for (_, s, _) in &taken {
-                for (u, &b) in sup.iter_mut().zip(s) {
+            let mut bucket = vec![false; nv];
+            for (_, s) in &taken {
+                for (u, &b) in bucket.iter_mut().zip(s) {
                     *u |= b;
                 }
             }
+            let mut sup = bucket.clone();
             for w in &group {
                 sup[w.index()] = false;
             }
-            let (last, _, _) = taken.pop().expect("non-empty");
-            let mut prod = None;
-            for (f, _, _) in &taken {
-                prod = Some(match prod {
-                    None => *f,
-                    Some(p) => self.times(p, *f)?,
-                });
-            }
-            let r = match prod {
-                None => self.sum_out(last, &group)?,
-                Some(p) => self.mul_sum_out(p, last, &group)?,
-            };
-            let r = if carries && eps > 0.0 {
-                let (r, change) = self.approximate(r, eps, &[])?;
-                merged += change;
-                r
-            } else {
-                r
-            };
-            pool.push((r, sup, carries));
+            steps.push(BucketStep {
+                taken: taken.iter().map(|t| t.0).collect(),
+                group,
+                bucket,
+            });
+            pool.push((next_slot, sup));
+            next_slot += 1;
             i = j;
         }
-        let mut acc = self.one();
-        for (f, _, _) in pool {
-            acc = self.times(acc, f)?;
+        let mut last = vec![false; nv];
+        for (_, s) in &pool {
+            for (u, &b) in last.iter_mut().zip(s) {
+                *u |= b;
+            }
         }
-        if scale != 1.0 {
-            acc = self.scale(acc, scale)?;
+        BucketPlan {
+            steps,
+            rest: pool.into_iter().map(|p| p.0).collect(),
+            last,
+            scale,
         }
-        debug_assert!(nv == self.var_count());
-        Ok((acc, merged))
+    }
+
+    /// Whether every table of `plan` has at most `limit` entries.
+    pub(crate) fn fits_dense(&self, plan: &BucketPlan, limit: usize) -> bool {
+        let size = |mask: &[bool]| {
+            size_of(
+                (0..mask.len())
+                    .filter(|&v| mask[v])
+                    .map(|v| self.arity_of_level(v as u32)),
+                limit,
+            )
+        };
+        plan.steps.iter().all(|s| size(&s.bucket).is_some()) && size(&plan.last).is_some()
     }
 }

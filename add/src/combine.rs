@@ -6,6 +6,7 @@
 
 use hashbrown::HashMap;
 
+use crate::dense::size_of;
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, Var, LEAF_LEVEL};
 
@@ -213,6 +214,10 @@ pub struct FrontierPlan {
     root_skips: u32,
     /// Whether the root itself is a frontier node.
     root_is_frontier: bool,
+    /// Dense tables of the frontier diagrams ([`FrontierPlan::tabulate`]), each
+    /// of `table_len` entries (0: none).
+    tables: Vec<f64>,
+    table_len: usize,
 }
 
 /// A plan's frontier diagrams are roots: a plan passed to a collection stays
@@ -234,6 +239,71 @@ impl FrontierPlan {
     /// Frontier weights under `weights` (indexed by variable), paired with the
     /// frontier diagrams; zero-weight entries are dropped.
     pub fn combination<M: AsRef<[f64]>>(&self, weights: &[M]) -> Vec<(Add, f64)> {
+        let mass = self.masses(weights);
+        self.frontier
+            .iter()
+            .zip(&mass[self.internal.len()..])
+            .filter(|(_, &m)| m != 0.0)
+            .map(|(&f, &m)| (f, m))
+            .collect()
+    }
+
+    /// Stores every frontier diagram as a dense table over `over` (variables in
+    /// increasing diagram order that include the frontier's support), for
+    /// [`expect_table`](Self::expect_table). Meant for small `over`: the tables
+    /// take `frontier().len()` times the product of their numbers of values.
+    pub fn tabulate(&mut self, mgr: &Manager, over: &[Var]) -> AddResult<()> {
+        let levels: Vec<u32> = over.iter().map(|v| v.0).collect();
+        if levels.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(AddError::Invalid(
+                "tabulate: variables not in diagram order".into(),
+            ));
+        }
+        for &v in over {
+            mgr.check_var(v)?;
+        }
+        let mut tables = Vec::new();
+        for &f in &self.frontier {
+            let id = mgr.raw(f)?;
+            if let Some(v) = mgr.first_level_outside(id, &levels) {
+                return Err(AddError::Invalid(format!(
+                    "tabulate: a frontier diagram depends on variable {v}"
+                )));
+            }
+            tables.extend(mgr.table_of(id, &levels).data);
+        }
+        self.table_len = size_of(over.iter().map(|&v| mgr.arity(v)), usize::MAX)
+            .ok_or_else(|| AddError::Invalid("tabulate: table too large".into()))?;
+        self.tables = tables;
+        Ok(())
+    }
+
+    /// `sum_phi weight_phi * table(phi)` under `weights` (see
+    /// [`combination`](Self::combination)) into `out`, whose length is the table
+    /// size given to [`tabulate`](Self::tabulate). An error when the plan has no
+    /// tables.
+    pub fn expect_table<M: AsRef<[f64]>>(&self, weights: &[M], out: &mut [f64]) -> AddResult<()> {
+        let n = self.table_len;
+        if n == 0 || out.len() != n {
+            return Err(AddError::Invalid(
+                "expect_table: no tables of that size".into(),
+            ));
+        }
+        let mass = self.masses(weights);
+        out.fill(0.0);
+        for (i, &m) in mass[self.internal.len()..].iter().enumerate() {
+            if m == 0.0 {
+                continue;
+            }
+            for (o, &t) in out.iter_mut().zip(&self.tables[i * n..(i + 1) * n]) {
+                *o += m * t;
+            }
+        }
+        Ok(())
+    }
+
+    /// The total weight of the paths reaching each slot (internal, then frontier).
+    fn masses<M: AsRef<[f64]>>(&self, weights: &[M]) -> Vec<f64> {
         let total = |v: u32| -> f64 { weights[v as usize].as_ref().iter().sum() };
         let n_int = self.internal.len();
         let mut mass = vec![0.0; n_int + self.frontier.len()];
@@ -262,12 +332,7 @@ impl FrontierPlan {
                 }
             }
         }
-        self.frontier
-            .iter()
-            .zip(&mass[n_int..])
-            .filter(|(_, &m)| m != 0.0)
-            .map(|(&f, &m)| (f, m))
-            .collect()
+        mass
     }
 }
 
@@ -370,6 +435,8 @@ impl Manager {
             skips,
             root_skips,
             root_is_frontier,
+            tables: Vec::new(),
+            table_len: 0,
         }))
     }
 }

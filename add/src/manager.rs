@@ -97,6 +97,8 @@ pub struct Manager {
     leaf_table: HashTable<u32>,
     pub(crate) cache: Cache,
     node_limit: usize,
+    /// Largest table of a dense elimination ([`Manager::set_dense_limit`]).
+    pub(crate) dense_limit: usize,
     interrupt: Option<Interrupt>,
     inserts: u64,
     peak: usize,
@@ -165,6 +167,7 @@ impl Manager {
             leaf_table: HashTable::new(),
             cache: Cache::new(1 << 16, 1 << 23),
             node_limit: usize::MAX,
+            dense_limit: crate::dense::DENSE_TABLE_LIMIT,
             interrupt: None,
             inserts: 0,
             peak: 0,
@@ -613,9 +616,33 @@ impl Manager {
     }
 
     /// Node and leaf constructions so far (lookups that were not trivially
-    /// reduced): a measure of work that, unlike a clock, is the same on every run.
+    /// reduced), plus the products of dense eliminations: a measure of work
+    /// that, unlike a clock, is the same on every run.
     pub fn work(&self) -> u64 {
         self.inserts
+    }
+
+    /// Counts `n` units of work, checking the interrupt when that passes a
+    /// multiple of 4096.
+    pub(crate) fn add_work(&mut self, n: u64) -> AddResult<()> {
+        let before = self.inserts;
+        self.inserts = self.inserts.wrapping_add(n);
+        if before / 4096 != self.inserts / 4096 {
+            if let Some(i) = &self.interrupt {
+                if i.due() {
+                    return Err(AddError::Interrupted);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Sets the largest table (entries) on which
+    /// [`multiply_sum_out`](Self::multiply_sum_out) eliminates densely (default
+    /// [`DENSE_TABLE_LIMIT`](crate::DENSE_TABLE_LIMIT)); 0 keeps every
+    /// elimination on diagrams. Results agree up to rounding.
+    pub fn set_dense_limit(&mut self, limit: usize) {
+        self.dense_limit = limit;
     }
 
     /// The node limit in force, if any.

@@ -538,6 +538,10 @@ impl Manager {
         if sorted.len() != vars.len() {
             return Err(AddError::Invalid("repeated variable in dense table".into()));
         }
+        if vars.windows(2).all(|w| w[0].0 < w[1].0) {
+            let levels: Vec<u32> = vars.iter().map(|v| v.0).collect();
+            return self.build_table(&levels, table);
+        }
         let r = self.dense_rec(vars, table)?;
         Ok(self.wrap(r))
     }
@@ -557,9 +561,9 @@ impl Manager {
     }
 
     /// The dense table of `f` over `vars` (row-major, `vars[0]` most significant).
-    /// `f` must not depend on other variables.
+    /// An error when `f` depends on other variables.
     pub fn to_dense(&self, f: Add, vars: &[Var]) -> AddResult<Vec<f64>> {
-        let n = self.var_count();
+        let id = self.raw(f)?;
         let mut size = 1usize;
         for &v in vars {
             self.check_var(v)?;
@@ -567,6 +571,22 @@ impl Manager {
                 .checked_mul(self.arity(v))
                 .ok_or_else(|| AddError::Invalid("dense table too large".into()))?;
         }
+        let mut levels: Vec<u32> = vars.iter().map(|v| v.0).collect();
+        levels.sort_unstable();
+        levels.dedup();
+        if levels.len() != vars.len() {
+            return Err(AddError::Invalid("repeated variable in dense table".into()));
+        }
+        if let Some(v) = self.first_level_outside(id, &levels) {
+            return Err(AddError::Invalid(format!(
+                "the diagram depends on `{}`, which is not in the table",
+                self.vars[v as usize].name
+            )));
+        }
+        if vars.iter().map(|v| v.0).eq(levels.iter().copied()) {
+            return Ok(self.table_of(id, &levels).data);
+        }
+        let n = self.var_count();
         let mut assign = vec![0usize; n];
         let mut out = Vec::with_capacity(size);
         for idx in 0..size {

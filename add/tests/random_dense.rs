@@ -411,10 +411,19 @@ fn mul_sum_out_against_dense() {
     }
 }
 
+/// Eliminations on dense tables (the default for small supports) and on
+/// diagrams (dense limit 0) both against dense evaluation.
 #[test]
 fn multiply_sum_out_against_dense() {
+    for limit in [add::DENSE_TABLE_LIMIT, 64, 0] {
+        multiply_sum_out_with_limit(limit);
+    }
+}
+
+fn multiply_sum_out_with_limit(limit: usize) {
     for seed in SEEDS {
         let mut h = H::new(seed, 12);
+        h.m.set_dense_limit(limit);
         for step in 0..30 {
             let k = h.rng.gen_range(1..=4);
             let mut fs = Vec::new();
@@ -444,7 +453,9 @@ fn multiply_sum_out_against_dense() {
             if step % 10 == 0 {
                 order.clear();
             }
-            let what = format!("seed {seed} step {step} multiply_sum_out of {k} over {order:?}");
+            let what = format!(
+                "seed {seed} limit {limit} step {step} multiply_sum_out of {k} over {order:?}"
+            );
             let want = h.s.abstract_vars(AbstractOp::Sum, &prod, &order);
             let r = h.m.multiply_sum_out(&fs, &h.s.vars_of(&order)).unwrap();
             h.check(r, &want, &what);

@@ -307,8 +307,8 @@ pub fn check(m: &Manager, s: &Space, f: Add, want: &[f64], what: &str) {
             s.assignment(i)
         );
     }
-    // `eval` directly at a few assignments (to_dense is built on it, but check
-    // the public contract too, with entries for every variable).
+    // `eval` directly at a few assignments (to_dense fills its table by a
+    // traversal of its own), with entries for every variable.
     let step = (s.size / 17).max(1);
     for i in (0..s.size).step_by(step) {
         let v = m.eval(f, &s.assignment(i)).unwrap();

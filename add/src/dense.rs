@@ -1,0 +1,495 @@
+//! Dense kernels for bucket elimination over small supports.
+//!
+//! A function of a handful of variables whose values are nearly all distinct
+//! (a POMDP back-projection: a few hundred states times a few observations)
+//! barely compresses as a diagram, and building its intermediate diagrams costs
+//! a hash lookup per entry. When every table of an elimination is small,
+//! [`Manager::multiply_sum_out`] converts the factors to arrays, eliminates on
+//! the arrays, and builds the one result diagram from the last array. A
+//! [`DenseEliminator`] compiles such an elimination once, for many runs that
+//! differ in one input table.
+
+use crate::error::{AddError, AddResult};
+use crate::manager::{Add, Manager, Var};
+
+/// The largest table (entries) [`Manager::multiply_sum_out`] runs on densely.
+pub const DENSE_TABLE_LIMIT: usize = 1 << 14;
+
+/// A function as a row-major array over `vars` (levels in increasing order, so
+/// the first is the most significant).
+#[derive(Clone, Debug)]
+pub(crate) struct Table {
+    pub(crate) vars: Vec<u32>,
+    pub(crate) data: Vec<f64>,
+}
+
+/// `x * y` with the engine's convention `0 * x = 0` (infinities included).
+#[inline]
+fn mul(x: f64, y: f64) -> f64 {
+    if x == 0.0 || y == 0.0 {
+        0.0
+    } else {
+        x * y
+    }
+}
+
+/// Entries of a table over variables of these arities, or `None` above `limit`.
+pub(crate) fn size_of(arity: impl Iterator<Item = usize>, limit: usize) -> Option<usize> {
+    let mut n = 1usize;
+    for a in arity {
+        n = n.checked_mul(a)?;
+        if n > limit {
+            return None;
+        }
+    }
+    Some(n)
+}
+
+/// `out[r] = sum_e prod_i in_i[base_i(r) + off_i(e)]`: the product of some
+/// tables with some variables summed out, compiled to offsets.
+#[derive(Clone, Debug)]
+struct Contraction {
+    /// Slots of the input tables.
+    inputs: Vec<usize>,
+    /// Arities of the result's variables.
+    out_ar: Vec<usize>,
+    out_len: usize,
+    /// Per assignment of the summed variables, the offset into each input.
+    e_off: Vec<usize>,
+    /// Per result variable, its stride in each input (`out_ar.len() * m`).
+    strides: Vec<usize>,
+}
+
+/// Row-major strides of `over` in a table over `vars` (0 where absent).
+fn strides_in(vars: &[u32], arity: &dyn Fn(u32) -> usize, over: &[u32]) -> Vec<usize> {
+    let mut own = vec![0usize; vars.len()];
+    let mut s = 1;
+    for i in (0..vars.len()).rev() {
+        own[i] = s;
+        s *= arity(vars[i]);
+    }
+    over.iter()
+        .map(|v| match vars.binary_search(v) {
+            Ok(i) => own[i],
+            Err(_) => 0,
+        })
+        .collect()
+}
+
+impl Contraction {
+    /// The contraction of tables over `in_vars` (sorted levels) in `inputs`,
+    /// summing out `elim`, onto `out` (sorted levels).
+    fn new(
+        inputs: Vec<usize>,
+        in_vars: &[&[u32]],
+        elim: &[u32],
+        out: &[u32],
+        arity: &dyn Fn(u32) -> usize,
+    ) -> Contraction {
+        let m = inputs.len();
+        let elim_ar: Vec<usize> = elim.iter().map(|&v| arity(v)).collect();
+        let e_len: usize = elim_ar.iter().product();
+        let e_strides: Vec<Vec<usize>> = in_vars
+            .iter()
+            .map(|vs| strides_in(vs, arity, elim))
+            .collect();
+        let mut e_off = vec![0usize; e_len * m];
+        let mut idx = vec![0usize; elim.len()];
+        for e in 0..e_len {
+            for (i, st) in e_strides.iter().enumerate() {
+                e_off[e * m + i] = idx.iter().zip(st).map(|(x, s)| x * s).sum();
+            }
+            for p in (0..idx.len()).rev() {
+                idx[p] += 1;
+                if idx[p] < elim_ar[p] {
+                    break;
+                }
+                idx[p] = 0;
+            }
+        }
+        let per_input: Vec<Vec<usize>> = in_vars
+            .iter()
+            .map(|vs| strides_in(vs, arity, out))
+            .collect();
+        let mut strides = Vec::with_capacity(out.len() * m);
+        for q in 0..out.len() {
+            strides.extend(per_input.iter().map(|st| st[q]));
+        }
+        let out_ar: Vec<usize> = out.iter().map(|&v| arity(v)).collect();
+        Contraction {
+            inputs,
+            out_len: out_ar.iter().product(),
+            out_ar,
+            e_off,
+            strides,
+        }
+    }
+
+    /// Runs the contraction on the input tables (in `inputs` order).
+    fn apply(&self, tables: &[&[f64]]) -> AddResult<Vec<f64>> {
+        let m = tables.len();
+        let safe = tables.iter().all(|t| t.iter().all(|x| x.is_finite()));
+        let nq = self.out_ar.len();
+        let mut data = vec![0.0; self.out_len];
+        // The last result variable runs in the inner loop, the others on an
+        // odometer that moves the inputs' base offsets.
+        let (inner_ar, inner_st) = match nq {
+            0 => (1, vec![0; m]),
+            _ => (self.out_ar[nq - 1], self.strides[(nq - 1) * m..].to_vec()),
+        };
+        let outer = nq.saturating_sub(1);
+        let mut base = vec![0usize; m];
+        let mut idx = vec![0usize; outer];
+        let e_off = &self.e_off;
+        for chunk in data.chunks_exact_mut(inner_ar) {
+            match (m, safe) {
+                (1, _) => {
+                    let t0 = tables[0];
+                    for (j, out) in chunk.iter_mut().enumerate() {
+                        let b0 = base[0] + j * inner_st[0];
+                        *out = e_off.iter().map(|&o| t0[b0 + o]).sum();
+                    }
+                }
+                (2, true) => {
+                    let (t0, t1) = (tables[0], tables[1]);
+                    for (j, out) in chunk.iter_mut().enumerate() {
+                        let b0 = base[0] + j * inner_st[0];
+                        let b1 = base[1] + j * inner_st[1];
+                        let mut acc = 0.0;
+                        for off in e_off.chunks_exact(2) {
+                            acc += t0[b0 + off[0]] * t1[b1 + off[1]];
+                        }
+                        *out = acc;
+                    }
+                }
+                _ => {
+                    for (j, out) in chunk.iter_mut().enumerate() {
+                        let mut acc = 0.0;
+                        for off in e_off.chunks_exact(m) {
+                            let mut p = tables[0][base[0] + j * inner_st[0] + off[0]];
+                            for i in 1..m {
+                                let x = tables[i][base[i] + j * inner_st[i] + off[i]];
+                                p = if safe { p * x } else { mul(p, x) };
+                            }
+                            acc += p;
+                        }
+                        *out = acc;
+                    }
+                }
+            }
+            for q in (0..outer).rev() {
+                let st = &self.strides[q * m..(q + 1) * m];
+                idx[q] += 1;
+                if idx[q] < self.out_ar[q] {
+                    for (b, s) in base.iter_mut().zip(st) {
+                        *b += s;
+                    }
+                    break;
+                }
+                for (b, s) in base.iter_mut().zip(st) {
+                    *b -= s * (self.out_ar[q] - 1);
+                }
+                idx[q] = 0;
+            }
+        }
+        if data.iter().any(|x| x.is_nan()) {
+            return Err(AddError::NaN);
+        }
+        Ok(data)
+    }
+}
+
+/// A bucket elimination compiled for dense tables
+/// ([`Manager::dense_eliminator`]): its fixed factors are converted once, and
+/// each [`run`](Self::run) supplies the one input table. Holds no diagrams, so
+/// garbage collection does not affect it.
+#[derive(Clone, Debug)]
+pub struct DenseEliminator {
+    /// Slot tables: the input's place (empty) when there is one, then the fixed
+    /// factors.
+    fixed: Vec<Vec<f64>>,
+    input: Option<usize>,
+    input_len: usize,
+    steps: Vec<Contraction>,
+    last: Contraction,
+    scale: f64,
+    vars: Vec<Var>,
+}
+
+impl DenseEliminator {
+    /// The result's variables (increasing diagram order): the table of
+    /// [`run`](Self::run) is row-major over them, the first most significant.
+    pub fn vars(&self) -> &[Var] {
+        &self.vars
+    }
+
+    /// Products computed by one run (the work [`Manager::run_dense`] counts).
+    fn work(&self) -> u64 {
+        self.steps
+            .iter()
+            .chain(std::iter::once(&self.last))
+            .map(|c| (c.out_len * (c.e_off.len() / c.inputs.len().max(1)).max(1)) as u64)
+            .sum()
+    }
+
+    /// The elimination with `input` as the input table (empty when the
+    /// eliminator was compiled without one). An error when `input` has the
+    /// wrong length or holds NaN, or when a sum meets opposite infinities.
+    fn run(&self, input: &[f64]) -> AddResult<Vec<f64>> {
+        if input.len() != self.input_len || input.iter().any(|x| x.is_nan()) {
+            return Err(AddError::Invalid(format!(
+                "dense input of {} entries, expected {}",
+                input.len(),
+                self.input_len
+            )));
+        }
+        let n = self.fixed.len();
+        let mut made: Vec<Vec<f64>> = Vec::with_capacity(self.steps.len());
+        for step in &self.steps {
+            let t = {
+                let slot = |k: usize| -> &[f64] {
+                    if Some(k) == self.input {
+                        input
+                    } else if k < n {
+                        &self.fixed[k]
+                    } else {
+                        &made[k - n]
+                    }
+                };
+                let ins: Vec<&[f64]> = step.inputs.iter().map(|&k| slot(k)).collect();
+                step.apply(&ins)?
+            };
+            made.push(t);
+        }
+        let slot = |k: usize| -> &[f64] {
+            if Some(k) == self.input {
+                input
+            } else if k < n {
+                &self.fixed[k]
+            } else {
+                &made[k - n]
+            }
+        };
+        let mut out = if self.last.inputs.is_empty() {
+            vec![1.0; self.last.out_len]
+        } else {
+            let ins: Vec<&[f64]> = self.last.inputs.iter().map(|&k| slot(k)).collect();
+            self.last.apply(&ins)?
+        };
+        if self.scale != 1.0 {
+            for x in &mut out {
+                *x = mul(*x, self.scale);
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl Manager {
+    /// Runs a compiled elimination with `input` as its input table (empty when it
+    /// was compiled without one): the result as a table over
+    /// [`DenseEliminator::vars`]. Counts its products as work
+    /// ([`work`](Self::work)) and honours the interrupt
+    /// ([`set_interrupt`](Self::set_interrupt)). An error when `input` has the
+    /// wrong length or holds NaN, or when a sum meets opposite infinities.
+    pub fn run_dense(&mut self, e: &DenseEliminator, input: &[f64]) -> AddResult<Vec<f64>> {
+        self.add_work(e.work())?;
+        e.run(input)
+    }
+
+    /// Compiles `sum_{order} input * prod_i factors[i]` for dense tables, where
+    /// `input` (when given: variables in increasing diagram order) is a table
+    /// supplied to each [`DenseEliminator::run`]. The result is over `over`
+    /// (variables in increasing diagram order that include its support) or, when
+    /// `None`, over the union of the remaining supports. `None` when some table
+    /// of the elimination, or the result, would exceed `limit` entries. The
+    /// buckets are those of [`multiply_sum_out`](Self::multiply_sum_out), with
+    /// the input first.
+    pub fn dense_eliminator(
+        &mut self,
+        input: Option<&[Var]>,
+        factors: &[Add],
+        order: &[Var],
+        over: Option<&[Var]>,
+        limit: usize,
+    ) -> AddResult<Option<DenseEliminator>> {
+        let nv = self.var_count();
+        for &v in order
+            .iter()
+            .chain(input.unwrap_or(&[]))
+            .chain(over.unwrap_or(&[]))
+        {
+            self.check_var(v)?;
+        }
+        let sorted = |vs: &[Var]| vs.windows(2).all(|w| w[0].0 < w[1].0);
+        if !input.is_none_or(sorted) || !over.is_none_or(sorted) {
+            return Err(AddError::Invalid(
+                "dense elimination: variables not in diagram order".into(),
+            ));
+        }
+        let mut sups = Vec::with_capacity(factors.len() + 1);
+        let mut fixed = Vec::with_capacity(factors.len() + 1);
+        let mut vars_of: Vec<Vec<u32>> = Vec::with_capacity(factors.len() + 1);
+        let mut input_len = 0;
+        if let Some(vs) = input {
+            let mut mask = vec![false; nv];
+            for v in vs {
+                mask[v.index()] = true;
+            }
+            sups.push(mask);
+            fixed.push(Vec::new());
+            vars_of.push(vs.iter().map(|v| v.0).collect());
+            input_len = vs.iter().map(|&v| self.arity(v)).product();
+        }
+        for &f in factors {
+            sups.push(self.support_mask(f)?);
+        }
+        let plan = self.bucket_plan(sups, order);
+        if !self.fits_dense(&plan, limit) {
+            return Ok(None);
+        }
+        let out: Vec<u32> = match over {
+            Some(vs) => {
+                let levels: Vec<u32> = vs.iter().map(|v| v.0).collect();
+                if let Some(v) =
+                    (0..nv).find(|&v| plan.last[v] && levels.binary_search(&(v as u32)).is_err())
+                {
+                    return Err(AddError::Invalid(format!(
+                        "dense elimination: the result depends on `{}`, outside the table",
+                        self.vars[v].name
+                    )));
+                }
+                if size_of(levels.iter().map(|&v| self.arity_of_level(v)), limit).is_none() {
+                    return Ok(None);
+                }
+                levels
+            }
+            None => Self::levels_of(&plan.last),
+        };
+        for &f in factors {
+            let id = self.raw(f)?;
+            let sup = self.support_mask(f)?;
+            let t = self.table_of(id, &Self::levels_of(&sup));
+            vars_of.push(t.vars);
+            fixed.push(t.data);
+        }
+        let arity = |v: u32| self.arity_of_level(v);
+        let mut steps = Vec::with_capacity(plan.steps.len());
+        for step in &plan.steps {
+            let mut elim: Vec<u32> = step.group.iter().map(|v| v.0).collect();
+            elim.sort_unstable();
+            let ins: Vec<&[u32]> = step.taken.iter().map(|&k| vars_of[k].as_slice()).collect();
+            let mut res: Vec<u32> = ins.iter().flat_map(|vs| vs.iter().copied()).collect();
+            res.sort_unstable();
+            res.dedup();
+            res.retain(|v| elim.binary_search(v).is_err());
+            steps.push(Contraction::new(
+                step.taken.clone(),
+                &ins,
+                &elim,
+                &res,
+                &arity,
+            ));
+            vars_of.push(res);
+        }
+        let ins: Vec<&[u32]> = plan.rest.iter().map(|&k| vars_of[k].as_slice()).collect();
+        let last = Contraction::new(plan.rest.clone(), &ins, &[], &out, &arity);
+        Ok(Some(DenseEliminator {
+            fixed,
+            input: input.map(|_| 0),
+            input_len,
+            steps,
+            last,
+            scale: plan.scale,
+            vars: out.iter().map(|&v| Var(v)).collect(),
+        }))
+    }
+
+    /// The table of node `id` over `vars` (sorted levels that include its support).
+    pub(crate) fn table_of(&self, id: u32, vars: &[u32]) -> Table {
+        let arity: Vec<usize> = vars.iter().map(|&v| self.arity_of_level(v)).collect();
+        let len = arity.iter().product();
+        let mut data = vec![0.0; len];
+        self.fill(id, vars, &arity, &mut data);
+        Table {
+            vars: vars.to_vec(),
+            data,
+        }
+    }
+
+    fn fill(&self, id: u32, vars: &[u32], arity: &[usize], out: &mut [f64]) {
+        if vars.is_empty() {
+            out[0] = self.leaf_value(id);
+            return;
+        }
+        let stride = out.len() / arity[0];
+        if !Self::is_leaf(id) && self.level(id) == vars[0] {
+            for j in 0..arity[0] {
+                let kid = self.kids(id)[j];
+                self.fill(
+                    kid,
+                    &vars[1..],
+                    &arity[1..],
+                    &mut out[j * stride..(j + 1) * stride],
+                );
+            }
+        } else {
+            debug_assert!(Self::is_leaf(id) || self.level(id) > vars[0]);
+            let (first, rest) = out.split_at_mut(stride);
+            self.fill(id, &vars[1..], &arity[1..], first);
+            for chunk in rest.chunks_exact_mut(stride) {
+                chunk.copy_from_slice(first);
+            }
+        }
+    }
+
+    /// The diagram of a table over sorted levels (reduced: equal children collapse).
+    pub(crate) fn build_table(&mut self, vars: &[u32], data: &[f64]) -> AddResult<Add> {
+        let arity: Vec<usize> = vars.iter().map(|&v| self.arity_of_level(v)).collect();
+        let r = self.build_rec(vars, &arity, data)?;
+        Ok(self.wrap(r))
+    }
+
+    fn build_rec(&mut self, vars: &[u32], arity: &[usize], data: &[f64]) -> AddResult<u32> {
+        if vars.is_empty() {
+            return self.leaf(data[0]);
+        }
+        let stride = data.len() / arity[0];
+        let mut kids = Vec::with_capacity(arity[0]);
+        for j in 0..arity[0] {
+            kids.push(self.build_rec(
+                &vars[1..],
+                &arity[1..],
+                &data[j * stride..(j + 1) * stride],
+            )?);
+        }
+        self.mk(vars[0], &kids)
+    }
+
+    /// The first level of a node reachable from `id` that is not in `levels`.
+    pub(crate) fn first_level_outside(&self, id: u32, levels: &[u32]) -> Option<u32> {
+        if let Some(mask) = self.supports.get(&id) {
+            return (0..mask.len() as u32)
+                .find(|&v| mask[v as usize] && levels.binary_search(&v).is_err());
+        }
+        let mut stack = vec![id];
+        let mut seen = hashbrown::HashSet::new();
+        while let Some(x) = stack.pop() {
+            if Self::is_leaf(x) || !seen.insert(x) {
+                continue;
+            }
+            if levels.binary_search(&self.level(x)).is_err() {
+                return Some(self.level(x));
+            }
+            stack.extend_from_slice(self.kids(x));
+        }
+        None
+    }
+
+    /// Levels of a support mask, in increasing order.
+    pub(crate) fn levels_of(mask: &[bool]) -> Vec<u32> {
+        (0..mask.len() as u32)
+            .filter(|&v| mask[v as usize])
+            .collect()
+    }
+}
