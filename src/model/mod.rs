@@ -328,15 +328,37 @@ pub fn sum_over_next_merging(
     next: &[Var],
     eps: f64,
 ) -> AddResult<(Add, f64)> {
+    let mut sups = Vec::with_capacity(factors.len());
+    for &f in factors {
+        sups.push(mgr.support_mask(f)?);
+    }
+    let Some((needed, order)) = next_elimination(mgr, sups, cpts, next)? else {
+        return Ok((factors[0], 0.0));
+    };
+    let mut all = factors.to_vec();
+    all.extend(needed.iter().map(|&i| cpts[i]));
+    mgr.multiply_sum_out_merging(&all, &order, eps)
+}
+
+/// For `sum_{next} prod factors * prod_i cpts[i]` with factors of the given
+/// supports: the CPTs that matter (those of the next-state variables the factors
+/// mention, and of those the chosen CPTs mention, transitively; the others sum
+/// to one) and the elimination order ([`greedy_order`]). `None` when there is
+/// one factor and it mentions no next-state variable (the sum is the factor).
+pub fn next_elimination(
+    mgr: &mut add::Manager,
+    supports: Vec<Vec<bool>>,
+    cpts: &[Add],
+    next: &[Var],
+) -> AddResult<Option<(Vec<usize>, Vec<Var>)>> {
     let n = next.len();
     let mut needed = vec![false; n];
     let mut work = Vec::new();
-    for &f in factors {
-        let sup = mgr.support_mask(f)?;
+    for sup in &supports {
         work.extend((0..n).filter(|&i| sup[next[i].index()]));
     }
-    if work.is_empty() && factors.len() == 1 {
-        return Ok((factors[0], 0.0));
+    if work.is_empty() && supports.len() == 1 {
+        return Ok(None);
     }
     while let Some(i) = work.pop() {
         if needed[i] {
@@ -346,26 +368,24 @@ pub fn sum_over_next_merging(
         let sup = mgr.support_mask(cpts[i])?;
         work.extend((0..n).filter(|&k| !needed[k] && sup[next[k].index()]));
     }
-    let mut all = factors.to_vec();
+    let mut pool = supports;
+    let mut chosen = Vec::new();
     let mut order = Vec::new();
     for i in (0..n).rev().filter(|&i| needed[i]) {
-        all.push(cpts[i]);
+        pool.push(mgr.support_mask(cpts[i])?);
+        chosen.push(i);
         order.push(next[i]);
     }
-    let order = greedy_order(mgr, &all, &order)?;
-    mgr.multiply_sum_out_merging(&all, &order, eps)
+    Ok(Some((chosen, greedy_order(pool, &order))))
 }
 
-/// An elimination order for `vars` over the product of `factors`: greedily the
+/// An elimination order for `vars` over the product of factors with supports
+/// `pool`: greedily the
 /// variable whose bucket (the union of the supports of the factors that mention
 /// it) is smallest, ties to the highest in the diagram order (measured against
 /// the lowest: better on game_of_life, skill_teaching_3, sysadmin_2 and
 /// elevators_1; worse on sysadmin_1 and navigation_3).
-fn greedy_order(mgr: &mut add::Manager, factors: &[Add], vars: &[Var]) -> AddResult<Vec<Var>> {
-    let mut pool: Vec<Vec<bool>> = Vec::with_capacity(factors.len());
-    for &f in factors {
-        pool.push(mgr.support_mask(f)?);
-    }
+fn greedy_order(mut pool: Vec<Vec<bool>>, vars: &[Var]) -> Vec<Var> {
     let mut left: Vec<Var> = vars.to_vec();
     let mut out = Vec::with_capacity(vars.len());
     while !left.is_empty() {
@@ -404,7 +424,7 @@ fn greedy_order(mgr: &mut add::Manager, factors: &[Add], vars: &[Var]) -> AddRes
         }
         out.push(v);
     }
-    Ok(out)
+    out
 }
 
 /// A topological order of items whose `deps[i]` must come before `i`, or, when

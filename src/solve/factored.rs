@@ -77,6 +77,25 @@ impl FactoredBelief {
         &self.weights
     }
 
+    /// The joint probability of every state, row-major over the state variables
+    /// in declaration order (the first most significant), as the nonzero
+    /// entries `(index, probability)`.
+    pub fn joint_support(&self) -> Vec<(usize, f64)> {
+        let mut out = vec![(0usize, 1.0f64)];
+        for m in &self.marginals {
+            let mut next = Vec::with_capacity(out.len() * m.len());
+            for &(i, p) in &out {
+                for (j, &q) in m.iter().enumerate() {
+                    if q != 0.0 {
+                        next.push((i * m.len() + j, p * q));
+                    }
+                }
+            }
+            out = next;
+        }
+        out
+    }
+
     /// `E_b[f]` for a function of current state variables.
     pub fn expect(&self, model: &mut Model, f: Add) -> AddResult<f64> {
         model.mgr.expectation(f, &self.weights)

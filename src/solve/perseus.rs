@@ -24,6 +24,7 @@
 //!   the conditional plan it stands for and `V(b0)` never overestimates.
 //! - Every random choice comes from one seeded generator.
 
+use std::collections::hash_map::Entry;
 use std::time::Instant;
 
 use add::{Add, AddResult, Roots, Var};
@@ -96,6 +97,17 @@ pub enum StrategySearch {
 
 /// Joint observation count above which [`StrategySearch::Auto`] is predictive.
 pub const AUTO_PREDICTIVE_OBSERVATIONS: u128 = 64;
+
+/// Up to this many joint observations, exact strategies are searched on dense
+/// tables over the observations: per vector `E_b[g_ak(., o)]` for every joint
+/// `o`, then the best vector per `o`. Above it, the search splits only where the
+/// diagrams do (an observation decision tree, [`add::Manager::sum_of_max_combination`]).
+pub const TABLE_OBSERVATIONS: u128 = 64;
+
+/// Up to this many states times joint observations, exact strategies also keep
+/// every back-projection as a dense table, and `E_b[g_ak(., o)]` is a sum over
+/// the states of nonzero probability at `b`.
+pub const TABLE_ENTRIES: u128 = 1 << 13;
 
 /// State count from which [`StrategySearch::Auto`] is predictive. Measured with
 /// default options (CPU s, V(b0), exact vs predictive): cycle4 (16 states) 2.0 s
@@ -259,6 +271,12 @@ struct Ctx<'a> {
     gamma: f64,
     cur: Vec<Var>,
     obs: Vec<Var>,
+    /// Joint observations when at most [`TABLE_OBSERVATIONS`] (exact strategies
+    /// then search them as dense tables), else 0.
+    obs_table: usize,
+    /// Whether back-projections are also kept as dense tables over states and
+    /// joint observations (at most [`TABLE_ENTRIES`] entries each).
+    state_table: bool,
     merge_eps: f64,
     /// Observation strategies by predicted beliefs ([`super::predictive`])
     /// instead of exact back-projections.
@@ -297,6 +315,14 @@ fn best_ir(model: &mut Model, b: &FactoredBelief) -> AddResult<(Vec<usize>, f64,
 pub(crate) struct Projections {
     entries: Vec<Projection>,
     index: std::collections::HashMap<(usize, Add), usize>,
+    /// The state then observation variables, when projections are computed as
+    /// dense tables over them (`ctx.state_table`); empty otherwise.
+    over: Vec<Var>,
+    /// Per action, the dense tables of one vector set side by side
+    /// ([`Projections::action_matrix`]), with that set's vectors.
+    matrices: std::collections::HashMap<usize, (Vec<Add>, Vec<f64>)>,
+    /// Compiled dense projections (see [`project_table`]).
+    eliminators: std::collections::HashMap<(usize, Vec<bool>), Option<add::DenseEliminator>>,
 }
 
 /// One back-projection `g_a(alpha)` with its compiled frontier (built when first
@@ -305,15 +331,21 @@ pub(crate) struct Projections {
 struct Projection {
     action: usize,
     alpha: Add,
-    g: Add,
+    /// The diagram (built from `table` when first needed).
+    g: Option<Add>,
     plan: Option<Option<add::FrontierPlan>>,
+    /// `g` as a dense table over the state and observation variables (states
+    /// major), when `ctx.state_table` is set.
+    table: Option<Vec<f64>>,
 }
 
 impl Roots for Projections {
     fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
         for e in &mut self.entries {
             f(&mut e.alpha);
-            f(&mut e.g);
+            if let Some(g) = &mut e.g {
+                f(g);
+            }
             if let Some(Some(plan)) = &mut e.plan {
                 plan.for_each_root(f);
             }
@@ -322,10 +354,22 @@ impl Roots for Projections {
 }
 
 impl Projections {
-    fn new() -> Self {
+    /// Projections as diagrams, or (`dense`) as dense tables over the states and
+    /// observations of `model` where they fit.
+    fn new(model: &Model, dense: bool) -> Self {
+        let over = if dense {
+            let mut v = model.current_vars();
+            v.extend(model.observation_vars());
+            v
+        } else {
+            Vec::new()
+        };
         Projections {
             entries: Vec::new(),
             index: Default::default(),
+            over,
+            matrices: Default::default(),
+            eliminators: Default::default(),
         }
     }
 
@@ -339,28 +383,154 @@ impl Projections {
         alpha: Add,
         b: &FactoredBelief,
     ) -> AddResult<Vec<(Add, f64)>> {
-        let i = self.position(model, a, alpha)?;
-        let g = self.entries[i].g;
-        if self.entries[i].plan.is_none() {
-            self.entries[i].plan = Some(model.mgr.frontier_plan(g, &ctx.cur)?);
-        }
+        let i = self.planned(model, ctx, a, alpha)?;
         match &self.entries[i].plan {
             Some(Some(plan)) => Ok(plan.combination(b.weights())),
-            _ => h_combination(model, ctx, g, b),
+            _ => {
+                let g = self.get(model, a, alpha)?;
+                h_combination(model, ctx, g, b)
+            }
         }
     }
 
-    fn get(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
-        let i = self.position(model, a, alpha)?;
-        Ok(self.entries[i].g)
+    /// `E_b[g_a(alpha)(., o)]` for every joint observation `o` into `out`
+    /// (row-major over the observation variables; `ctx.obs_table` entries), from
+    /// the tabulated frontier.
+    fn table_combination(
+        &mut self,
+        model: &mut Model,
+        ctx: &Ctx,
+        a: usize,
+        alpha: Add,
+        b: &FactoredBelief,
+        out: &mut [f64],
+    ) -> AddResult<()> {
+        let i = self.planned(model, ctx, a, alpha)?;
+        if let Some(Some(plan)) = &self.entries[i].plan {
+            return plan.expect_table(b.weights(), out);
+        }
+        out.fill(0.0);
+        let g = self.get(model, a, alpha)?;
+        for (f, w) in h_combination(model, ctx, g, b)? {
+            for (o, t) in out.iter_mut().zip(model.mgr.to_dense(f, &ctx.obs)?) {
+                *o += w * t;
+            }
+        }
+        Ok(())
     }
 
-    /// The entry of `g_a(alpha)`, projected if it is not there yet.
+    /// The dense tables of `g_a(alpha_k)` for the vectors of `set`, side by side:
+    /// row `s` holds `g_a(alpha_k)(s, o)` at `k * j + o` (`j` joint
+    /// observations). Kept while the set stays the same.
+    fn action_matrix(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        set: &[Vector],
+        j: usize,
+    ) -> AddResult<&[f64]> {
+        let fresh = self
+            .matrices
+            .get(&a)
+            .is_some_and(|(alphas, _)| alphas.iter().eq(set.iter().map(|v| &v.alpha)));
+        if !fresh {
+            let mut rows = Vec::with_capacity(set.len());
+            for v in set {
+                rows.push(self.tabled(model, a, v.alpha)?);
+            }
+            let kj = set.len() * j;
+            let states = self.entries[rows[0]].table.as_ref().map_or(0, Vec::len) / j;
+            let mut data = vec![0.0; states * kj];
+            for (k, &i) in rows.iter().enumerate() {
+                let t = self.entries[i].table.as_deref().expect("tabled");
+                for (s, row) in t.chunks_exact(j).enumerate() {
+                    data[s * kj + k * j..s * kj + (k + 1) * j].copy_from_slice(row);
+                }
+            }
+            let alphas = set.iter().map(|v| v.alpha).collect();
+            self.matrices.insert(a, (alphas, data));
+        }
+        Ok(&self.matrices[&a].1)
+    }
+
+    /// The entry of `g_a(alpha)` with its frontier plan (tabulated over the
+    /// observations when `ctx.obs_table` is set).
+    fn planned(&mut self, model: &mut Model, ctx: &Ctx, a: usize, alpha: Add) -> AddResult<usize> {
+        let i = self.position(model, a, alpha)?;
+        if self.entries[i].plan.is_none() {
+            let g = self.get(model, a, alpha)?;
+            let mut plan = model.mgr.frontier_plan(g, &ctx.cur)?;
+            if let Some(p) = &mut plan {
+                if ctx.obs_table > 0 {
+                    p.tabulate(&model.mgr, &ctx.obs)?;
+                }
+            }
+            self.entries[i].plan = Some(plan);
+        }
+        Ok(i)
+    }
+
+    /// The diagram `g_a(alpha)`.
+    fn get(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
+        let i = self.position(model, a, alpha)?;
+        let e = &mut self.entries[i];
+        if let Some(g) = e.g {
+            return Ok(g);
+        }
+        let t = e.table.as_deref().expect("a projection or its table");
+        let g = model.mgr.from_dense(&self.over, t)?;
+        e.g = Some(g);
+        Ok(g)
+    }
+
+    /// `sum_o g_a(alphas[o])(s, o)` as a dense table over the states, from the
+    /// dense tables (`alphas` has one vector per joint observation).
+    fn future_table(&mut self, model: &mut Model, a: usize, alphas: &[Add]) -> AddResult<Vec<f64>> {
+        let j = alphas.len();
+        let mut out: Vec<f64> = Vec::new();
+        for (o, &alpha) in alphas.iter().enumerate() {
+            let i = self.tabled(model, a, alpha)?;
+            let t = self.entries[i].table.as_deref().expect("tabled");
+            if out.is_empty() {
+                out = vec![0.0; t.len() / j];
+            }
+            for (x, row) in out.iter_mut().zip(t.chunks_exact(j)) {
+                *x += row[o];
+            }
+        }
+        Ok(out)
+    }
+
+    /// The entry of `g_a(alpha)` with its dense table (tabled projections only).
+    fn tabled(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<usize> {
+        let i = self.position(model, a, alpha)?;
+        let e = &mut self.entries[i];
+        if e.table.is_none() {
+            let g = e.g.expect("a projection or its table");
+            e.table = Some(model.mgr.to_dense(g, &self.over)?);
+        }
+        Ok(i)
+    }
+
+    /// The entry of `g_a(alpha)`, projected if it is not there yet (as a dense
+    /// table when the projections are tabled and it fits).
     fn position(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<usize> {
         if let Some(&i) = self.index.get(&(a, alpha)) {
             return Ok(i);
         }
-        let g = timed(|t| &mut t.projections, || project(model, a, alpha))?;
+        let (g, table) = timed(
+            |t| &mut t.projections,
+            || -> AddResult<(Option<Add>, Option<Vec<f64>>)> {
+                if !self.over.is_empty() {
+                    if let Some(t) =
+                        project_table(model, a, alpha, &self.over, &mut self.eliminators)?
+                    {
+                        return Ok((None, Some(t)));
+                    }
+                }
+                Ok((Some(project(model, a, alpha)?), None))
+            },
+        )?;
         TIMERS.with(|x| x.borrow_mut().projected += 1);
         let i = self.entries.len();
         self.index.insert((a, alpha), i);
@@ -369,6 +539,7 @@ impl Projections {
             alpha,
             g,
             plan: None,
+            table,
         });
         Ok(i)
     }
@@ -385,8 +556,9 @@ impl Projections {
         self.entries.push(Projection {
             action: a,
             alpha,
-            g,
+            g: Some(g),
             plan: None,
+            table: None,
         });
     }
 
@@ -539,6 +711,78 @@ fn project(model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
     let next = model.next_vars();
     let cpts = model.actions[a].cpts.clone();
     crate::model::sum_over_next(&mut model.mgr, &factors, &cpts, &next)
+}
+
+/// [`project`] as a dense table over `over` (the state then observation
+/// variables), computed on arrays without building diagrams; `None` when some
+/// table of the elimination would exceed [`add::DENSE_TABLE_LIMIT`] entries.
+/// The eliminations are compiled once per action and set of state variables
+/// that `alpha` depends on (`cache`).
+fn project_table(
+    model: &mut Model,
+    a: usize,
+    alpha: Add,
+    over: &[Var],
+    cache: &mut std::collections::HashMap<(usize, Vec<bool>), Option<add::DenseEliminator>>,
+) -> AddResult<Option<Vec<f64>>> {
+    let sup = model.mgr.support_mask(alpha)?;
+    let key: Vec<bool> = model
+        .state_vars
+        .iter()
+        .map(|v| sup[v.var.index()])
+        .collect();
+    let (cur, next): (Vec<Var>, Vec<Var>) = model
+        .state_vars
+        .iter()
+        .filter(|v| sup[v.var.index()])
+        .map(|v| (v.var, v.next))
+        .unzip();
+    let e = match cache.entry((a, key)) {
+        Entry::Occupied(o) => o.into_mut(),
+        Entry::Vacant(v) => v.insert(compile_projection(model, a, &next, over)?),
+    };
+    match e {
+        Some(e) => {
+            let at = model.mgr.to_dense(alpha, &cur)?;
+            Ok(Some(model.mgr.run_dense(e, &at)?))
+        }
+        None => Ok(None),
+    }
+}
+
+/// The dense elimination of [`project_table`] for action `a` and a vector
+/// over the next-state variables `next`.
+fn compile_projection(
+    model: &mut Model,
+    a: usize,
+    next: &[Var],
+    over: &[Var],
+) -> AddResult<Option<add::DenseEliminator>> {
+    let mut sups = Vec::with_capacity(1 + model.actions[a].obs.len());
+    let mut mask = vec![false; model.mgr.var_count()];
+    for v in next {
+        mask[v.index()] = true;
+    }
+    sups.push(mask);
+    for &o in &model.actions[a].obs {
+        sups.push(model.mgr.support_mask(o)?);
+    }
+    let all_next = model.next_vars();
+    let cpts = model.actions[a].cpts.clone();
+    let Some((needed, order)) =
+        crate::model::next_elimination(&mut model.mgr, sups, &cpts, &all_next)?
+    else {
+        return Ok(None);
+    };
+    let mut factors = model.actions[a].obs.clone();
+    factors.extend(needed.iter().map(|&i| cpts[i]));
+    model.mgr.dense_eliminator(
+        Some(next),
+        &factors,
+        &order,
+        Some(over),
+        add::DENSE_TABLE_LIMIT,
+    )
 }
 
 /// The missing back-projections of `set` through every action, split between
@@ -726,15 +970,19 @@ fn backup(
             continue;
         }
         let mut q = c.reward;
-        let t_c = Instant::now();
-        let mut combos = Vec::with_capacity(set.len());
-        for v in set {
-            combos.push(proj.combination(model, ctx, a, v.alpha, b)?);
-        }
-        TIMERS.with(|x| x.borrow_mut().combinations += t_c.elapsed().as_secs_f64());
-        let sigma = if combos.is_empty() {
+        let sigma = if set.is_empty() {
             model.mgr.zero()
+        } else if ctx.obs_table > 0 {
+            let (sum, sigma) = table_strategy(model, ctx, a, set, proj, b)?;
+            q += ctx.gamma * sum;
+            sigma
         } else {
+            let t_c = Instant::now();
+            let mut combos = Vec::with_capacity(set.len());
+            for v in set {
+                combos.push(proj.combination(model, ctx, a, v.alpha, b)?);
+            }
+            TIMERS.with(|x| x.borrow_mut().combinations += t_c.elapsed().as_secs_f64());
             let (sum, sigma) = timed(
                 |t| &mut t.strategy,
                 || model.mgr.sum_of_max_combination(&combos, &ctx.obs),
@@ -759,20 +1007,76 @@ fn backup(
     // alpha = R_a + IR + gamma * sum_o sum_k [sigma(o) = k] g_ak(s, o)
     let t_new = Instant::now();
     TIMERS.with(|x| x.borrow_mut().backups += 1);
-    let mut acc = model.mgr.zero();
-    let used = model.mgr.leaf_values(sigma)?;
-    for k in used {
-        let k = k as usize;
-        let g = proj.get(model, a, set[k].alpha)?;
-        let m = &mut model.mgr;
-        let ind = m.unary(add::UnaryOp::Equal(k as f64), sigma)?;
-        let t = m.times(ind, g)?;
-        acc = m.plus(acc, t)?;
-    }
-    let future = model.mgr.sum_out(acc, &ctx.obs)?;
+    let future = if ctx.state_table {
+        let choice = model.mgr.to_dense(sigma, &ctx.obs)?;
+        let alphas: Vec<Add> = choice.iter().map(|&k| set[k as usize].alpha).collect();
+        let t = proj.future_table(model, a, &alphas)?;
+        model.mgr.from_dense(&ctx.cur, &t)?
+    } else {
+        let mut acc = model.mgr.zero();
+        let used = model.mgr.leaf_values(sigma)?;
+        for k in used {
+            let k = k as usize;
+            let g = proj.get(model, a, set[k].alpha)?;
+            let m = &mut model.mgr;
+            let ind = m.unary(add::UnaryOp::Equal(k as f64), sigma)?;
+            let t = m.times(ind, g)?;
+            acc = m.plus(acc, t)?;
+        }
+        model.mgr.sum_out(acc, &ctx.obs)?
+    };
     let v = finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)?;
     TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
     Ok((Some(v), q))
+}
+
+/// The best observation strategy for action `a` at `b` on dense tables over the
+/// joint observations: `sum_o max_k E_b[g_ak(., o)]` and the argmax as a diagram
+/// over the observation variables (the first vector on ties).
+fn table_strategy(
+    model: &mut Model,
+    ctx: &Ctx,
+    a: usize,
+    set: &[Vector],
+    proj: &mut Projections,
+    b: &FactoredBelief,
+) -> AddResult<(f64, Add)> {
+    let j = ctx.obs_table;
+    let t_c = Instant::now();
+    let mut h = vec![0.0; set.len() * j];
+    if ctx.state_table {
+        let m = proj.action_matrix(model, a, set, j)?;
+        let kj = h.len();
+        for (s, w) in b.joint_support() {
+            for (x, &g) in h.iter_mut().zip(&m[s * kj..(s + 1) * kj]) {
+                *x += w * g;
+            }
+        }
+    } else {
+        for (v, out) in set.iter().zip(h.chunks_exact_mut(j)) {
+            proj.table_combination(model, ctx, a, v.alpha, b, out)?;
+        }
+    }
+    TIMERS.with(|x| x.borrow_mut().combinations += t_c.elapsed().as_secs_f64());
+    timed(
+        |t| &mut t.strategy,
+        || {
+            let mut sum = 0.0;
+            let mut choice = vec![0.0; j];
+            for (o, c) in choice.iter_mut().enumerate() {
+                let mut best = (0usize, f64::NEG_INFINITY);
+                for k in 0..set.len() {
+                    let v = h[k * j + o];
+                    if v > best.1 {
+                        best = (k, v);
+                    }
+                }
+                sum += best.1;
+                *c = best.0 as f64;
+            }
+            Ok((sum, model.mgr.from_dense(&ctx.obs, &choice)?))
+        },
+    )
 }
 
 /// `R_a + IR + gamma * future`, leaves merged, as a vector with strategy `sigma`.
@@ -1242,6 +1546,12 @@ pub fn solve(
         gamma,
         cur: model.current_vars(),
         obs: model.observation_vars(),
+        obs_table: match model.joint_observation_count() {
+            j if j <= TABLE_OBSERVATIONS => j as usize,
+            _ => 0,
+        },
+        state_table: model.joint_observation_count() <= TABLE_OBSERVATIONS
+            && model.joint_observation_count() * model.state_count() <= TABLE_ENTRIES,
         merge_eps,
         predictive: match opts.strategy_search {
             StrategySearch::Exact => false,
@@ -1360,7 +1670,7 @@ fn infinite(
     let mut improvement = f64::INFINITY;
     let mut reason = StopReason::Converged;
     let mut points = Vec::new();
-    let mut proj = Projections::new();
+    let mut proj = Projections::new(model, ctx.state_table);
     'rounds: for round in 0..opts.rounds.max(1) {
         if let Some(r) = clock.interrupted() {
             reason = r;
@@ -1525,7 +1835,7 @@ fn perseus_iteration(
     }
     for k in 0..eager {
         for a in 0..model.actions.len() {
-            proj.get(model, a, set[k].alpha)?;
+            proj.position(model, a, set[k].alpha)?;
             IterationRoots {
                 set: &mut *set,
                 new_set: &mut new_set,
@@ -1735,7 +2045,7 @@ fn finite(
                 break;
             }
             let prev_set = by_togo[k as usize - 1].clone();
-            let mut proj = Projections::new();
+            let mut proj = Projections::new(model, ctx.state_table);
             let mut set: Vec<Vector> = Vec::new();
             let mut cut = false;
             match unless_interrupted(prepare_backups(model, ctx, &prev_set))? {
