@@ -388,9 +388,9 @@ impl Manager {
             sups.push(self.support_mask(f)?);
         }
         let plan = self.bucket_plan(sups, order);
-        let limit = self.dense_limit;
-        if eps == 0.0 && self.fits_dense(&plan, limit) {
-            if let Some(e) = self.dense_eliminator(None, factors, order, None, limit)? {
+        let (min, limit) = self.dense_range;
+        if eps == 0.0 && self.fits_dense(&plan, limit) && self.largest_table(&plan) >= min {
+            if let Some(e) = self.compile_dense(None, factors, &plan, None, limit)? {
                 let t = self.run_dense(&e, &[])?;
                 let levels: Vec<u32> = e.vars().iter().map(|v| v.0).collect();
                 return Ok((self.build_table(&levels, &t)?, 0.0));
@@ -509,6 +509,22 @@ impl Manager {
             last,
             scale,
         }
+    }
+
+    /// Entries of the largest table of `plan` (saturating).
+    fn largest_table(&self, plan: &BucketPlan) -> usize {
+        let size = |mask: &[bool]| {
+            (0..mask.len())
+                .filter(|&v| mask[v])
+                .map(|v| self.arity_of_level(v as u32))
+                .fold(1usize, |a, b| a.saturating_mul(b))
+        };
+        plan.steps
+            .iter()
+            .map(|s| size(&s.bucket))
+            .chain(std::iter::once(size(&plan.last)))
+            .max()
+            .unwrap_or(1)
     }
 
     /// Whether every table of `plan` has at most `limit` entries.

@@ -9,11 +9,18 @@
 //! [`DenseEliminator`] compiles such an elimination once, for many runs that
 //! differ in one input table.
 
+use crate::abstraction::BucketPlan;
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, Var};
 
 /// The largest table (entries) [`Manager::multiply_sum_out`] runs on densely.
 pub const DENSE_TABLE_LIMIT: usize = 1 << 14;
+
+/// [`Manager::multiply_sum_out`] stays on diagrams when no table of the
+/// elimination reaches this many entries: small operations are cheap there, and
+/// repeated ones are answered by the computed table (measured: belief updates
+/// of Tiger took 1.5 s densely, 0.6 s on diagrams).
+pub const DENSE_TABLE_MIN: usize = 256;
 
 /// A function as a row-major array over `vars` (levels in increasing order, so
 /// the first is the most significant).
@@ -58,6 +65,12 @@ struct Contraction {
     e_off: Vec<usize>,
     /// Per result variable, its stride in each input (`out_ar.len() * m`).
     strides: Vec<usize>,
+    /// The trailing result variables over which every input is either
+    /// contiguous (`true`) or constant: the inner loop runs over their
+    /// `block_len` assignments at once.
+    block: usize,
+    block_len: usize,
+    contiguous: Vec<bool>,
 }
 
 /// Row-major strides of `over` in a table over `vars` (0 where absent).
@@ -116,86 +129,169 @@ impl Contraction {
             strides.extend(per_input.iter().map(|st| st[q]));
         }
         let out_ar: Vec<usize> = out.iter().map(|&v| arity(v)).collect();
+        // The inner block: trailing result variables along which each input's
+        // offset is either the running block index (contiguous) or fixed.
+        let mut expect = vec![1usize; m];
+        let mut mode: Vec<Option<bool>> = vec![None; m];
+        let mut block = 0;
+        for q in (0..out.len()).rev() {
+            let fits = (0..m).all(|i| match (strides[q * m + i], mode[i]) {
+                (0, None | Some(false)) => true,
+                (st, None | Some(true)) => st == expect[i],
+                _ => false,
+            });
+            if !fits {
+                break;
+            }
+            for i in 0..m {
+                if strides[q * m + i] == 0 {
+                    mode[i] = Some(false);
+                } else {
+                    mode[i] = Some(true);
+                    expect[i] *= out_ar[q];
+                }
+            }
+            block += 1;
+        }
+        let block_len = out_ar[out.len() - block..].iter().product();
         Contraction {
             inputs,
             out_len: out_ar.iter().product(),
             out_ar,
             e_off,
             strides,
+            block,
+            block_len,
+            contiguous: mode.into_iter().map(|c| c == Some(true)).collect(),
         }
     }
 
     /// Runs the contraction on the input tables (in `inputs` order).
-    fn apply(&self, tables: &[&[f64]]) -> AddResult<Vec<f64>> {
-        let m = tables.len();
+    /// `out` must hold `out_len` zeros.
+    fn apply(&self, tables: &[&[f64]], out: &mut [f64]) -> AddResult<()> {
         let safe = tables.iter().all(|t| t.iter().all(|x| x.is_finite()));
-        let nq = self.out_ar.len();
-        let mut data = vec![0.0; self.out_len];
-        // The last result variable runs in the inner loop, the others on an
-        // odometer that moves the inputs' base offsets.
-        let (inner_ar, inner_st) = match nq {
-            0 => (1, vec![0; m]),
-            _ => (self.out_ar[nq - 1], self.strides[(nq - 1) * m..].to_vec()),
-        };
-        let outer = nq.saturating_sub(1);
-        let mut base = vec![0usize; m];
-        let mut idx = vec![0usize; outer];
-        let e_off = &self.e_off;
-        for chunk in data.chunks_exact_mut(inner_ar) {
-            match (m, safe) {
-                (1, _) => {
-                    let t0 = tables[0];
-                    for (j, out) in chunk.iter_mut().enumerate() {
-                        let b0 = base[0] + j * inner_st[0];
-                        *out = e_off.iter().map(|&o| t0[b0 + o]).sum();
-                    }
-                }
-                (2, true) => {
-                    let (t0, t1) = (tables[0], tables[1]);
-                    for (j, out) in chunk.iter_mut().enumerate() {
-                        let b0 = base[0] + j * inner_st[0];
-                        let b1 = base[1] + j * inner_st[1];
-                        let mut acc = 0.0;
-                        for off in e_off.chunks_exact(2) {
-                            acc += t0[b0 + off[0]] * t1[b1 + off[1]];
-                        }
-                        *out = acc;
-                    }
-                }
-                _ => {
-                    for (j, out) in chunk.iter_mut().enumerate() {
-                        let mut acc = 0.0;
-                        for off in e_off.chunks_exact(m) {
-                            let mut p = tables[0][base[0] + j * inner_st[0] + off[0]];
-                            for i in 1..m {
-                                let x = tables[i][base[i] + j * inner_st[i] + off[i]];
-                                p = if safe { p * x } else { mul(p, x) };
-                            }
-                            acc += p;
-                        }
-                        *out = acc;
-                    }
-                }
-            }
-            for q in (0..outer).rev() {
-                let st = &self.strides[q * m..(q + 1) * m];
-                idx[q] += 1;
-                if idx[q] < self.out_ar[q] {
-                    for (b, s) in base.iter_mut().zip(st) {
-                        *b += s;
-                    }
-                    break;
-                }
-                for (b, s) in base.iter_mut().zip(st) {
-                    *b -= s * (self.out_ar[q] - 1);
-                }
-                idx[q] = 0;
-            }
+        if safe {
+            self.apply_blocks(tables, out);
+        } else {
+            self.apply_each(tables, out);
         }
-        if data.iter().any(|x| x.is_nan()) {
+        if out.iter().any(|x| x.is_nan()) {
             return Err(AddError::NaN);
         }
-        Ok(data)
+        Ok(())
+    }
+
+    /// Moves the inputs' base offsets to the next assignment of the first
+    /// `outer` result variables (an odometer).
+    fn advance(&self, outer: usize, idx: &mut [usize], base: &mut [usize]) {
+        let m = base.len();
+        for q in (0..outer).rev() {
+            let st = &self.strides[q * m..(q + 1) * m];
+            idx[q] += 1;
+            if idx[q] < self.out_ar[q] {
+                for (b, s) in base.iter_mut().zip(st) {
+                    *b += s;
+                }
+                return;
+            }
+            for (b, s) in base.iter_mut().zip(st) {
+                *b -= s * (self.out_ar[q] - 1);
+            }
+            idx[q] = 0;
+        }
+    }
+
+    /// Finite inputs: whole inner blocks at a time (each input a slice or a
+    /// constant over the block), products in input order, sums in the order of
+    /// the summed assignments.
+    fn apply_blocks(&self, tables: &[&[f64]], data: &mut [f64]) {
+        let m = tables.len();
+        let n = self.block_len;
+        let outer = self.out_ar.len() - self.block;
+        let mut base = vec![0usize; m];
+        let mut idx = vec![0usize; outer];
+        let mut tmp = vec![0.0; n];
+        let c = &self.contiguous;
+        for chunk in data.chunks_exact_mut(n) {
+            for off in self.e_off.chunks_exact(m) {
+                let at = |i: usize| base[i] + off[i];
+                if m == 2 {
+                    let (s0, s1) = (at(0), at(1));
+                    let (t0, t1) = (tables[0], tables[1]);
+                    match (c[0], c[1]) {
+                        (true, true) => {
+                            for ((o, x), y) in
+                                chunk.iter_mut().zip(&t0[s0..s0 + n]).zip(&t1[s1..s1 + n])
+                            {
+                                *o += x * y;
+                            }
+                        }
+                        (true, false) => {
+                            let y = t1[s1];
+                            for (o, x) in chunk.iter_mut().zip(&t0[s0..s0 + n]) {
+                                *o += x * y;
+                            }
+                        }
+                        (false, true) => {
+                            let x = t0[s0];
+                            for (o, y) in chunk.iter_mut().zip(&t1[s1..s1 + n]) {
+                                *o += x * y;
+                            }
+                        }
+                        (false, false) => {
+                            let p = t0[s0] * t1[s1];
+                            for o in chunk.iter_mut() {
+                                *o += p;
+                            }
+                        }
+                    }
+                    continue;
+                }
+                let s0 = at(0);
+                if c[0] {
+                    tmp.copy_from_slice(&tables[0][s0..s0 + n]);
+                } else {
+                    tmp.fill(tables[0][s0]);
+                }
+                for i in 1..m {
+                    let si = at(i);
+                    if c[i] {
+                        for (x, y) in tmp.iter_mut().zip(&tables[i][si..si + n]) {
+                            *x *= y;
+                        }
+                    } else {
+                        let y = tables[i][si];
+                        for x in tmp.iter_mut() {
+                            *x *= y;
+                        }
+                    }
+                }
+                for (o, x) in chunk.iter_mut().zip(&tmp) {
+                    *o += x;
+                }
+            }
+            self.advance(outer, &mut idx, &mut base);
+        }
+    }
+
+    /// Any inputs: one entry at a time, with `0 * x = 0` for infinities.
+    fn apply_each(&self, tables: &[&[f64]], data: &mut [f64]) {
+        let m = tables.len();
+        let nq = self.out_ar.len();
+        let mut base = vec![0usize; m];
+        let mut idx = vec![0usize; nq];
+        for d in data.iter_mut() {
+            let mut acc = 0.0f64;
+            for off in self.e_off.chunks_exact(m) {
+                let mut p = tables[0][base[0] + off[0]];
+                for i in 1..m {
+                    p = mul(p, tables[i][base[i] + off[i]]);
+                }
+                acc += p;
+            }
+            *d = acc;
+            self.advance(nq, &mut idx, &mut base);
+        }
     }
 }
 
@@ -211,6 +307,8 @@ pub struct DenseEliminator {
     input: Option<usize>,
     input_len: usize,
     steps: Vec<Contraction>,
+    /// Where each step's table lies in a run's arena: (offset, length).
+    made_at: Vec<(usize, usize)>,
     last: Contraction,
     scale: f64,
     vars: Vec<Var>,
@@ -244,38 +342,47 @@ impl DenseEliminator {
             )));
         }
         let n = self.fixed.len();
-        let mut made: Vec<Vec<f64>> = Vec::with_capacity(self.steps.len());
+        // Every step's table in one allocation, in step order.
+        let total: usize = self.steps.iter().map(|c| c.out_len).sum();
+        let mut arena = vec![0.0; total];
+        let mut start = 0;
         for step in &self.steps {
-            let t = {
-                let slot = |k: usize| -> &[f64] {
+            let (done, rest) = arena.split_at_mut(start);
+            let done: &[f64] = done;
+            let mut ins: Vec<&[f64]> = Vec::with_capacity(step.inputs.len());
+            for &k in &step.inputs {
+                ins.push(if Some(k) == self.input {
+                    input
+                } else if k < n {
+                    &self.fixed[k]
+                } else {
+                    let (o, l) = self.made_at[k - n];
+                    &done[o..o + l]
+                });
+            }
+            step.apply(&ins, &mut rest[..step.out_len])?;
+            start += step.out_len;
+        }
+        let mut out = vec![1.0; self.last.out_len];
+        if !self.last.inputs.is_empty() {
+            let ins: Vec<&[f64]> = self
+                .last
+                .inputs
+                .iter()
+                .map(|&k| {
                     if Some(k) == self.input {
                         input
                     } else if k < n {
                         &self.fixed[k]
                     } else {
-                        &made[k - n]
+                        let (o, l) = self.made_at[k - n];
+                        &arena[o..o + l]
                     }
-                };
-                let ins: Vec<&[f64]> = step.inputs.iter().map(|&k| slot(k)).collect();
-                step.apply(&ins)?
-            };
-            made.push(t);
+                })
+                .collect();
+            out.fill(0.0);
+            self.last.apply(&ins, &mut out)?;
         }
-        let slot = |k: usize| -> &[f64] {
-            if Some(k) == self.input {
-                input
-            } else if k < n {
-                &self.fixed[k]
-            } else {
-                &made[k - n]
-            }
-        };
-        let mut out = if self.last.inputs.is_empty() {
-            vec![1.0; self.last.out_len]
-        } else {
-            let ins: Vec<&[f64]> = self.last.inputs.iter().map(|&k| slot(k)).collect();
-            self.last.apply(&ins)?
-        };
         if self.scale != 1.0 {
             for x in &mut out {
                 *x = mul(*x, self.scale);
@@ -328,18 +435,12 @@ impl Manager {
             ));
         }
         let mut sups = Vec::with_capacity(factors.len() + 1);
-        let mut fixed = Vec::with_capacity(factors.len() + 1);
-        let mut vars_of: Vec<Vec<u32>> = Vec::with_capacity(factors.len() + 1);
-        let mut input_len = 0;
         if let Some(vs) = input {
             let mut mask = vec![false; nv];
             for v in vs {
                 mask[v.index()] = true;
             }
             sups.push(mask);
-            fixed.push(Vec::new());
-            vars_of.push(vs.iter().map(|v| v.0).collect());
-            input_len = vs.iter().map(|&v| self.arity(v)).product();
         }
         for &f in factors {
             sups.push(self.support_mask(f)?);
@@ -347,6 +448,27 @@ impl Manager {
         let plan = self.bucket_plan(sups, order);
         if !self.fits_dense(&plan, limit) {
             return Ok(None);
+        }
+        self.compile_dense(input, factors, &plan, over, limit)
+    }
+
+    /// [`dense_eliminator`](Self::dense_eliminator) for a plan that fits.
+    pub(crate) fn compile_dense(
+        &mut self,
+        input: Option<&[Var]>,
+        factors: &[Add],
+        plan: &BucketPlan,
+        over: Option<&[Var]>,
+        limit: usize,
+    ) -> AddResult<Option<DenseEliminator>> {
+        let nv = self.var_count();
+        let mut fixed = Vec::with_capacity(factors.len() + 1);
+        let mut vars_of: Vec<Vec<u32>> = Vec::with_capacity(factors.len() + 1);
+        let mut input_len = 0;
+        if let Some(vs) = input {
+            fixed.push(Vec::new());
+            vars_of.push(vs.iter().map(|v| v.0).collect());
+            input_len = vs.iter().map(|&v| self.arity(v)).product();
         }
         let out: Vec<u32> = match over {
             Some(vs) => {
@@ -394,7 +516,14 @@ impl Manager {
         }
         let ins: Vec<&[u32]> = plan.rest.iter().map(|&k| vars_of[k].as_slice()).collect();
         let last = Contraction::new(plan.rest.clone(), &ins, &[], &out, &arity);
+        let mut made_at = Vec::with_capacity(steps.len());
+        let mut at = 0;
+        for c in &steps {
+            made_at.push((at, c.out_len));
+            at += c.out_len;
+        }
         Ok(Some(DenseEliminator {
+            made_at,
             fixed,
             input: input.map(|_| 0),
             input_len,

@@ -84,7 +84,7 @@ pub mod workloads;
 pub use abstraction::AbstractOp;
 pub use apply::{BinOp, UnaryOp};
 pub use combine::FrontierPlan;
-pub use dense::{DenseEliminator, DENSE_TABLE_LIMIT};
+pub use dense::{DenseEliminator, DENSE_TABLE_LIMIT, DENSE_TABLE_MIN};
 pub use error::{AddError, AddResult};
 pub use flat::FlatSet;
 pub use manager::{Add, GcStats, Manager, Roots, Stats, Var, MAX_ARITY};

@@ -97,8 +97,9 @@ pub struct Manager {
     leaf_table: HashTable<u32>,
     pub(crate) cache: Cache,
     node_limit: usize,
-    /// Largest table of a dense elimination ([`Manager::set_dense_limit`]).
-    pub(crate) dense_limit: usize,
+    /// Smallest and largest largest-table of an elimination that
+    /// [`Manager::multiply_sum_out`] runs densely ([`Manager::set_dense_range`]).
+    pub(crate) dense_range: (usize, usize),
     interrupt: Option<Interrupt>,
     inserts: u64,
     peak: usize,
@@ -167,7 +168,10 @@ impl Manager {
             leaf_table: HashTable::new(),
             cache: Cache::new(1 << 16, 1 << 23),
             node_limit: usize::MAX,
-            dense_limit: crate::dense::DENSE_TABLE_LIMIT,
+            dense_range: (
+                crate::dense::DENSE_TABLE_MIN,
+                crate::dense::DENSE_TABLE_LIMIT,
+            ),
             interrupt: None,
             inserts: 0,
             peak: 0,
@@ -637,12 +641,14 @@ impl Manager {
         Ok(())
     }
 
-    /// Sets the largest table (entries) on which
-    /// [`multiply_sum_out`](Self::multiply_sum_out) eliminates densely (default
-    /// [`DENSE_TABLE_LIMIT`](crate::DENSE_TABLE_LIMIT)); 0 keeps every
-    /// elimination on diagrams. Results agree up to rounding.
-    pub fn set_dense_limit(&mut self, limit: usize) {
-        self.dense_limit = limit;
+    /// [`multiply_sum_out`](Self::multiply_sum_out) eliminates on dense arrays
+    /// when the largest table of the elimination has from `min` to `max`
+    /// entries (default [`DENSE_TABLE_MIN`](crate::DENSE_TABLE_MIN) to
+    /// [`DENSE_TABLE_LIMIT`](crate::DENSE_TABLE_LIMIT)), else on diagrams.
+    /// `max = 0` keeps every elimination on diagrams; results agree up to
+    /// rounding.
+    pub fn set_dense_range(&mut self, min: usize, max: usize) {
+        self.dense_range = (min, max);
     }
 
     /// The node limit in force, if any.

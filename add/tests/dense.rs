@@ -20,7 +20,7 @@ fn eliminator_matches_multiply_sum_out() {
     for seed in 0..40u64 {
         let mut rng = StdRng::seed_from_u64(9100 + seed);
         let mut m = Manager::new();
-        m.set_dense_limit(0);
+        m.set_dense_range(0, 0);
         let s = Space::random(&mut m, &mut rng, 4, 8);
         // The input: a table over a random sorted set of variables.
         let mut input_vars = s.random_vars(&mut rng, 1, 4);
@@ -102,7 +102,7 @@ fn eliminator_limits_and_errors() {
 fn dense_and_diagram_paths_agree_on_infinities() {
     for limit in [0, usize::MAX] {
         let mut m = Manager::new();
-        m.set_dense_limit(limit);
+        m.set_dense_range(0, limit);
         let x = m.new_var("x", 2).unwrap();
         let y = m.new_var("y", 2).unwrap();
         let inf = m

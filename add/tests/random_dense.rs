@@ -411,19 +411,24 @@ fn mul_sum_out_against_dense() {
     }
 }
 
-/// Eliminations on dense tables (the default for small supports) and on
-/// diagrams (dense limit 0) both against dense evaluation.
+/// Eliminations on dense tables (forced: any size up to a limit) and on
+/// diagrams (limit 0), and the default choice, all against dense evaluation.
 #[test]
 fn multiply_sum_out_against_dense() {
-    for limit in [add::DENSE_TABLE_LIMIT, 64, 0] {
-        multiply_sum_out_with_limit(limit);
+    for (min, limit) in [
+        (0, usize::MAX),
+        (0, 64),
+        (0, 0),
+        (add::DENSE_TABLE_MIN, add::DENSE_TABLE_LIMIT),
+    ] {
+        multiply_sum_out_with_limit(min, limit);
     }
 }
 
-fn multiply_sum_out_with_limit(limit: usize) {
+fn multiply_sum_out_with_limit(min: usize, limit: usize) {
     for seed in SEEDS {
         let mut h = H::new(seed, 12);
-        h.m.set_dense_limit(limit);
+        h.m.set_dense_range(min, limit);
         for step in 0..30 {
             let k = h.rng.gen_range(1..=4);
             let mut fs = Vec::new();
@@ -454,7 +459,7 @@ fn multiply_sum_out_with_limit(limit: usize) {
                 order.clear();
             }
             let what = format!(
-                "seed {seed} limit {limit} step {step} multiply_sum_out of {k} over {order:?}"
+                "seed {seed} dense {min}..{limit} step {step} multiply_sum_out of {k} over {order:?}"
             );
             let want = h.s.abstract_vars(AbstractOp::Sum, &prod, &order);
             let r = h.m.multiply_sum_out(&fs, &h.s.vars_of(&order)).unwrap();
