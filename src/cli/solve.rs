@@ -100,8 +100,8 @@ pub enum StrategyArg {
     Exact,
     /// Predicted beliefs on an observation tree.
     Predictive,
-    /// Predictive above 64 joint observations or from 128 states (when the
-    /// model allows it).
+    /// Predictive above 64 joint observations, or from 128 states when states
+    /// times joint observations exceed 1024 (when the model allows it).
     Auto,
 }
 

@@ -89,8 +89,9 @@ pub enum StrategySearch {
     /// (never a diagram over observations; see [`super::predictive`]).
     Predictive,
     /// Predictive when the model allows it and has more than
-    /// [`AUTO_PREDICTIVE_OBSERVATIONS`] joint observations or at least
-    /// [`AUTO_PREDICTIVE_STATES`] states, else exact.
+    /// [`AUTO_PREDICTIVE_OBSERVATIONS`] joint observations, or at least
+    /// [`AUTO_PREDICTIVE_STATES`] states and more than [`AUTO_EXACT_ENTRIES`]
+    /// states times joint observations; else exact.
     #[default]
     Auto,
 }
@@ -109,13 +110,21 @@ pub const TABLE_OBSERVATIONS: u128 = 64;
 /// the states of nonzero probability at `b`.
 pub const TABLE_ENTRIES: u128 = 1 << 13;
 
-/// State count from which [`StrategySearch::Auto`] is predictive. Measured with
-/// default options (CPU s, V(b0), exact vs predictive): cycle4 (16 states) 2.0 s
-/// 43.48 vs 1.0 s 43.25; 3legs4 (16) 2.0 s 54.84 vs 1.4 s 54.78; cycle7 (128)
-/// 17-23 s 60.95 vs 9.3 s 60.92; 3legs7 (128) 37-41 s 74.09 vs 21 s 74.13; robot,
-/// patrol and tiger equal. Exact back-projections pay on small state spaces
-/// only.
+/// State count from which [`StrategySearch::Auto`] is predictive (unless the
+/// states times joint observations are at most [`AUTO_EXACT_ENTRIES`]).
+/// Measured with diagram back-projections (CPU s, V(b0), exact vs predictive):
+/// cycle4 (16 states) 2.0 s 43.48 vs 1.0 s 43.25; 3legs4 (16) 2.0 s 54.84 vs
+/// 1.4 s 54.78; cycle7 (128) 17-23 s 60.95 vs 9.3 s 60.92; 3legs7 (128) 37-41 s
+/// 74.09 vs 21 s 74.13; robot, patrol and tiger equal.
 pub const AUTO_PREDICTIVE_STATES: u128 = 128;
+
+/// Up to this many states times joint observations, [`StrategySearch::Auto`]
+/// is exact: back-projections are dense tables ([`TABLE_ENTRIES`]), cheap at
+/// this size. Measured (wall s, V(b0), exact vs predictive, default options):
+/// cycle7 (128 x 2) 2.4 s 60.951 vs 3.1 s 60.924; 3legs7 (128 x 2) 3.1 s 74.170
+/// vs 3.6 s 73.833; cycle10 (1024 x 2) 15.1 s 79.084 vs 13.9 s 79.380; 3legs10
+/// (1024 x 2) 22.9 s 91.706 vs 28.9 s 92.124.
+pub const AUTO_EXACT_ENTRIES: u128 = 1024;
 
 /// QMDP's tolerance relative to the solve's.
 const QMDP_TOLERANCE_FACTOR: f64 = 100.0;
@@ -501,6 +510,20 @@ impl Projections {
         Ok(out)
     }
 
+    /// `g_a(alpha)` as a dense table over the states and observations, not
+    /// kept (`None` when projections are not tabled or it does not fit).
+    fn project_table(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        alpha: Add,
+    ) -> AddResult<Option<Vec<f64>>> {
+        if self.over.is_empty() {
+            return Ok(None);
+        }
+        project_table(model, a, alpha, &self.over, &mut self.eliminators)
+    }
+
     /// The entry of `g_a(alpha)` with its dense table (tabled projections only).
     fn tabled(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<usize> {
         let i = self.position(model, a, alpha)?;
@@ -611,8 +634,9 @@ impl PointValues {
             None => {
                 let t = Instant::now();
                 let mut v = Vec::with_capacity(points.len());
+                let flat = model.mgr.flatten(&[alpha])?;
                 for b in points {
-                    v.push(b.expect(model, alpha)?);
+                    v.push(flat.expectations(b.weights())?[0]);
                 }
                 TIMERS.with(|x| x.borrow_mut().point_values += t.elapsed().as_secs_f64());
                 self.index.insert(alpha, self.entries.len());
@@ -870,7 +894,12 @@ struct Candidate {
 /// when each observation function depends on one next-state variable; with
 /// wider supports the tree's product-of-marginals posteriors can exceed it a
 /// little, which at worst costs a better action, never a wrong vector).
-fn prepare_backups(model: &mut Model, ctx: &mut Ctx, set: &[Vector]) -> AddResult<()> {
+fn prepare_backups(
+    model: &mut Model,
+    ctx: &mut Ctx,
+    set: &[Vector],
+    proj: &mut Projections,
+) -> AddResult<()> {
     ctx.lookahead = add::FlatSet::default();
     ctx.flat = add::FlatSet::default();
     ctx.span = value_span(model, set)?;
@@ -889,6 +918,14 @@ fn prepare_backups(model: &mut Model, ctx: &mut Ctx, set: &[Vector]) -> AddResul
     }
     let mut bounds = Vec::with_capacity(model.actions.len());
     for a in 0..model.actions.len() {
+        if ctx.state_table {
+            if let Some(t) = proj.project_table(model, a, u)? {
+                let j = ctx.obs_table;
+                let sums: Vec<f64> = t.chunks_exact(j).map(|row| row.iter().sum()).collect();
+                bounds.push(model.mgr.from_dense(&ctx.cur, &sums)?);
+                continue;
+            }
+        }
         let g = project(model, a, u)?;
         bounds.push(model.mgr.sum_out(g, &ctx.obs)?);
     }
@@ -1246,10 +1283,21 @@ fn pure_strategies(
             r = model.mgr.plus(r, s)?;
         }
         let lo = model.mgr.leaf_min(r)?;
-        let mut v = model.mgr.constant(lo / (1.0 - gamma))?;
-        let prime = model.prime_map();
         let started = model.mgr.work();
         let budget = PURE_WORK / model.actions.len() as u64;
+        if let Some(v) =
+            pure_strategy_dense(model, a, r, lo / (1.0 - gamma), gamma, tol, clock, budget)?
+        {
+            out.push(Vector {
+                alpha: v,
+                action: a,
+                ir: ir_choice.clone(),
+                strategy: None,
+            });
+            continue;
+        }
+        let mut v = model.mgr.constant(lo / (1.0 - gamma))?;
+        let prime = model.prime_map();
         let mut trigger = gc_trigger(model);
         for _ in 0..PURE_ITERATIONS {
             if clock.interrupted().is_some() || model.mgr.work() - started > budget {
@@ -1300,6 +1348,68 @@ fn pure_strategies(
         .filter(|(_, k)| *k)
         .map(|(v, _)| v)
         .collect())
+}
+
+/// The evaluation of [`pure_strategies`] for action `a` (reward `r`, start
+/// value `start`) on dense tables over the states, when a sweep fits
+/// ([`add::DENSE_TABLE_LIMIT`]) and the states are at most [`TABLE_ENTRIES`];
+/// the same iteration, stopped by the same rules (`budget` counts the dense
+/// products, [`add::Manager::run_dense`]).
+#[allow(clippy::too_many_arguments)]
+fn pure_strategy_dense(
+    model: &mut Model,
+    a: usize,
+    r: Add,
+    start: f64,
+    gamma: f64,
+    tol: f64,
+    clock: &Clock,
+    budget: u64,
+) -> AddResult<Option<Add>> {
+    if model.state_count() > TABLE_ENTRIES {
+        return Ok(None);
+    }
+    let (cur, next) = (model.current_vars(), model.next_vars());
+    let cpts = model.actions[a].cpts.clone();
+    let mut mask = vec![false; model.mgr.var_count()];
+    for v in &next {
+        mask[v.index()] = true;
+    }
+    let Some((needed, order)) =
+        crate::model::next_elimination(&mut model.mgr, vec![mask], &cpts, &next)?
+    else {
+        return Ok(None);
+    };
+    let factors: Vec<Add> = needed.iter().map(|&i| cpts[i]).collect();
+    let Some(e) = model.mgr.dense_eliminator(
+        Some(&next),
+        &factors,
+        &order,
+        Some(&cur),
+        add::DENSE_TABLE_LIMIT,
+    )?
+    else {
+        return Ok(None);
+    };
+    let rt = model.mgr.to_dense(r, &cur)?;
+    let mut v = vec![start; rt.len()];
+    let started = model.mgr.work();
+    for _ in 0..PURE_ITERATIONS {
+        if clock.interrupted().is_some() || model.mgr.work() - started > budget {
+            break;
+        }
+        let ev = model.mgr.run_dense(&e, &v)?;
+        let mut change = 0.0f64;
+        for ((x, &rx), ex) in v.iter_mut().zip(&rt).zip(ev) {
+            let nx = rx + gamma * ex;
+            change = change.max((nx - *x).abs());
+            *x = nx;
+        }
+        if change <= tol {
+            break;
+        }
+    }
+    Ok(Some(model.mgr.from_dense(&cur, &v)?))
 }
 
 /// Per IR factor the value of best worst case (largest minimum reward), the
@@ -1566,8 +1676,9 @@ pub fn solve(
                 true
             }
             StrategySearch::Auto => {
-                (model.joint_observation_count() > AUTO_PREDICTIVE_OBSERVATIONS
-                    || model.state_count() >= AUTO_PREDICTIVE_STATES)
+                let (j, n) = (model.joint_observation_count(), model.state_count());
+                (j > AUTO_PREDICTIVE_OBSERVATIONS
+                    || (n >= AUTO_PREDICTIVE_STATES && n.saturating_mul(j) > AUTO_EXACT_ENTRIES))
                     && super::predictive::applicable(model)?
             }
         },
@@ -1819,7 +1930,7 @@ fn perseus_iteration(
         old.push(pv.best(model, points, set, i)?);
     }
     TIMERS.with(|x| x.borrow_mut().evaluation += t_eval.elapsed().as_secs_f64());
-    prepare_backups(model, ctx, set)?;
+    prepare_backups(model, ctx, set, proj)?;
     let mut new_set: Vec<Vector> = Vec::new();
     // cur[i]: value of point i under new_set.
     let mut cur = vec![f64::NEG_INFINITY; points.len()];
@@ -2048,7 +2159,7 @@ fn finite(
             let mut proj = Projections::new(model, ctx.state_table);
             let mut set: Vec<Vector> = Vec::new();
             let mut cut = false;
-            match unless_interrupted(prepare_backups(model, ctx, &prev_set))? {
+            match unless_interrupted(prepare_backups(model, ctx, &prev_set, &mut proj))? {
                 Some(()) => {}
                 None => {
                     interrupted = Some(clock.cut_reason());
