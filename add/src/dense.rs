@@ -274,6 +274,68 @@ impl Contraction {
         }
     }
 
+    /// [`apply_blocks`](Self::apply_blocks) for `b` functions at once: a
+    /// batched table holds entry `x` of function `k` at `x * b + k`; the others
+    /// are shared. At least one input is batched, and so is `data`.
+    fn apply_batched(&self, tables: &[&[f64]], batched: &[bool], b: usize, data: &mut [f64]) {
+        let m = tables.len();
+        let n = self.block_len;
+        let outer = self.out_ar.len() - self.block;
+        let mut base = vec![0usize; m];
+        let mut idx = vec![0usize; outer];
+        let mut tmp = vec![0.0; b];
+        let c = &self.contiguous;
+        for chunk in data.chunks_exact_mut(n * b) {
+            for off in self.e_off.chunks_exact(m) {
+                for (j, out) in chunk.chunks_exact_mut(b).enumerate() {
+                    // Shared inputs give one factor; batched ones a slice each.
+                    let at = |i: usize| base[i] + off[i] + if c[i] { j } else { 0 };
+                    let mut first = true;
+                    let mut scalar = 1.0;
+                    let mut have_scalar = false;
+                    for i in 0..m {
+                        if batched[i] {
+                            let s = at(i) * b;
+                            let t = &tables[i][s..s + b];
+                            if first {
+                                tmp.copy_from_slice(t);
+                                first = false;
+                            } else {
+                                for (x, y) in tmp.iter_mut().zip(t) {
+                                    *x *= y;
+                                }
+                            }
+                            if have_scalar {
+                                // Keep the products in input order.
+                                for x in tmp.iter_mut() {
+                                    *x *= scalar;
+                                }
+                                have_scalar = false;
+                                scalar = 1.0;
+                            }
+                        } else {
+                            let y = tables[i][at(i)];
+                            if first {
+                                // Before the first batched input: a leading
+                                // product, applied when that input is read.
+                                scalar = if have_scalar { scalar * y } else { y };
+                                have_scalar = true;
+                            } else {
+                                for x in tmp.iter_mut() {
+                                    *x *= y;
+                                }
+                            }
+                        }
+                    }
+                    for (o, x) in out.iter_mut().zip(&tmp) {
+                        *o += x;
+                    }
+                }
+            }
+            self.advance(outer, &mut idx, &mut base);
+        }
+    }
+
     /// Any inputs: one entry at a time, with `0 * x = 0` for infinities.
     fn apply_each(&self, tables: &[&[f64]], data: &mut [f64]) {
         let m = tables.len();
@@ -392,6 +454,126 @@ impl DenseEliminator {
     }
 }
 
+impl DenseEliminator {
+    /// [`run`](Self::run) for several input tables at once (the inner loops
+    /// then run over the batch): the same results, bit for bit.
+    fn run_batch(&self, inputs: &[&[f64]]) -> AddResult<Vec<Vec<f64>>> {
+        let b = inputs.len();
+        let Some(slot0) = self.input else {
+            return inputs.iter().map(|x| self.run(x)).collect();
+        };
+        for x in inputs {
+            if x.len() != self.input_len || x.iter().any(|v| !v.is_finite()) {
+                // Wrong sizes are reported by `run`; infinities take its
+                // entry-by-entry path.
+                return inputs.iter().map(|x| self.run(x)).collect();
+            }
+        }
+        if b <= 1 || self.fixed.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+            return inputs.iter().map(|x| self.run(x)).collect();
+        }
+        let mut input = vec![0.0; self.input_len * b];
+        for (k, x) in inputs.iter().enumerate() {
+            for (i, &v) in x.iter().enumerate() {
+                input[i * b + k] = v;
+            }
+        }
+        let n = self.fixed.len();
+        let mut batched = vec![false; n + self.steps.len()];
+        batched[slot0] = true;
+        for (i, step) in self.steps.iter().enumerate() {
+            batched[n + i] = step.inputs.iter().any(|&k| batched[k]);
+        }
+        let mut at = Vec::with_capacity(self.steps.len());
+        let mut total = 0;
+        for (i, step) in self.steps.iter().enumerate() {
+            let len = step.out_len * if batched[n + i] { b } else { 1 };
+            at.push((total, len));
+            total += len;
+        }
+        let mut arena = vec![0.0; total];
+        for (i, step) in self.steps.iter().enumerate() {
+            let (done, rest) = arena.split_at_mut(at[i].0);
+            let done: &[f64] = done;
+            let ins: Vec<&[f64]> = step
+                .inputs
+                .iter()
+                .map(|&k| {
+                    if k == slot0 {
+                        &input[..]
+                    } else if k < n {
+                        &self.fixed[k][..]
+                    } else {
+                        let (o, l) = at[k - n];
+                        &done[o..o + l]
+                    }
+                })
+                .collect();
+            let flags: Vec<bool> = step.inputs.iter().map(|&k| batched[k]).collect();
+            let out = &mut rest[..at[i].1];
+            if ins.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+                return inputs.iter().map(|x| self.run(x)).collect();
+            }
+            if batched[n + i] {
+                step.apply_batched(&ins, &flags, b, out);
+            } else {
+                step.apply_blocks(&ins, out);
+            }
+            if out.iter().any(|x| x.is_nan()) {
+                return Err(AddError::NaN);
+            }
+        }
+        let last_batched = self.last.inputs.iter().any(|&k| batched[k]);
+        let mut out = vec![1.0; self.last.out_len * b];
+        if !self.last.inputs.is_empty() {
+            let ins: Vec<&[f64]> = self
+                .last
+                .inputs
+                .iter()
+                .map(|&k| {
+                    if k == slot0 {
+                        &input[..]
+                    } else if k < n {
+                        &self.fixed[k][..]
+                    } else {
+                        let (o, l) = at[k - n];
+                        &arena[o..o + l]
+                    }
+                })
+                .collect();
+            if ins.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+                return inputs.iter().map(|x| self.run(x)).collect();
+            }
+            out.fill(0.0);
+            if last_batched {
+                let flags: Vec<bool> = self.last.inputs.iter().map(|&k| batched[k]).collect();
+                self.last.apply_batched(&ins, &flags, b, &mut out);
+            } else {
+                // Shared by every function of the batch.
+                let mut one = vec![0.0; self.last.out_len];
+                self.last.apply_blocks(&ins, &mut one);
+                for (i, &v) in one.iter().enumerate() {
+                    out[i * b..(i + 1) * b].fill(v);
+                }
+            }
+            if out.iter().any(|x| x.is_nan()) {
+                return Err(AddError::NaN);
+            }
+        }
+        let mut res = vec![Vec::with_capacity(self.last.out_len); b];
+        for row in out.chunks_exact(b) {
+            for (r, &v) in res.iter_mut().zip(row) {
+                r.push(if self.scale != 1.0 {
+                    mul(v, self.scale)
+                } else {
+                    v
+                });
+            }
+        }
+        Ok(res)
+    }
+}
+
 impl Manager {
     /// Runs a compiled elimination with `input` as its input table (empty when it
     /// was compiled without one): the result as a table over
@@ -402,6 +584,17 @@ impl Manager {
     pub fn run_dense(&mut self, e: &DenseEliminator, input: &[f64]) -> AddResult<Vec<f64>> {
         self.add_work(e.work())?;
         e.run(input)
+    }
+
+    /// [`run_dense`](Self::run_dense) for several input tables at once, with
+    /// the same results bit for bit (the inner loops run over the batch).
+    pub fn run_dense_batch(
+        &mut self,
+        e: &DenseEliminator,
+        inputs: &[&[f64]],
+    ) -> AddResult<Vec<Vec<f64>>> {
+        self.add_work(e.work().saturating_mul(inputs.len() as u64))?;
+        e.run_batch(inputs)
     }
 
     /// Compiles `sum_{order} input * prod_i factors[i]` for dense tables, where

@@ -65,6 +65,18 @@ fn eliminator_matches_multiply_sum_out() {
         }
         // A wrong input length is refused.
         assert!(m.run_dense(&e, &input[1..]).is_err(), "{what}: short input");
+        // A batch of inputs: each result bit for bit the single run's.
+        let others: Vec<Vec<f64>> = (0..rng.gen_range(2..=5))
+            .map(|_| (0..len).map(|_| rng.gen_range(-3.0..3.0)).collect())
+            .collect();
+        let refs: Vec<&[f64]> = others.iter().map(Vec::as_slice).collect();
+        let batch = m.run_dense_batch(&e, &refs).unwrap();
+        assert_eq!(batch.len(), refs.len(), "{what}: batch size");
+        for (x, got) in refs.iter().zip(&batch) {
+            let one = m.run_dense(&e, x).unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(got), bits(&one), "{what}: batched run");
+        }
     }
     assert_eq!(compiled, 40);
 }

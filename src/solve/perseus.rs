@@ -510,6 +510,70 @@ impl Projections {
         Ok(out)
     }
 
+    /// Projects, as dense tables and in batches (one per action and vector
+    /// support, [`add::Manager::run_dense_batch`]), every vector of `set` not
+    /// projected yet through every action. A no-op unless tabled.
+    fn project_batches(&mut self, model: &mut Model, set: &[Vector]) -> AddResult<()> {
+        if self.over.is_empty() {
+            return Ok(());
+        }
+        let t = Instant::now();
+        for a in 0..model.actions.len() {
+            // Missing vectors by the state variables they depend on.
+            let mut groups: Vec<(Vec<bool>, Vec<Add>)> = Vec::new();
+            for v in set {
+                if self.index.contains_key(&(a, v.alpha))
+                    || groups.iter().any(|(_, g)| g.contains(&v.alpha))
+                {
+                    continue;
+                }
+                let sup = model.mgr.support_mask(v.alpha)?;
+                let key: Vec<bool> = model
+                    .state_vars
+                    .iter()
+                    .map(|s| sup[s.var.index()])
+                    .collect();
+                match groups.iter_mut().find(|(k, _)| *k == key) {
+                    Some((_, g)) => g.push(v.alpha),
+                    None => groups.push((key, vec![v.alpha])),
+                }
+            }
+            for (key, alphas) in groups {
+                let (cur, next): (Vec<Var>, Vec<Var>) = model
+                    .state_vars
+                    .iter()
+                    .zip(&key)
+                    .filter(|(_, &k)| k)
+                    .map(|(s, _)| (s.var, s.next))
+                    .unzip();
+                let e = match self.eliminators.entry((a, key)) {
+                    Entry::Occupied(o) => o.into_mut(),
+                    Entry::Vacant(v) => v.insert(compile_projection(model, a, &next, &self.over)?),
+                };
+                let Some(e) = e else { continue };
+                let mut tables = Vec::with_capacity(alphas.len());
+                for &alpha in &alphas {
+                    tables.push(model.mgr.to_dense(alpha, &cur)?);
+                }
+                let refs: Vec<&[f64]> = tables.iter().map(Vec::as_slice).collect();
+                let out = model.mgr.run_dense_batch(e, &refs)?;
+                for (alpha, table) in alphas.into_iter().zip(out) {
+                    TIMERS.with(|x| x.borrow_mut().projected += 1);
+                    self.index.insert((a, alpha), self.entries.len());
+                    self.entries.push(Projection {
+                        action: a,
+                        alpha,
+                        g: None,
+                        plan: None,
+                        table: Some(table),
+                    });
+                }
+            }
+        }
+        TIMERS.with(|x| x.borrow_mut().projections += t.elapsed().as_secs_f64());
+        Ok(())
+    }
+
     /// `g_a(alpha)` as a dense table over the states and observations, not
     /// kept (`None` when projections are not tabled or it does not fit).
     fn project_table(
@@ -1941,6 +2005,7 @@ fn perseus_iteration(
     // (backups would ask for all of them anyway; measured: the QMDP bound skips
     // almost no action), so that garbage can be collected between projections.
     let eager = if ctx.predictive { 0 } else { set.len() };
+    proj.project_batches(model, &set[..eager])?;
     if let Some(p) = projectors {
         project_on_workers(model, p, &set[..eager], proj)?;
     }
