@@ -1,0 +1,456 @@
+//! Back-projections of alpha vectors through each action and observation,
+//! `g_ak(s, o) = sum_{s'} T_a(s'|s) O_a(o|s') alpha_k(s')`: computed once per
+//! vector and action, as diagrams or (small models) dense tables, and what a
+//! point backup asks of them (expectations at a belief, per observation).
+
+use std::collections::hash_map::Entry;
+use std::time::Instant;
+
+use add::{Add, AddResult, Roots, Var};
+
+use super::{timed, Ctx, Vector, TIMERS};
+use crate::model::Model;
+use crate::solve::factored::FactoredBelief;
+
+/// Back-projections `g_ak(s, o)`, computed on demand and kept across iterations
+/// for vectors that survive (keyed by action and vector diagram).
+pub(crate) struct Projections {
+    entries: Vec<Projection>,
+    index: std::collections::HashMap<(usize, Add), usize>,
+    /// The state then observation variables, when projections are computed as
+    /// dense tables over them (`ctx.state_table`); empty otherwise.
+    over: Vec<Var>,
+    /// Per action, the dense tables of one vector set side by side
+    /// ([`Projections::action_matrix`]), with that set's vectors.
+    matrices: std::collections::HashMap<usize, (Vec<Add>, Vec<f64>)>,
+    /// Compiled dense projections (see [`project_table`]).
+    eliminators: std::collections::HashMap<(usize, Vec<bool>), Option<add::DenseEliminator>>,
+}
+
+/// One back-projection `g_a(alpha)` with its compiled frontier (built when first
+/// needed; `Some(None)` when the diagram has no frontier below the state
+/// variables).
+struct Projection {
+    action: usize,
+    alpha: Add,
+    /// The diagram (built from `table` when first needed).
+    g: Option<Add>,
+    plan: Option<Option<add::FrontierPlan>>,
+    /// `g` as a dense table over the state and observation variables (states
+    /// major), when `ctx.state_table` is set.
+    table: Option<Vec<f64>>,
+}
+
+impl Roots for Projections {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        for e in &mut self.entries {
+            f(&mut e.alpha);
+            if let Some(g) = &mut e.g {
+                f(g);
+            }
+            if let Some(Some(plan)) = &mut e.plan {
+                plan.for_each_root(f);
+            }
+        }
+    }
+}
+
+impl Projections {
+    /// Projections as diagrams, or (`dense`) as dense tables over the states and
+    /// observations of `model` where they fit.
+    pub(super) fn new(model: &Model, dense: bool) -> Self {
+        let over = if dense {
+            let mut v = model.current_vars();
+            v.extend(model.observation_vars());
+            v
+        } else {
+            Vec::new()
+        };
+        Projections {
+            entries: Vec::new(),
+            index: Default::default(),
+            over,
+            matrices: Default::default(),
+            eliminators: Default::default(),
+        }
+    }
+
+    /// `h(o) = E_b[g_a(alpha)(., o)]` as a linear combination of diagrams over the
+    /// observation variables.
+    pub(super) fn combination(
+        &mut self,
+        model: &mut Model,
+        ctx: &Ctx,
+        a: usize,
+        alpha: Add,
+        b: &FactoredBelief,
+    ) -> AddResult<Vec<(Add, f64)>> {
+        let i = self.planned(model, ctx, a, alpha)?;
+        match &self.entries[i].plan {
+            Some(Some(plan)) => Ok(plan.combination(b.weights())),
+            _ => {
+                let g = self.get(model, a, alpha)?;
+                h_combination(model, ctx, g, b)
+            }
+        }
+    }
+
+    /// `E_b[g_a(alpha)(., o)]` for every joint observation `o` into `out`
+    /// (row-major over the observation variables; `ctx.obs_table` entries), from
+    /// the tabulated frontier.
+    pub(super) fn table_combination(
+        &mut self,
+        model: &mut Model,
+        ctx: &Ctx,
+        a: usize,
+        alpha: Add,
+        b: &FactoredBelief,
+        out: &mut [f64],
+    ) -> AddResult<()> {
+        let i = self.planned(model, ctx, a, alpha)?;
+        if let Some(Some(plan)) = &self.entries[i].plan {
+            return plan.expect_table(b.weights(), out);
+        }
+        out.fill(0.0);
+        let g = self.get(model, a, alpha)?;
+        for (f, w) in h_combination(model, ctx, g, b)? {
+            for (o, t) in out.iter_mut().zip(model.mgr.to_dense(f, &ctx.obs)?) {
+                *o += w * t;
+            }
+        }
+        Ok(())
+    }
+
+    /// The dense tables of `g_a(alpha_k)` for the vectors of `set`, side by side:
+    /// row `s` holds `g_a(alpha_k)(s, o)` at `k * j + o` (`j` joint
+    /// observations). Kept while the set stays the same.
+    pub(super) fn action_matrix(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        set: &[Vector],
+        j: usize,
+    ) -> AddResult<&[f64]> {
+        let fresh = self
+            .matrices
+            .get(&a)
+            .is_some_and(|(alphas, _)| alphas.iter().eq(set.iter().map(|v| &v.alpha)));
+        if !fresh {
+            let mut rows = Vec::with_capacity(set.len());
+            for v in set {
+                rows.push(self.tabled(model, a, v.alpha)?);
+            }
+            let kj = set.len() * j;
+            let states = self.entries[rows[0]].table.as_ref().map_or(0, Vec::len) / j;
+            let mut data = vec![0.0; states * kj];
+            for (k, &i) in rows.iter().enumerate() {
+                let t = self.entries[i].table.as_deref().expect("tabled");
+                for (s, row) in t.chunks_exact(j).enumerate() {
+                    data[s * kj + k * j..s * kj + (k + 1) * j].copy_from_slice(row);
+                }
+            }
+            let alphas = set.iter().map(|v| v.alpha).collect();
+            self.matrices.insert(a, (alphas, data));
+        }
+        Ok(&self.matrices[&a].1)
+    }
+
+    /// The entry of `g_a(alpha)` with its frontier plan (tabulated over the
+    /// observations when `ctx.obs_table` is set).
+    fn planned(&mut self, model: &mut Model, ctx: &Ctx, a: usize, alpha: Add) -> AddResult<usize> {
+        let i = self.position(model, a, alpha)?;
+        if self.entries[i].plan.is_none() {
+            let g = self.get(model, a, alpha)?;
+            let mut plan = model.mgr.frontier_plan(g, &ctx.cur)?;
+            if let Some(p) = &mut plan {
+                if ctx.obs_table > 0 {
+                    p.tabulate(&model.mgr, &ctx.obs)?;
+                }
+            }
+            self.entries[i].plan = Some(plan);
+        }
+        Ok(i)
+    }
+
+    /// The diagram `g_a(alpha)`.
+    pub(super) fn get(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
+        let i = self.position(model, a, alpha)?;
+        let e = &mut self.entries[i];
+        if let Some(g) = e.g {
+            return Ok(g);
+        }
+        let t = e.table.as_deref().expect("a projection or its table");
+        let g = model.mgr.from_dense(&self.over, t)?;
+        e.g = Some(g);
+        Ok(g)
+    }
+
+    /// `sum_o g_a(alphas[o])(s, o)` as a dense table over the states, from the
+    /// dense tables (`alphas` has one vector per joint observation).
+    pub(super) fn future_table(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        alphas: &[Add],
+    ) -> AddResult<Vec<f64>> {
+        let j = alphas.len();
+        let mut out: Vec<f64> = Vec::new();
+        for (o, &alpha) in alphas.iter().enumerate() {
+            let i = self.tabled(model, a, alpha)?;
+            let t = self.entries[i].table.as_deref().expect("tabled");
+            if out.is_empty() {
+                out = vec![0.0; t.len() / j];
+            }
+            for (x, row) in out.iter_mut().zip(t.chunks_exact(j)) {
+                *x += row[o];
+            }
+        }
+        Ok(out)
+    }
+
+    /// Projects, as dense tables and in batches (one per action and vector
+    /// support, [`add::Manager::run_dense_batch`]), every vector of `set` not
+    /// projected yet through every action. A no-op unless tabled.
+    pub(super) fn project_batches(&mut self, model: &mut Model, set: &[Vector]) -> AddResult<()> {
+        if self.over.is_empty() {
+            return Ok(());
+        }
+        let t = Instant::now();
+        for a in 0..model.actions.len() {
+            // Missing vectors by the state variables they depend on.
+            let mut groups: Vec<(SupportKey, Vec<Add>)> = Vec::new();
+            for v in set {
+                if self.index.contains_key(&(a, v.alpha))
+                    || groups.iter().any(|(_, g)| g.contains(&v.alpha))
+                {
+                    continue;
+                }
+                let key = SupportKey::of(model, v.alpha)?;
+                match groups.iter_mut().find(|(k, _)| k.mask == key.mask) {
+                    Some((_, g)) => g.push(v.alpha),
+                    None => groups.push((key, vec![v.alpha])),
+                }
+            }
+            for (key, alphas) in groups {
+                let mut tables = Vec::with_capacity(alphas.len());
+                for &alpha in &alphas {
+                    tables.push(model.mgr.to_dense(alpha, &key.cur)?);
+                }
+                let Some(e) = self.eliminator(model, a, &key)? else {
+                    continue;
+                };
+                let refs: Vec<&[f64]> = tables.iter().map(Vec::as_slice).collect();
+                let out = model.mgr.run_dense_batch(e, &refs)?;
+                for (alpha, table) in alphas.into_iter().zip(out) {
+                    TIMERS.with(|x| x.borrow_mut().projected += 1);
+                    self.index.insert((a, alpha), self.entries.len());
+                    self.entries.push(Projection {
+                        action: a,
+                        alpha,
+                        g: None,
+                        plan: None,
+                        table: Some(table),
+                    });
+                }
+            }
+        }
+        TIMERS.with(|x| x.borrow_mut().projections += t.elapsed().as_secs_f64());
+        Ok(())
+    }
+
+    /// The compiled dense projection through action `a` of vectors with the
+    /// support `key` ([`compile_projection`], once per action and support).
+    fn eliminator(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        key: &SupportKey,
+    ) -> AddResult<Option<&add::DenseEliminator>> {
+        let e = match self.eliminators.entry((a, key.mask.clone())) {
+            Entry::Occupied(o) => o.into_mut(),
+            Entry::Vacant(v) => v.insert(compile_projection(model, a, &key.next, &self.over)?),
+        };
+        Ok(e.as_ref())
+    }
+
+    /// `g_a(alpha)` as a dense table over the states and observations, not
+    /// kept, computed on arrays without building diagrams (`None` when
+    /// projections are not tabled or some table of the elimination would
+    /// exceed [`add::DENSE_TABLE_LIMIT`] entries).
+    pub(super) fn project_table(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        alpha: Add,
+    ) -> AddResult<Option<Vec<f64>>> {
+        if self.over.is_empty() {
+            return Ok(None);
+        }
+        let key = SupportKey::of(model, alpha)?;
+        let at = model.mgr.to_dense(alpha, &key.cur)?;
+        match self.eliminator(model, a, &key)? {
+            Some(e) => Ok(Some(model.mgr.run_dense(e, &at)?)),
+            None => Ok(None),
+        }
+    }
+
+    /// The entry of `g_a(alpha)` with its dense table (tabled projections only).
+    pub(super) fn tabled(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<usize> {
+        let i = self.position(model, a, alpha)?;
+        let e = &mut self.entries[i];
+        if e.table.is_none() {
+            let g = e.g.expect("a projection or its table");
+            e.table = Some(model.mgr.to_dense(g, &self.over)?);
+        }
+        Ok(i)
+    }
+
+    /// The entry of `g_a(alpha)`, projected if it is not there yet (as a dense
+    /// table when the projections are tabled and it fits).
+    pub(super) fn position(&mut self, model: &mut Model, a: usize, alpha: Add) -> AddResult<usize> {
+        if let Some(&i) = self.index.get(&(a, alpha)) {
+            return Ok(i);
+        }
+        let (g, table) = timed(
+            |t| &mut t.projections,
+            || -> AddResult<(Option<Add>, Option<Vec<f64>>)> {
+                if let Some(t) = self.project_table(model, a, alpha)? {
+                    return Ok((None, Some(t)));
+                }
+                Ok((Some(project(model, a, alpha)?), None))
+            },
+        )?;
+        TIMERS.with(|x| x.borrow_mut().projected += 1);
+        let i = self.entries.len();
+        self.index.insert((a, alpha), i);
+        self.entries.push(Projection {
+            action: a,
+            alpha,
+            g,
+            plan: None,
+            table,
+        });
+        Ok(i)
+    }
+
+    /// Whether `g_a(alpha)` is there.
+    pub(super) fn has(&self, a: usize, alpha: Add) -> bool {
+        self.index.contains_key(&(a, alpha))
+    }
+
+    /// Adds `g = g_a(alpha)` computed elsewhere (on a worker thread).
+    pub(super) fn insert(&mut self, a: usize, alpha: Add, g: Add) {
+        TIMERS.with(|x| x.borrow_mut().projected += 1);
+        self.index.insert((a, alpha), self.entries.len());
+        self.entries.push(Projection {
+            action: a,
+            alpha,
+            g: Some(g),
+            plan: None,
+            table: None,
+        });
+    }
+
+    /// Forgets projections of vectors not in `keep`, and rebuilds the index (after
+    /// a garbage collection renumbered the handles).
+    pub(super) fn retain(&mut self, keep: &[Vector]) {
+        let alive: std::collections::HashSet<Add> = keep.iter().map(|v| v.alpha).collect();
+        self.entries.retain(|e| alive.contains(&e.alpha));
+        self.index = self
+            .entries
+            .iter()
+            .enumerate()
+            .map(|(i, e)| ((e.action, e.alpha), i))
+            .collect();
+    }
+}
+
+/// `sum_{s'} prod_i T_a(s_i'|..) prod_j O_a(o_j|s', s) alpha(s')`, a function of
+/// current state and observation variables.
+pub(super) fn project(model: &mut Model, a: usize, alpha: Add) -> AddResult<Add> {
+    let prime = model.prime_map();
+    let ap = model.mgr.rename(alpha, &prime)?;
+    let mut factors = vec![ap];
+    factors.extend_from_slice(&model.actions[a].obs);
+    let next = model.next_vars();
+    let cpts = model.actions[a].cpts.clone();
+    crate::model::sum_over_next(&mut model.mgr, &factors, &cpts, &next)
+}
+
+/// The state variables a vector depends on: as a mask over the state
+/// variables (in declaration order), and their current and next variables.
+struct SupportKey {
+    mask: Vec<bool>,
+    cur: Vec<Var>,
+    next: Vec<Var>,
+}
+
+impl SupportKey {
+    fn of(model: &mut Model, alpha: Add) -> AddResult<SupportKey> {
+        let sup = model.mgr.support_mask(alpha)?;
+        let mask: Vec<bool> = model
+            .state_vars
+            .iter()
+            .map(|v| sup[v.var.index()])
+            .collect();
+        let (cur, next) = model
+            .state_vars
+            .iter()
+            .filter(|v| sup[v.var.index()])
+            .map(|v| (v.var, v.next))
+            .unzip();
+        Ok(SupportKey { mask, cur, next })
+    }
+}
+
+/// The dense elimination of [`Projections::project_table`] for action `a` and a vector
+/// over the next-state variables `next`.
+fn compile_projection(
+    model: &mut Model,
+    a: usize,
+    next: &[Var],
+    over: &[Var],
+) -> AddResult<Option<add::DenseEliminator>> {
+    let mut sups = Vec::with_capacity(1 + model.actions[a].obs.len());
+    let mut mask = vec![false; model.mgr.var_count()];
+    for v in next {
+        mask[v.index()] = true;
+    }
+    sups.push(mask);
+    for &o in &model.actions[a].obs {
+        sups.push(model.mgr.support_mask(o)?);
+    }
+    let all_next = model.next_vars();
+    let cpts = model.actions[a].cpts.clone();
+    let Some((needed, order)) =
+        crate::model::next_elimination(&mut model.mgr, sups, &cpts, &all_next)?
+    else {
+        return Ok(None);
+    };
+    let mut factors = model.actions[a].obs.clone();
+    factors.extend(needed.iter().map(|&i| cpts[i]));
+    model.mgr.dense_eliminator(
+        Some(next),
+        &factors,
+        &order,
+        Some(over),
+        add::DENSE_TABLE_LIMIT,
+    )
+}
+
+/// `h(o) = E_b[g(., o)]` as a linear combination of diagrams over observation
+/// variables (the weighted frontier of `g` below the state variables).
+fn h_combination(
+    model: &mut Model,
+    ctx: &Ctx,
+    g: Add,
+    b: &FactoredBelief,
+) -> AddResult<Vec<(Add, f64)>> {
+    match model.mgr.weighted_frontier(g, &ctx.cur, b.weights())? {
+        Some(c) => Ok(c),
+        None => Ok(vec![(
+            model.mgr.weighted_sum_out(g, &ctx.cur, b.weights())?,
+            1.0,
+        )]),
+    }
+}
