@@ -1680,7 +1680,12 @@ fn with_strategies(
         let (k, _) = best_at(model, b, &set)?;
         witness[k].get_or_insert(i);
     }
+    // Strategies from the backups index the previous set: none survives, so a
+    // vector this loop does not reach (interrupted) has no strategy.
     let mut out = set.clone();
+    for v in &mut out {
+        v.strategy = None;
+    }
     let (span, flat) = if ctx.predictive {
         let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
         (value_span(model, &set)?, model.mgr.flatten(&alphas)?)
@@ -1688,7 +1693,6 @@ fn with_strategies(
         (0.0, add::FlatSet::default())
     };
     for (k, v) in out.iter_mut().enumerate() {
-        v.strategy = None;
         let Some(i) = witness[k] else {
             continue;
         };
