@@ -327,6 +327,9 @@ fn best_ir(model: &mut Model, b: &FactoredBelief) -> AddResult<(Vec<usize>, f64,
 pub(crate) struct PointValues {
     entries: Vec<(Add, Vec<f64>)>,
     index: std::collections::HashMap<Add, usize>,
+    /// The points' nonzero joint probabilities, when vectors are evaluated as
+    /// dense tables over the states (`ctx.state_table`).
+    joints: Option<Vec<Vec<(usize, f64)>>>,
 }
 
 impl Roots for PointValues {
@@ -338,10 +341,13 @@ impl Roots for PointValues {
 }
 
 impl PointValues {
-    fn new() -> Self {
+    /// Values at `points`; with `dense`, each vector's are a dense table's sums
+    /// over the states of nonzero probability (else a flattened sweep per point).
+    fn new(points: &[FactoredBelief], dense: bool) -> Self {
         PointValues {
             entries: Vec::new(),
             index: Default::default(),
+            joints: dense.then(|| points.iter().map(FactoredBelief::joint_support).collect()),
         }
     }
 
@@ -357,9 +363,19 @@ impl PointValues {
             None => {
                 let t = Instant::now();
                 let mut v = Vec::with_capacity(points.len());
-                let flat = model.mgr.flatten(&[alpha])?;
-                for b in points {
-                    v.push(flat.expectations(b.weights())?[0]);
+                match &self.joints {
+                    Some(joints) => {
+                        let t = model.mgr.to_dense(alpha, &model.current_vars())?;
+                        for joint in joints {
+                            v.push(joint.iter().map(|&(s, p)| p * t[s]).sum());
+                        }
+                    }
+                    None => {
+                        let flat = model.mgr.flatten(&[alpha])?;
+                        for b in points {
+                            v.push(flat.expectations(b.weights())?[0]);
+                        }
+                    }
                 }
                 TIMERS.with(|x| x.borrow_mut().point_values += t.elapsed().as_secs_f64());
                 self.index.insert(alpha, self.entries.len());
@@ -666,12 +682,26 @@ fn backup(
     // alpha = R_a + IR + gamma * sum_o sum_k [sigma(o) = k] g_ak(s, o)
     let t_new = Instant::now();
     TIMERS.with(|x| x.borrow_mut().backups += 1);
-    let future = if ctx.state_table {
+    if ctx.state_table {
         let choice = model.mgr.to_dense(sigma, &ctx.obs)?;
         let alphas: Vec<Add> = choice.iter().map(|&k| set[k as usize].alpha).collect();
-        let t = proj.future_table(model, a, &alphas)?;
-        model.mgr.from_dense(&ctx.cur, &t)?
-    } else {
+        let future = proj.future_table(model, a, &alphas)?;
+        // The sums of `finish_vector`, in its order, on the tables.
+        let mut t = model.mgr.to_dense(model.actions[a].reward, &ctx.cur)?;
+        for (x, f) in t.iter_mut().zip(&future) {
+            *x += ctx.gamma * f;
+        }
+        if let Some(d) = ir_diagram {
+            for (x, y) in t.iter_mut().zip(model.mgr.to_dense(d, &ctx.cur)?) {
+                *x += y;
+            }
+        }
+        let alpha = model.mgr.from_dense(&ctx.cur, &t)?;
+        let v = merged_vector(model, ctx, a, alpha, ir_choice, sigma)?;
+        TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
+        return Ok((Some(v), q));
+    }
+    let future = {
         let mut acc = model.mgr.zero();
         let used = model.mgr.leaf_values(sigma)?;
         for k in used {
@@ -754,6 +784,18 @@ fn finish_vector(
     if let Some(d) = ir_diagram {
         alpha = model.mgr.plus(alpha, d)?;
     }
+    merged_vector(model, ctx, a, alpha, ir_choice, sigma)
+}
+
+/// `alpha` with its leaves merged (rounding down), as a vector with strategy `sigma`.
+fn merged_vector(
+    model: &mut Model,
+    ctx: &Ctx,
+    a: usize,
+    mut alpha: Add,
+    ir_choice: Vec<usize>,
+    sigma: Add,
+) -> AddResult<Vector> {
     if ctx.merge_eps > 0.0 {
         alpha = model.mgr.approximate_down(alpha, ctx.merge_eps)?.0;
     }
@@ -774,9 +816,9 @@ fn finish_vector(
 fn value_span(model: &mut Model, set: &[Vector]) -> AddResult<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in set {
-        let leaves = model.mgr.leaf_values(v.alpha)?;
-        lo = lo.min(leaves[0]);
-        hi = hi.max(leaves[leaves.len() - 1]);
+        let (l, h) = model.mgr.leaf_range(v.alpha)?;
+        lo = lo.min(l);
+        hi = hi.max(h);
     }
     Ok(if hi >= lo { hi - lo } else { 0.0 })
 }
@@ -1429,7 +1471,7 @@ fn infinite(
             },
         )?;
         // Values at the points of this round.
-        let mut pv = PointValues::new();
+        let mut pv = PointValues::new(&points, ctx.state_table);
         let rounds_left = (opts.rounds.max(1) - round) as u64;
         let budget = (opts.iterations.saturating_sub(it)).div_ceil(rounds_left);
         let mut quiet = 0u64;
