@@ -560,7 +560,9 @@ impl DenseEliminator {
                 return Err(AddError::NaN);
             }
         }
-        let mut res = vec![Vec::with_capacity(self.last.out_len); b];
+        let mut res: Vec<Vec<f64>> = (0..b)
+            .map(|_| Vec::with_capacity(self.last.out_len))
+            .collect();
         for row in out.chunks_exact(b) {
             for (r, &v) in res.iter_mut().zip(row) {
                 r.push(if self.scale != 1.0 {

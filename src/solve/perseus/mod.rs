@@ -10,7 +10,12 @@
 //!   strategy is their pointwise argmax, `Q(b, a)` sums the pointwise max over
 //!   observations, and the new vector is `R_a + gamma * sum_o sum_k [sigma(o) = k]
 //!   g_ak`, an exact symbolic backup. The cost scales with the diagrams, not with
-//!   the product of observation domains.
+//!   the product of observation domains. Small models take a dense shortcut
+//!   with the same results up to rounding: up to [`TABLE_OBSERVATIONS`] joint
+//!   observations `h_ak` is a table over them, and up to [`TABLE_ENTRIES`]
+//!   states times joint observations `g_ak` itself is a dense table, computed by
+//!   a compiled elimination on arrays ([`add::DenseEliminator`]), where the
+//!   diagrams would barely compress.
 //! - **The value function carries over** between rounds, and each iteration keeps
 //!   the Perseus guarantee `V_{n+1}(b) >= V_n(b)` at every point (a point whose
 //!   backup does not improve it keeps its old best vector).
@@ -634,6 +639,8 @@ fn backup(
     // An action whose bound is below `wanted` cannot give a vector the caller
     // keeps either (so when no action reaches it, nothing is built).
     let floor = wanted.map_or(f64::NEG_INFINITY, |w| w - 1e-9 * w.abs().max(1.0));
+    // `b`'s nonzero joint probabilities, for tabled projections (once per backup).
+    let mut joint = None;
     for c in order {
         let (a, ub) = (c.action, c.bound);
         let bar = match &best {
@@ -648,7 +655,7 @@ fn backup(
         let sigma = if set.is_empty() {
             model.mgr.zero()
         } else if ctx.obs_table > 0 {
-            let (sum, sigma) = table_strategy(model, ctx, a, set, proj, b)?;
+            let (sum, sigma) = table_strategy(model, ctx, a, set, proj, (b, &mut joint))?;
             q += ctx.gamma * sum;
             sigma
         } else {
@@ -728,7 +735,7 @@ fn table_strategy(
     a: usize,
     set: &[Vector],
     proj: &mut Projections,
-    b: &FactoredBelief,
+    (b, joint): (&FactoredBelief, &mut Option<Vec<(usize, f64)>>),
 ) -> AddResult<(f64, Add)> {
     let j = ctx.obs_table;
     let t_c = Instant::now();
@@ -736,7 +743,7 @@ fn table_strategy(
     if ctx.state_table {
         let m = proj.action_matrix(model, a, set, j)?;
         let kj = h.len();
-        for (s, w) in b.joint_support() {
+        for &(s, w) in joint.get_or_insert_with(|| b.joint_support()).iter() {
             for (x, &g) in h.iter_mut().zip(&m[s * kj..(s + 1) * kj]) {
                 *x += w * g;
             }
