@@ -383,12 +383,13 @@ impl DenseEliminator {
         &self.vars
     }
 
-    /// Products computed by one run (the work [`Manager::run_dense`] counts).
+    /// Table entries one run writes (the work [`Manager::run_dense`] counts:
+    /// like a node construction, one value built).
     fn work(&self) -> u64 {
         self.steps
             .iter()
             .chain(std::iter::once(&self.last))
-            .map(|c| (c.out_len * (c.e_off.len() / c.inputs.len().max(1)).max(1)) as u64)
+            .map(|c| c.out_len as u64)
             .sum()
     }
 
@@ -579,7 +580,7 @@ impl DenseEliminator {
 impl Manager {
     /// Runs a compiled elimination with `input` as its input table (empty when it
     /// was compiled without one): the result as a table over
-    /// [`DenseEliminator::vars`]. Counts its products as work
+    /// [`DenseEliminator::vars`]. Counts the table entries it writes as work
     /// ([`work`](Self::work)) and honours the interrupt
     /// ([`set_interrupt`](Self::set_interrupt)). An error when `input` has the
     /// wrong length or holds NaN, or when a sum meets opposite infinities.

@@ -620,7 +620,7 @@ impl Manager {
     }
 
     /// Node and leaf constructions so far (lookups that were not trivially
-    /// reduced), plus the products of dense eliminations: a measure of work
+    /// reduced), plus the table entries dense eliminations write: a measure of work
     /// that, unlike a clock, is the same on every run.
     pub fn work(&self) -> u64 {
         self.inserts

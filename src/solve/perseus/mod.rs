@@ -1025,7 +1025,7 @@ fn pure_strategies(
 /// value `start`) on dense tables over the states, when a sweep fits
 /// ([`add::DENSE_TABLE_LIMIT`]) and the states are at most [`TABLE_ENTRIES`];
 /// the same iteration, stopped by the same rules (`budget` counts the dense
-/// products, [`add::Manager::run_dense`]).
+/// table entries written, [`add::Manager::run_dense`]).
 #[allow(clippy::too_many_arguments)]
 fn pure_strategy_dense(
     model: &mut Model,
