@@ -332,9 +332,38 @@ fn best_ir(model: &mut Model, b: &FactoredBelief) -> AddResult<(Vec<usize>, f64,
 pub(crate) struct PointValues {
     entries: Vec<(Add, Vec<f64>)>,
     index: std::collections::HashMap<Add, usize>,
-    /// The points' nonzero joint probabilities, when vectors are evaluated as
-    /// dense tables over the states (`ctx.state_table`).
-    joints: Option<Vec<Vec<(usize, f64)>>>,
+    /// The points' joint probabilities, when vectors are evaluated as dense
+    /// tables over the states (`ctx.state_table`).
+    joints: Option<Vec<Joint>>,
+}
+
+/// A point's joint probabilities over the states: its nonzero entries, or
+/// (when at least half are nonzero) all of them.
+enum Joint {
+    Sparse(Vec<(usize, f64)>),
+    Dense(Vec<f64>),
+}
+
+impl Joint {
+    fn of(b: &FactoredBelief, states: usize) -> Joint {
+        let nz = b.joint_support();
+        if 2 * nz.len() < states {
+            return Joint::Sparse(nz);
+        }
+        let mut d = vec![0.0; states];
+        for (s, p) in nz {
+            d[s] = p;
+        }
+        Joint::Dense(d)
+    }
+
+    /// `sum_s b(s) t(s)`.
+    fn dot(&self, t: &[f64]) -> f64 {
+        match self {
+            Joint::Sparse(nz) => nz.iter().map(|&(s, p)| p * t[s]).sum(),
+            Joint::Dense(d) => d.iter().zip(t).map(|(p, x)| p * x).sum(),
+        }
+    }
 }
 
 impl Roots for PointValues {
@@ -348,11 +377,12 @@ impl Roots for PointValues {
 impl PointValues {
     /// Values at `points`; with `dense`, each vector's are a dense table's sums
     /// over the states of nonzero probability (else a flattened sweep per point).
-    fn new(points: &[FactoredBelief], dense: bool) -> Self {
+    fn new(model: &Model, points: &[FactoredBelief], dense: bool) -> Self {
+        let states = model.state_count() as usize;
         PointValues {
             entries: Vec::new(),
             index: Default::default(),
-            joints: dense.then(|| points.iter().map(FactoredBelief::joint_support).collect()),
+            joints: dense.then(|| points.iter().map(|b| Joint::of(b, states)).collect()),
         }
     }
 
@@ -372,7 +402,7 @@ impl PointValues {
                     Some(joints) => {
                         let t = model.mgr.to_dense(alpha, &model.current_vars())?;
                         for joint in joints {
-                            v.push(joint.iter().map(|&(s, p)| p * t[s]).sum());
+                            v.push(joint.dot(&t));
                         }
                     }
                     None => {
@@ -1478,7 +1508,7 @@ fn infinite(
             },
         )?;
         // Values at the points of this round.
-        let mut pv = PointValues::new(&points, ctx.state_table);
+        let mut pv = PointValues::new(model, &points, ctx.state_table);
         let rounds_left = (opts.rounds.max(1) - round) as u64;
         let budget = (opts.iterations.saturating_sub(it)).div_ceil(rounds_left);
         let mut quiet = 0u64;
