@@ -393,6 +393,31 @@ impl DenseEliminator {
             .sum()
     }
 
+    /// The tables `c` reads: the input, fixed factors, or earlier steps'
+    /// results in `made` (step `i` at `at[i]`).
+    fn inputs_of<'a>(
+        &'a self,
+        c: &Contraction,
+        input: &'a [f64],
+        made: &'a [f64],
+        at: &[(usize, usize)],
+    ) -> Vec<&'a [f64]> {
+        let n = self.fixed.len();
+        c.inputs
+            .iter()
+            .map(|&k| {
+                if Some(k) == self.input {
+                    input
+                } else if k < n {
+                    &self.fixed[k][..]
+                } else {
+                    let (o, l) = at[k - n];
+                    &made[o..o + l]
+                }
+            })
+            .collect()
+    }
+
     /// The elimination with `input` as the input table (empty when the
     /// eliminator was compiled without one). An error when `input` has the
     /// wrong length or holds NaN, or when a sum meets opposite infinities.
@@ -404,45 +429,19 @@ impl DenseEliminator {
                 self.input_len
             )));
         }
-        let n = self.fixed.len();
         // Every step's table in one allocation, in step order.
         let total: usize = self.steps.iter().map(|c| c.out_len).sum();
         let mut arena = vec![0.0; total];
         let mut start = 0;
         for step in &self.steps {
             let (done, rest) = arena.split_at_mut(start);
-            let done: &[f64] = done;
-            let mut ins: Vec<&[f64]> = Vec::with_capacity(step.inputs.len());
-            for &k in &step.inputs {
-                ins.push(if Some(k) == self.input {
-                    input
-                } else if k < n {
-                    &self.fixed[k]
-                } else {
-                    let (o, l) = self.made_at[k - n];
-                    &done[o..o + l]
-                });
-            }
+            let ins = self.inputs_of(step, input, done, &self.made_at);
             step.apply(&ins, &mut rest[..step.out_len])?;
             start += step.out_len;
         }
         let mut out = vec![1.0; self.last.out_len];
         if !self.last.inputs.is_empty() {
-            let ins: Vec<&[f64]> = self
-                .last
-                .inputs
-                .iter()
-                .map(|&k| {
-                    if Some(k) == self.input {
-                        input
-                    } else if k < n {
-                        &self.fixed[k]
-                    } else {
-                        let (o, l) = self.made_at[k - n];
-                        &arena[o..o + l]
-                    }
-                })
-                .collect();
+            let ins = self.inputs_of(&self.last, input, &arena, &self.made_at);
             out.fill(0.0);
             self.last.apply(&ins, &mut out)?;
         }
@@ -495,21 +494,7 @@ impl DenseEliminator {
         let mut arena = vec![0.0; total];
         for (i, step) in self.steps.iter().enumerate() {
             let (done, rest) = arena.split_at_mut(at[i].0);
-            let done: &[f64] = done;
-            let ins: Vec<&[f64]> = step
-                .inputs
-                .iter()
-                .map(|&k| {
-                    if k == slot0 {
-                        &input[..]
-                    } else if k < n {
-                        &self.fixed[k][..]
-                    } else {
-                        let (o, l) = at[k - n];
-                        &done[o..o + l]
-                    }
-                })
-                .collect();
+            let ins = self.inputs_of(step, &input, done, &at);
             let flags: Vec<bool> = step.inputs.iter().map(|&k| batched[k]).collect();
             let out = &mut rest[..at[i].1];
             if ins.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
@@ -527,21 +512,7 @@ impl DenseEliminator {
         let last_batched = self.last.inputs.iter().any(|&k| batched[k]);
         let mut out = vec![1.0; self.last.out_len * b];
         if !self.last.inputs.is_empty() {
-            let ins: Vec<&[f64]> = self
-                .last
-                .inputs
-                .iter()
-                .map(|&k| {
-                    if k == slot0 {
-                        &input[..]
-                    } else if k < n {
-                        &self.fixed[k][..]
-                    } else {
-                        let (o, l) = at[k - n];
-                        &arena[o..o + l]
-                    }
-                })
-                .collect();
+            let ins = self.inputs_of(&self.last, &input, &arena, &at);
             if ins.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
                 return inputs.iter().map(|x| self.run(x)).collect();
             }

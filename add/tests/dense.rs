@@ -171,15 +171,11 @@ fn tabulated_frontier_matches_combination() {
         plan.expect_table(&weights, &mut got).unwrap();
         // Dense: sum over state assignments of prod marginals * f.
         let mut want = vec![0.0; j];
-        for idx in 0..s.size {
+        for (idx, &f_at) in df.iter().enumerate() {
             let a = s.assignment(idx);
             let p: f64 = (0..state.len()).map(|i| marg[i][a[i]]).product();
-            let mut o = 0;
-            for (k, _) in obs.iter().enumerate() {
-                let i = state.len() + k;
-                o = o * s.arities[i] + a[i];
-            }
-            want[o] += p * df[idx];
+            let o = (state.len()..s.n()).fold(0, |o, i| o * s.arities[i] + a[i]);
+            want[o] += p * f_at;
         }
         for (g, w) in got.iter().zip(&want) {
             assert!(
