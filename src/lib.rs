@@ -3,7 +3,7 @@
 //! A solver for factored POMDPs and MDPs on algebraic decision diagrams, in the
 //! spirit of Symbolic Perseus (Poupart 2005) and SPUDD (Hoey et al. 1999).
 //!
-//! - [`format`]: reading SPUDD and Symbolic Perseus model files (both dialects), with
+//! - [`format`](mod@format): reading SPUDD and Symbolic Perseus model files (both dialects), with
 //!   errors that name the file, line and column.
 //! - [`model`]: the compiled factored model: one ADD per CPT, observation function
 //!   and expected reward, in one [`add::Manager`].

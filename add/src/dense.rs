@@ -359,7 +359,7 @@ impl Contraction {
 
 /// A bucket elimination compiled for dense tables
 /// ([`Manager::dense_eliminator`]): its fixed factors are converted once, and
-/// each [`run`](Self::run) supplies the one input table. Holds no diagrams, so
+/// each run ([`Manager::run_dense`]) supplies the one input table. Holds no diagrams, so
 /// garbage collection does not affect it.
 #[derive(Clone, Debug)]
 pub struct DenseEliminator {
@@ -378,7 +378,7 @@ pub struct DenseEliminator {
 
 impl DenseEliminator {
     /// The result's variables (increasing diagram order): the table of
-    /// [`run`](Self::run) is row-major over them, the first most significant.
+    /// [`Manager::run_dense`] is row-major over them, the first most significant.
     pub fn vars(&self) -> &[Var] {
         &self.vars
     }
@@ -573,7 +573,7 @@ impl Manager {
 
     /// Compiles `sum_{order} input * prod_i factors[i]` for dense tables, where
     /// `input` (when given: variables in increasing diagram order) is a table
-    /// supplied to each [`DenseEliminator::run`]. The result is over `over`
+    /// supplied to each [`run_dense`](Self::run_dense). The result is over `over`
     /// (variables in increasing diagram order that include its support) or, when
     /// `None`, over the union of the remaining supports. `None` when some table
     /// of the elimination, or the result, would exceed `limit` entries. The

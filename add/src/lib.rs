@@ -62,6 +62,15 @@
 //! numbers: a belief's value under every alpha vector), leaf statistics, node
 //! counts, [`Manager::approximate`] (merging leaves within epsilon), DOT export and
 //! serde serialisation of node-sharing sets ([`AddTable`]).
+//!
+//! ## Dense tables for small supports
+//! A function whose values are nearly all distinct barely compresses, and its
+//! diagram operations pay a hash lookup per entry. `multiply_sum_out` therefore
+//! eliminates on arrays when every table of the elimination has from
+//! [`DENSE_TABLE_MIN`] to [`DENSE_TABLE_LIMIT`] entries
+//! ([`Manager::set_dense_range`]) and builds only the result's diagram; a
+//! [`DenseEliminator`] ([`Manager::dense_eliminator`]) compiles such an
+//! elimination once for many input tables, singly or in batches.
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -305,7 +305,7 @@ const STACK_BYTES: usize = 256 << 20;
 /// `sum_{x'} prod factors * prod_i P(x_i' | ...)` over the next-step variables:
 /// only the CPTs of next-step variables that `factors` mention, and transitively
 /// their synchronic parents, take part (the others sum to 1), eliminated by the
-/// fused multiply-and-sum-out in a greedy order ([`greedy_order`]: smallest
+/// fused multiply-and-sum-out in a greedy order (`greedy_order`: smallest
 /// bucket first, ties to the highest variable in the diagram order). Returns the
 /// product of `factors` unchanged when they mention no next-step variable.
 pub fn sum_over_next(
@@ -343,7 +343,7 @@ pub fn sum_over_next_merging(
 /// For `sum_{next} prod factors * prod_i cpts[i]` with factors of the given
 /// supports: the CPTs that matter (those of the next-state variables the factors
 /// mention, and of those the chosen CPTs mention, transitively; the others sum
-/// to one) and the elimination order ([`greedy_order`]). `None` when there is
+/// to one) and the elimination order (`greedy_order`). `None` when there is
 /// one factor and it mentions no next-state variable (the sum is the factor).
 pub fn next_elimination(
     mgr: &mut add::Manager,

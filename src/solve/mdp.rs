@@ -32,7 +32,7 @@ pub struct MdpOptions {
     /// an exact backup does not fit (IPPC sysadmin_3); slower where it does.
     pub merge_inside: bool,
     /// Threads for the backups (0 or 1: the caller's only; see
-    /// [`super::workers`]).
+    /// the `workers` module).
     pub threads: usize,
 }
 

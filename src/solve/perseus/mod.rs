@@ -83,7 +83,7 @@ pub struct PerseusOptions {
     pub strategy_search: StrategySearch,
     /// Threads for the QMDP bound's value iteration and, with exact strategies
     /// and an infinite horizon, for the back-projections of new vectors (point
-    /// backups use one); see [`super::workers`].
+    /// backups use one); see the `workers` module.
     pub threads: usize,
 }
 
@@ -94,7 +94,7 @@ pub enum StrategySearch {
     /// state and observation variables), then an observation decision tree.
     Exact,
     /// By predicted factored beliefs on a probability-ordered observation tree
-    /// (never a diagram over observations; see [`super::predictive`]).
+    /// (never a diagram over observations; see the `predictive` module).
     Predictive,
     /// Predictive when the model allows it and has more than
     /// [`AUTO_PREDICTIVE_OBSERVATIONS`] joint observations, or at least
