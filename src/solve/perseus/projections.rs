@@ -454,3 +454,96 @@ fn h_combination(
         )]),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A vector over the current variables `vars` with distinct values.
+    fn distinct(model: &mut Model, vars: &[Var], seed: f64) -> Add {
+        let n: usize = vars.iter().map(|&v| model.mgr.arity(v)).product();
+        let t: Vec<f64> = (0..n)
+            .map(|i| (i as f64 * 0.71 + seed).sin() * 5.0)
+            .collect();
+        model.mgr.from_dense(vars, &t).unwrap()
+    }
+
+    /// Dense-table projections (single and batched) equal the diagram
+    /// projections up to rounding, for vectors of full and partial support.
+    fn tables_match_diagrams(path: &std::path::Path) {
+        let mut model = Model::load(path).unwrap_or_else(|d| panic!("{}", d.render()));
+        let cur = model.current_vars();
+        let mut alphas = vec![
+            distinct(&mut model, &cur, 0.3),
+            distinct(&mut model, &cur, 1.9),
+        ];
+        alphas.push(distinct(&mut model, &cur[..1], 0.7));
+        alphas.push(distinct(&mut model, &cur[cur.len() - 1..], 2.2));
+        alphas.extend(model.actions.iter().map(|a| a.reward).collect::<Vec<_>>());
+        let mut tabled = Projections::new(&model, true);
+        let mut over = cur.clone();
+        over.extend(model.observation_vars());
+        let set: Vec<Vector> = alphas
+            .iter()
+            .map(|&alpha| Vector {
+                alpha,
+                action: 0,
+                ir: Vec::new(),
+                strategy: None,
+            })
+            .collect();
+        let mut batched = Projections::new(&model, true);
+        batched.project_batches(&mut model, &set).unwrap();
+        let mut checked = 0;
+        for a in 0..model.actions.len() {
+            for &alpha in &alphas {
+                let what = format!("{} action {a}", path.display());
+                // On diagrams only (multiply_sum_out would go dense too).
+                model.mgr.set_dense_range(0, 0);
+                let g = project(&mut model, a, alpha).unwrap();
+                model
+                    .mgr
+                    .set_dense_range(add::DENSE_TABLE_MIN, add::DENSE_TABLE_LIMIT);
+                let want = model.mgr.to_dense(g, &over).unwrap();
+                let got = tabled
+                    .project_table(&mut model, a, alpha)
+                    .unwrap()
+                    .unwrap_or_else(|| panic!("{what}: fits a table"));
+                assert_eq!(got.len(), want.len(), "{what}");
+                for (x, y) in got.iter().zip(&want) {
+                    assert!(
+                        (x - y).abs() <= 1e-9 * y.abs().max(1.0),
+                        "{what}: {x} vs {y}"
+                    );
+                }
+                let i = batched.index[&(a, alpha)];
+                let b = batched.entries[i].table.as_deref().expect("batched table");
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(b), bits(&got), "{what}: batched");
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, model.actions.len() * alphas.len());
+    }
+
+    #[test]
+    fn dense_projections_match_diagrams_on_patrol_ir() {
+        tables_match_diagrams(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/spudd_models/patrol-ir.sp"
+        )));
+    }
+
+    #[test]
+    fn dense_projections_match_diagrams_on_coffee3po() {
+        let p = std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/models/symbolic-perseus/coffee/coffee3po.txt"
+        ));
+        if !p.exists() {
+            println!("skipped: ../shared/models not found");
+            return;
+        }
+        tables_match_diagrams(p);
+    }
+}
