@@ -10,7 +10,6 @@
 use crate::apply::BinOp;
 use hashbrown::HashMap;
 
-use crate::dense::size_of;
 use crate::error::{AddError, AddResult};
 use crate::manager::{Add, Manager, Var, ZERO};
 
@@ -389,7 +388,7 @@ impl Manager {
         }
         let plan = self.bucket_plan(sups, order);
         let (min, limit) = self.dense_range;
-        if eps == 0.0 && self.fits_dense(&plan, limit) && self.largest_table(&plan) >= min {
+        if eps == 0.0 && (min..=limit).contains(&self.largest_table(&plan)) {
             if let Some(e) = self.compile_dense(None, factors, &plan, None, limit)? {
                 let t = self.run_dense(&e, &[])?;
                 let levels: Vec<u32> = e.vars().iter().map(|v| v.0).collect();
@@ -529,14 +528,6 @@ impl Manager {
 
     /// Whether every table of `plan` has at most `limit` entries.
     pub(crate) fn fits_dense(&self, plan: &BucketPlan, limit: usize) -> bool {
-        let size = |mask: &[bool]| {
-            size_of(
-                (0..mask.len())
-                    .filter(|&v| mask[v])
-                    .map(|v| self.arity_of_level(v as u32)),
-                limit,
-            )
-        };
-        plan.steps.iter().all(|s| size(&s.bucket).is_some()) && size(&plan.last).is_some()
+        self.largest_table(plan) <= limit
     }
 }

@@ -37,7 +37,7 @@ use rand::{Rng, SeedableRng};
 
 mod projections;
 
-use projections::{project, Projections};
+use projections::{compile_regression, project, Projections};
 
 use super::factored::{sample_state, sample_step, sampling_order, FactoredBelief};
 use super::mdp::{self, MdpOptions};
@@ -1071,25 +1071,7 @@ fn pure_strategy_dense(
         return Ok(None);
     }
     let (cur, next) = (model.current_vars(), model.next_vars());
-    let cpts = model.actions[a].cpts.clone();
-    let mut mask = vec![false; model.mgr.var_count()];
-    for v in &next {
-        mask[v.index()] = true;
-    }
-    let Some((needed, order)) =
-        crate::model::next_elimination(&mut model.mgr, vec![mask], &cpts, &next)?
-    else {
-        return Ok(None);
-    };
-    let factors: Vec<Add> = needed.iter().map(|&i| cpts[i]).collect();
-    let Some(e) = model.mgr.dense_eliminator(
-        Some(&next),
-        &factors,
-        &order,
-        Some(&cur),
-        add::DENSE_TABLE_LIMIT,
-    )?
-    else {
+    let Some(e) = compile_regression(model, a, &next, &[], &cur)? else {
         return Ok(None);
     };
     let rt = model.mgr.to_dense(r, &cur)?;

@@ -259,7 +259,7 @@ impl Projections {
     }
 
     /// The compiled dense projection through action `a` of vectors with the
-    /// support `key` ([`compile_projection`], once per action and support).
+    /// support `key` ([`compile_regression`], once per action and support).
     fn eliminator(
         &mut self,
         model: &mut Model,
@@ -268,7 +268,10 @@ impl Projections {
     ) -> AddResult<Option<&add::DenseEliminator>> {
         let e = match self.eliminators.entry((a, key.mask.clone())) {
             Entry::Occupied(o) => o.into_mut(),
-            Entry::Vacant(v) => v.insert(compile_projection(model, a, &key.next, &self.over)?),
+            Entry::Vacant(v) => {
+                let obs = model.actions[a].obs.clone();
+                v.insert(compile_regression(model, a, &key.next, &obs, &self.over)?)
+            }
         };
         Ok(e.as_ref())
     }
@@ -403,22 +406,25 @@ impl SupportKey {
     }
 }
 
-/// The dense elimination of [`Projections::project_table`] for action `a` and a vector
-/// over the next-state variables `next`.
-fn compile_projection(
+/// The dense elimination of `sum_{s'} prod T_a * prod factors * input(next)`
+/// through action `a`, for an input table over the next-state variables `next`
+/// and fixed `factors` (the observation functions, for a back-projection), as a
+/// table over `over`; `None` when it does not fit [`add::DENSE_TABLE_LIMIT`].
+pub(super) fn compile_regression(
     model: &mut Model,
     a: usize,
     next: &[Var],
+    factors: &[Add],
     over: &[Var],
 ) -> AddResult<Option<add::DenseEliminator>> {
-    let mut sups = Vec::with_capacity(1 + model.actions[a].obs.len());
+    let mut sups = Vec::with_capacity(1 + factors.len());
     let mut mask = vec![false; model.mgr.var_count()];
     for v in next {
         mask[v.index()] = true;
     }
     sups.push(mask);
-    for &o in &model.actions[a].obs {
-        sups.push(model.mgr.support_mask(o)?);
+    for &f in factors {
+        sups.push(model.mgr.support_mask(f)?);
     }
     let all_next = model.next_vars();
     let cpts = model.actions[a].cpts.clone();
@@ -427,15 +433,11 @@ fn compile_projection(
     else {
         return Ok(None);
     };
-    let mut factors = model.actions[a].obs.clone();
-    factors.extend(needed.iter().map(|&i| cpts[i]));
-    model.mgr.dense_eliminator(
-        Some(next),
-        &factors,
-        &order,
-        Some(over),
-        add::DENSE_TABLE_LIMIT,
-    )
+    let mut all = factors.to_vec();
+    all.extend(needed.iter().map(|&i| cpts[i]));
+    model
+        .mgr
+        .dense_eliminator(Some(next), &all, &order, Some(over), add::DENSE_TABLE_LIMIT)
 }
 
 /// `h(o) = E_b[g(., o)]` as a linear combination of diagrams over observation
