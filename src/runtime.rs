@@ -90,8 +90,8 @@ struct Vector {
 /// The imported policy.
 #[derive(Clone, Debug)]
 enum Steps {
-    /// `(value, policy)` per step.
-    Mdp(Vec<(Add, Add)>),
+    /// `(value, policy)` per step (the value when the file has it).
+    Mdp(Vec<(Option<Add>, Add)>),
     /// Alpha vectors per step.
     Pomdp(Vec<Vec<Vector>>),
 }
@@ -101,7 +101,9 @@ impl Roots for Steps {
         match self {
             Steps::Mdp(s) => {
                 for (v, p) in s {
-                    f(v);
+                    if let Some(v) = v {
+                        f(v);
+                    }
                     f(p);
                 }
             }
@@ -162,7 +164,7 @@ impl Controller {
             PolicyBody::Mdp { steps } => Steps::Mdp(
                 steps
                     .iter()
-                    .map(|s| Ok((root(s.value)?, root(s.policy)?)))
+                    .map(|s| Ok((s.value.map(root).transpose()?, root(s.policy)?)))
                     .collect::<Result<_, ControlError>>()?,
             ),
             PolicyBody::Pomdp { steps } => {
@@ -482,7 +484,10 @@ impl Controller {
                             "policy leaf {leaf} is not an action index"
                         )));
                     }
-                    let v = self.model.mgr.eval(value, &assign)?;
+                    let v = match value {
+                        Some(value) => self.model.mgr.eval(value, &assign)?,
+                        None => f64::NAN,
+                    };
                     Ok(Decision {
                         action: a as usize,
                         ir: self.fill_ir(&b, &[])?,
@@ -492,6 +497,12 @@ impl Controller {
                     let mut best = (0, f64::NEG_INFINITY);
                     for a in 0..self.model.actions.len() {
                         let q = self.mdp_q(&b, a)?;
+                        if q.is_nan() {
+                            return Err(ControlError::BadPolicy(format!(
+                                "step {t}: the policy file does not keep the value that \
+                                 choosing under a belief needs (set the state instead)"
+                            )));
+                        }
                         if q > best.1 {
                             best = (a, q);
                         }
@@ -506,14 +517,18 @@ impl Controller {
         }
     }
 
-    /// `E_b[R_a + gamma sum_{s'} T_a V_{t+1}(s')]` for an MDP policy.
+    /// `E_b[R_a + gamma sum_{s'} T_a V_{t+1}(s')]` for an MDP policy (NaN
+    /// when the file did not keep `V_{t+1}`).
     fn mdp_q(&mut self, b: &Belief, a: usize) -> Result<f64, ControlError> {
         let Steps::Mdp(s) = &self.steps else {
             return Ok(f64::NAN);
         };
         let next_value = match self.horizon {
-            None => Some(s[0].0),
-            Some(h) if self.t + 1 < h => Some(s[(self.t + 1).min(s.len() - 1)].0),
+            None => s[0].0,
+            Some(h) if self.t + 1 < h => match s[(self.t + 1).min(s.len() - 1)].0 {
+                Some(v) => Some(v),
+                None => return Ok(f64::NAN),
+            },
             Some(_) => None,
         };
         let reward = self.model.actions[a].reward;

@@ -131,7 +131,7 @@ fn solve_with_report() {
     // The file and the report agree on the value range.
     let roots = file.table.roots.clone();
     let mut leaves = vec![];
-    let mut stack = vec![roots[steps[0].value as usize] as usize];
+    let mut stack = vec![roots[steps[0].value.expect("the first value") as usize] as usize];
     while let Some(i) = stack.pop() {
         match &file.table.nodes[i] {
             add::TableNode::Leaf(x) => leaves.push(*x),
@@ -237,9 +237,10 @@ fn discount_one_infinite_horizon_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A model that takes several seconds to solve (~5 s unloaded).
+/// A model that takes several seconds to solve (~5 s unloaded; elevators_1
+/// took that long on diagrams, and takes 0.5 s with dense backups).
 fn slow_model() -> Option<PathBuf> {
-    Some(common::corpus()?.join("ippc2011/mdp/elevators_inst_mdp__1.spudd"))
+    Some(common::corpus()?.join("ippc2011/mdp/skill_teaching_inst_mdp__3.spudd"))
 }
 
 /// Reads the policy of an interrupted solve: a valid 40-step policy, not converged.

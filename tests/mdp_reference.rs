@@ -35,7 +35,7 @@ fn run(model: &mut Model, opts: &MdpOptions, what: &str) -> MdpSolution {
 
 /// `E_init[V]` for the first decision step.
 fn initial_value(model: &mut Model, sol: &MdpSolution) -> f64 {
-    let v = sol.steps[0].0;
+    let v = sol.steps[0].0.unwrap();
     let cur = model.current_vars();
     let e = model.mgr.mul_sum_out(model.init, v, &cur).unwrap();
     model.mgr.constant_value(e).unwrap().expect("a constant")
@@ -78,7 +78,7 @@ fn ippc(name: &str, expected: f64) {
     // The policy is non-stationary: the last decision (1 step to go) is the greedy
     // one-step policy, whose value is max_a R_a; the first step's value is larger in
     // magnitude (40 steps of reward).
-    let last = sol.steps[39].0;
+    let last = sol.steps[39].0.unwrap();
     let last_init = {
         let cur = model.current_vars();
         let e = model.mgr.mul_sum_out(model.init, last, &cur).unwrap();
@@ -177,7 +177,7 @@ fn spudd(rel: &str, iterations: u64, expect: Expect, tol: f64) {
     assert!(sol.bellman_error <= sol.tolerance, "{rel}: final change");
     let bound = sol.error_bound.expect("an error bound when gamma < 1");
     assert!(bound.is_finite() && bound >= 0.0);
-    let v = sol.steps[0].0;
+    let v = sol.steps[0].0.unwrap();
     match expect {
         Expect::Mean(m) => {
             let got = mean_value(&mut model, v);
@@ -304,7 +304,7 @@ fn max_error_case(max_error: f64) -> StopReason {
     assert_eq!(exact.stop_reason, StopReason::Converged);
     // The next solve collects garbage (which invalidates `exact`'s handles): keep
     // the exact value as a table and re-import it afterwards.
-    let exact_table = model.mgr.export(&[exact.steps[0].0]).unwrap();
+    let exact_table = model.mgr.export(&[exact.steps[0].0.unwrap()]).unwrap();
     let limits = Limits {
         max_iterations: Some(225),
         ..Limits::default()
@@ -328,7 +328,7 @@ fn max_error_case(max_error: f64) -> StopReason {
         t.elapsed().as_secs_f64()
     );
     let ve = model.mgr.import(&exact_table).unwrap()[0];
-    let va = approx.steps[0].0;
+    let va = approx.steps[0].0.unwrap();
     let ne = model.mgr.node_count(ve).unwrap();
     let na = model.mgr.node_count(va).unwrap();
     println!("value nodes: exact {ne}, approximate {na}");
@@ -382,7 +382,7 @@ fn merge_inside_backups_stays_within_its_bound() {
     let mut model = load(&corpus.join("ippc2011/mdp/sysadmin_inst_mdp__1.spudd"));
     assert!(!model.has_synchronic_arcs().unwrap());
     let exact = run(&mut model, &MdpOptions::default(), "sysadmin_1 exact");
-    let exact_table = model.mgr.export(&[exact.steps[0].0]).unwrap();
+    let exact_table = model.mgr.export(&[exact.steps[0].0.unwrap()]).unwrap();
     let opts = |inside| MdpOptions {
         max_error: Some(0.5),
         merge_inside: inside,
@@ -397,7 +397,7 @@ fn merge_inside_backups_stays_within_its_bound() {
         "merges inside must widen the bound: {bound} vs {outside_bound}"
     );
     let ve = model.mgr.import(&exact_table).unwrap()[0];
-    let d = sup_distance(&mut model, ve, approx.steps[0].0);
+    let d = sup_distance(&mut model, ve, approx.steps[0].0.unwrap());
     println!("sup |V_exact - V_approx| = {d}, reported bound {bound} (merges after backups only: {outside_bound})");
     assert!(d > 0.0, "the approximation changed nothing");
     assert!(d <= bound, "sup |V_exact - V_approx| = {d} > bound {bound}");
@@ -432,7 +432,11 @@ tolerance 0.01
 /// Every step's value and policy of `sol`, as one table (node numbering is
 /// canonical: children first, in export order).
 fn steps_table(model: &Model, sol: &MdpSolution) -> add::AddTable {
-    let roots: Vec<add::Add> = sol.steps.iter().flat_map(|&(v, p)| [v, p]).collect();
+    let roots: Vec<add::Add> = sol
+        .steps
+        .iter()
+        .flat_map(|&(v, p)| [v.expect("every value kept"), p])
+        .collect();
     model.mgr.export(&roots).unwrap()
 }
 

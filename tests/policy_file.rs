@@ -6,7 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use sperseus::policy::{PolicyBody, PolicyError, PolicyFile, FORMAT, VERSION};
+use sperseus::policy::{PolicyBody, PolicyError, PolicyFile, FORMAT, OLDEST_VERSION, VERSION};
 use sperseus::solve::mdp::{solve, MdpOptions, MdpSolution};
 use sperseus::solve::Limits;
 use sperseus::Model;
@@ -69,7 +69,8 @@ fn round_trip(mut model: Model, test: &str) {
     )
     .unwrap();
     assert_eq!(file.format, FORMAT);
-    assert_eq!(file.version, VERSION);
+    // Every value is kept, so the file is version 1 (readable by older builds).
+    assert_eq!(file.version, OLDEST_VERSION);
     assert_eq!(file.model.fingerprint, model.fingerprint);
     assert_eq!(file.model.actions.len(), model.actions.len());
     assert_eq!(file.solver.iterations, sol.iterations);
@@ -98,7 +99,8 @@ fn round_trip(mut model: Model, test: &str) {
     };
     for (t, (st, &(v, p))) in steps.iter().zip(&sol.steps).enumerate() {
         // Hash-consing: the same function in the same manager is the same handle.
-        assert_eq!(handles[st.value as usize], v, "value of step {t}");
+        let value = st.value.expect("every value kept") as usize;
+        assert_eq!(Some(handles[value]), v, "value of step {t}");
         assert_eq!(handles[st.policy as usize], p, "policy of step {t}");
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -176,6 +178,7 @@ fn tiny_finite_horizon_values() {
     full[b.var.index()] = 0;
     for (t, &(v, p)) in sol.steps.iter().enumerate() {
         let togo = (3 - t) as f64;
+        let v = v.expect("every value kept");
         assert!((model.mgr.eval(v, &full).unwrap() - 2.0 * togo).abs() < 1e-12);
         let act = model.mgr.eval(p, &full).unwrap() as usize;
         assert_eq!(model.actions[act].name, "wait", "step {t}");
@@ -183,9 +186,9 @@ fn tiny_finite_horizon_values() {
     // From (off, down) with 1 step to go the reward is 0 whatever the action.
     full[a.var.index()] = 1;
     full[b.var.index()] = 1;
-    assert_eq!(model.mgr.eval(sol.steps[2].0, &full).unwrap(), 0.0);
+    assert_eq!(model.mgr.eval(sol.steps[2].0.unwrap(), &full).unwrap(), 0.0);
     // ... and with 2 steps to go `flip` earns 0.6 * (0.2 * 2 + 0.8 * 1) = 0.72.
-    let v2 = model.mgr.eval(sol.steps[1].0, &full).unwrap();
+    let v2 = model.mgr.eval(sol.steps[1].0.unwrap(), &full).unwrap();
     assert!((v2 - 0.72).abs() < 1e-12, "V_2(off, down) = {v2}");
 }
 
@@ -270,13 +273,13 @@ fn corrupted_files_are_parse_errors() {
     }
 
     // Wrong version (newer, older, not a number).
-    let needle = format!("version: {VERSION},");
+    let needle = format!("version: {OLDEST_VERSION},");
     assert_eq!(
         text.matches(&needle).count(),
         1,
         "version field in:\n{text}"
     );
-    for v in ["2", "0", "4294967295"] {
+    for v in ["3", "0", "4294967295"] {
         let wrong = text.replace(&needle, &format!("version: {v},"));
         expect_parse_error(&format!("version {v}"), &wrong);
         match PolicyFile::from_ron("v", &wrong) {
@@ -343,4 +346,51 @@ fn structurally_corrupted_files_are_parse_errors() {
         &text[last_node + "Node(1, [2, 5, 8])".len()..]
     );
     expect_parse_error("bad child", &bad_child);
+}
+
+/// A finite-horizon solve keeps the values of the steps with fewest steps to
+/// go only within its budget of value nodes; every policy stays. Such a file is
+/// version 2, round-trips, and one without the first step's value is refused.
+#[test]
+fn values_past_the_budget_are_dropped() {
+    let mut whole = load_named("tiny-finite.spudd", TINY_FINITE.as_bytes());
+    let full = solve_default(&mut whole);
+    let mut model = load_named("tiny-finite.spudd", TINY_FINITE.as_bytes());
+    let opts = MdpOptions {
+        kept_value_nodes: Some(0),
+        ..Default::default()
+    };
+    let sol = solve(&mut model, &opts, &Limits::default(), &mut |_| {}).unwrap();
+    assert_eq!(sol.steps.len(), 3);
+    // Exported tables are canonical, so equal functions give equal tables.
+    let same = |a: add::Add, b: add::Add| {
+        model.mgr.export(&[a]).unwrap() == whole.mgr.export(&[b]).unwrap()
+    };
+    let (v0, w0) = (sol.steps[0].0.unwrap(), full.steps[0].0.unwrap());
+    assert!(same(v0, w0), "the first step keeps its value");
+    for t in 0..3 {
+        assert!(same(sol.steps[t].1, full.steps[t].1), "step {t}'s policy");
+    }
+    for t in 1..3 {
+        assert_eq!(sol.steps[t].0, None, "step {t}'s value is dropped");
+    }
+    let file = PolicyFile::from_mdp(&model, &sol, vec![]).unwrap();
+    assert_eq!(file.version, VERSION);
+    let text = file.to_ron();
+    assert_eq!(text.matches("value:").count(), 1, "{text}");
+    let back = PolicyFile::from_ron("dropped", &text).unwrap();
+    assert_eq!(back, file);
+    back.check_model(&model).unwrap();
+
+    let mut bad = file.clone();
+    let PolicyBody::Mdp { steps } = &mut bad.body else {
+        panic!("an MDP policy");
+    };
+    steps[0].value = None;
+    match PolicyFile::from_ron("no first value", &bad.to_ron()) {
+        Err(PolicyError::Parse { message, .. }) => {
+            assert!(message.contains("step 0 has no value"), "{message}")
+        }
+        other => panic!("{other:?}"),
+    }
 }

@@ -249,7 +249,7 @@ fn mdp_return_matches_the_value_at_the_initial_belief() {
     let PolicyBody::Mdp { steps } = &p.body else {
         panic!("an MDP policy")
     };
-    let v = dds[steps[0].value as usize];
+    let v = dds[steps[0].value.expect("the first value") as usize];
     let cur = m.current_vars();
     let e = m.mgr.mul_sum_out(m.init, v, &cur).unwrap();
     let v0 = m.mgr.constant_value(e).unwrap().unwrap();
@@ -289,7 +289,7 @@ fn finite_horizon_mdp_runs_for_its_horizon() {
         panic!("an MDP policy")
     };
     assert_eq!(steps.len(), 5);
-    let v = dds[steps[0].value as usize];
+    let v = dds[steps[0].value.expect("the first value") as usize];
     let cur = m.current_vars();
     let e = m.mgr.mul_sum_out(m.init, v, &cur).unwrap();
     let v0 = m.mgr.constant_value(e).unwrap().unwrap();

@@ -23,6 +23,7 @@ fn check(file: &str, reference: &str) {
     assert!(sol.converged());
     assert_eq!(sol.iterations, 23, "iterations to convergence");
     let (v, p) = sol.steps[0];
+    let v = v.unwrap();
     assert!((model.mgr.leaf_min(v).unwrap() - 3.647826).abs() < 1e-6 || file != "coffee.cost.dat");
     assert!((model.mgr.leaf_max(v).unwrap() - 9.202335569).abs() < 1e-9);
     let refdir = corpus.join("spudd/reference-outputs").join(reference);

@@ -52,6 +52,30 @@ pub(crate) fn size_of(arity: impl Iterator<Item = usize>, limit: usize) -> Optio
     Some(n)
 }
 
+/// Places tables of lengths `lens` in one arena, table `i` written at step `i`
+/// and last read at step `until[i]`: first fit among the places of the tables
+/// still to be read, so that memory is the largest live set rather than the
+/// sum. Returns each table's (offset, length) and the arena's length.
+fn place(lens: &[usize], until: &[usize]) -> (Vec<(usize, usize)>, usize) {
+    let mut at: Vec<(usize, usize)> = Vec::with_capacity(lens.len());
+    let mut total = 0;
+    for (i, &len) in lens.iter().enumerate() {
+        let mut live: Vec<(usize, usize)> =
+            (0..i).filter(|&j| until[j] >= i).map(|j| at[j]).collect();
+        live.sort_unstable();
+        let mut off = 0;
+        for (o, l) in live {
+            if off + len <= o {
+                break;
+            }
+            off = off.max(o + l);
+        }
+        at.push((off, len));
+        total = total.max(off + len);
+    }
+    (at, total)
+}
+
 /// `out[r] = sum_e prod_i in_i[base_i(r) + off_i(e)]`: the product of some
 /// tables with some variables summed out, compiled to offsets.
 #[derive(Clone, Debug)]
@@ -369,8 +393,13 @@ pub struct DenseEliminator {
     input: Option<usize>,
     input_len: usize,
     steps: Vec<Contraction>,
-    /// Where each step's table lies in a run's arena: (offset, length).
+    /// Where each step's table lies in a run's arena: (offset, length). A
+    /// table's place is reused once the step that reads it has run.
     made_at: Vec<(usize, usize)>,
+    /// Entries of the arena of a (single) run.
+    arena_len: usize,
+    /// The step that reads each step's table (`steps.len()`: the last).
+    until: Vec<usize>,
     last: Contraction,
     scale: f64,
     vars: Vec<Var>,
@@ -385,7 +414,7 @@ impl DenseEliminator {
 
     /// Table entries one run writes (the work [`Manager::run_dense`] counts:
     /// like a node construction, one value built).
-    fn work(&self) -> u64 {
+    pub fn work(&self) -> u64 {
         self.steps
             .iter()
             .chain(std::iter::once(&self.last))
@@ -394,12 +423,13 @@ impl DenseEliminator {
     }
 
     /// The tables `c` reads: the input, fixed factors, or earlier steps'
-    /// results in `made` (step `i` at `at[i]`).
+    /// results (step `i` at `at[i]` of the arena, of which `lo` is the start
+    /// and `hi` the part from `hi_at` on).
     fn inputs_of<'a>(
         &'a self,
         c: &Contraction,
         input: &'a [f64],
-        made: &'a [f64],
+        (lo, hi, hi_at): (&'a [f64], &'a [f64], usize),
         at: &[(usize, usize)],
     ) -> Vec<&'a [f64]> {
         let n = self.fixed.len();
@@ -412,16 +442,23 @@ impl DenseEliminator {
                     &self.fixed[k][..]
                 } else {
                     let (o, l) = at[k - n];
-                    &made[o..o + l]
+                    if o + l <= lo.len() {
+                        &lo[o..o + l]
+                    } else {
+                        &hi[o - hi_at..o - hi_at + l]
+                    }
                 }
             })
             .collect()
     }
 
     /// The elimination with `input` as the input table (empty when the
-    /// eliminator was compiled without one). An error when `input` has the
-    /// wrong length or holds NaN, or when a sum meets opposite infinities.
-    fn run(&self, input: &[f64]) -> AddResult<Vec<f64>> {
+    /// eliminator was compiled without one), as [`Manager::run_dense`] runs it
+    /// but without a manager: for running eliminations on several threads. It
+    /// neither counts [`work`](Self::work) nor checks the interrupt. An error
+    /// when `input` has the wrong length or holds NaN, or when a sum meets
+    /// opposite infinities.
+    pub fn run(&self, input: &[f64]) -> AddResult<Vec<f64>> {
         if input.len() != self.input_len || input.iter().any(|x| x.is_nan()) {
             return Err(AddError::Invalid(format!(
                 "dense input of {} entries, expected {}",
@@ -429,19 +466,21 @@ impl DenseEliminator {
                 self.input_len
             )));
         }
-        // Every step's table in one allocation, in step order.
-        let total: usize = self.steps.iter().map(|c| c.out_len).sum();
-        let mut arena = vec![0.0; total];
-        let mut start = 0;
-        for step in &self.steps {
-            let (done, rest) = arena.split_at_mut(start);
-            let ins = self.inputs_of(step, input, done, &self.made_at);
-            step.apply(&ins, &mut rest[..step.out_len])?;
-            start += step.out_len;
+        // Every step's table in one allocation.
+        let mut arena = vec![0.0; self.arena_len];
+        for (i, step) in self.steps.iter().enumerate() {
+            let (o, l) = self.made_at[i];
+            let (lo, rest) = arena.split_at_mut(o);
+            let (out, hi) = rest.split_at_mut(l);
+            if i > 0 {
+                out.fill(0.0);
+            }
+            let ins = self.inputs_of(step, input, (lo, hi, o + l), &self.made_at);
+            step.apply(&ins, out)?;
         }
         let mut out = vec![1.0; self.last.out_len];
         if !self.last.inputs.is_empty() {
-            let ins = self.inputs_of(&self.last, input, &arena, &self.made_at);
+            let ins = self.inputs_of(&self.last, input, (&arena, &[], 0), &self.made_at);
             out.fill(0.0);
             self.last.apply(&ins, &mut out)?;
         }
@@ -484,19 +523,20 @@ impl DenseEliminator {
         for (i, step) in self.steps.iter().enumerate() {
             batched[n + i] = step.inputs.iter().any(|&k| batched[k]);
         }
-        let mut at = Vec::with_capacity(self.steps.len());
-        let mut total = 0;
-        for (i, step) in self.steps.iter().enumerate() {
-            let len = step.out_len * if batched[n + i] { b } else { 1 };
-            at.push((total, len));
-            total += len;
-        }
+        let lens: Vec<usize> = (0..self.steps.len())
+            .map(|i| self.steps[i].out_len * if batched[n + i] { b } else { 1 })
+            .collect();
+        let (at, total) = place(&lens, &self.until);
         let mut arena = vec![0.0; total];
         for (i, step) in self.steps.iter().enumerate() {
-            let (done, rest) = arena.split_at_mut(at[i].0);
-            let ins = self.inputs_of(step, &input, done, &at);
+            let (o, l) = at[i];
+            let (lo, rest) = arena.split_at_mut(o);
+            let (out, hi) = rest.split_at_mut(l);
+            if i > 0 {
+                out.fill(0.0);
+            }
+            let ins = self.inputs_of(step, &input, (lo, hi, o + l), &at);
             let flags: Vec<bool> = step.inputs.iter().map(|&k| batched[k]).collect();
-            let out = &mut rest[..at[i].1];
             if ins.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
                 return inputs.iter().map(|x| self.run(x)).collect();
             }
@@ -512,7 +552,7 @@ impl DenseEliminator {
         let last_batched = self.last.inputs.iter().any(|&k| batched[k]);
         let mut out = vec![1.0; self.last.out_len * b];
         if !self.last.inputs.is_empty() {
-            let ins = self.inputs_of(&self.last, &input, &arena, &at);
+            let ins = self.inputs_of(&self.last, &input, (&arena, &[], 0), &at);
             if ins.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
                 return inputs.iter().map(|x| self.run(x)).collect();
             }
@@ -683,14 +723,21 @@ impl Manager {
         }
         let ins: Vec<&[u32]> = plan.rest.iter().map(|&k| vars_of[k].as_slice()).collect();
         let last = Contraction::new(plan.rest.clone(), &ins, &[], &out, &arity);
-        let mut made_at = Vec::with_capacity(steps.len());
-        let mut at = 0;
-        for c in &steps {
-            made_at.push((at, c.out_len));
-            at += c.out_len;
+        let n = fixed.len();
+        let mut until = vec![steps.len(); steps.len()];
+        for (j, c) in steps.iter().enumerate() {
+            for &k in &c.inputs {
+                if k >= n {
+                    until[k - n] = j;
+                }
+            }
         }
+        let lens: Vec<usize> = steps.iter().map(|c| c.out_len).collect();
+        let (made_at, arena_len) = place(&lens, &until);
         Ok(Some(DenseEliminator {
             made_at,
+            arena_len,
+            until,
             fixed,
             input: input.map(|_| 0),
             input_len,

@@ -20,6 +20,13 @@ pub enum AddError {
     /// [`Manager::set_interrupt`](crate::Manager::set_interrupt)).
     #[error("interrupted (deadline passed or stop requested)")]
     Interrupted,
+    /// The work limit passed during an operation (see
+    /// [`Manager::set_work_limit`](crate::Manager::set_work_limit)).
+    #[error("work limit of {limit} reached")]
+    WorkLimit {
+        /// The limit in force (a count of [`Manager::work`](crate::Manager::work)).
+        limit: u64,
+    },
     /// The allocator refused to grow a table.
     #[error("out of memory while growing the {what} table")]
     OutOfMemory {

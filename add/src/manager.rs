@@ -102,6 +102,8 @@ pub struct Manager {
     pub(crate) dense_range: (usize, usize),
     interrupt: Option<Interrupt>,
     inserts: u64,
+    /// [`Manager::set_work_limit`] (`u64::MAX`: none).
+    work_limit: u64,
     peak: usize,
     gcs: u64,
     sets: Vec<Vec<u32>>,
@@ -173,6 +175,7 @@ impl Manager {
                 crate::dense::DENSE_TABLE_LIMIT,
             ),
             interrupt: None,
+            work_limit: u64::MAX,
             inserts: 0,
             peak: 0,
             gcs: 0,
@@ -382,11 +385,7 @@ impl Manager {
         }
         self.inserts = self.inserts.wrapping_add(1);
         if self.inserts % 4096 == 0 {
-            if let Some(i) = &self.interrupt {
-                if i.due() {
-                    return Err(AddError::Interrupted);
-                }
-            }
+            self.check_limits()?;
         }
         if self.leaves.len() >= (LEAF - 1) as usize {
             return Err(AddError::OutOfMemory { what: "leaf" });
@@ -444,11 +443,7 @@ impl Manager {
         }
         self.inserts = self.inserts.wrapping_add(1);
         if self.inserts % 8192 == 0 {
-            if let Some(i) = &self.interrupt {
-                if i.due() {
-                    return Err(AddError::Interrupted);
-                }
-            }
+            self.check_limits()?;
         }
         let h = hash_node(var, kids);
         let binary = kids.len() == 2;
@@ -632,13 +627,34 @@ impl Manager {
         let before = self.inserts;
         self.inserts = self.inserts.wrapping_add(n);
         if before / 4096 != self.inserts / 4096 {
-            if let Some(i) = &self.interrupt {
-                if i.due() {
-                    return Err(AddError::Interrupted);
-                }
+            self.check_limits()?;
+        }
+        Ok(())
+    }
+
+    /// The periodic check of the interrupt and the work limit.
+    #[cold]
+    fn check_limits(&self) -> AddResult<()> {
+        if self.inserts > self.work_limit {
+            return Err(AddError::WorkLimit {
+                limit: self.work_limit,
+            });
+        }
+        if let Some(i) = &self.interrupt {
+            if i.due() {
+                return Err(AddError::Interrupted);
             }
         }
         Ok(())
+    }
+
+    /// Operations fail with [`AddError::WorkLimit`] once [`work`](Self::work)
+    /// passes `limit` (checked every few thousand units, like the interrupt);
+    /// `None` removes the limit. For trying a computation within a budget, as
+    /// `set_work_limit(Some(mgr.work() + budget))`: the manager stays
+    /// consistent when it fails.
+    pub fn set_work_limit(&mut self, limit: Option<u64>) {
+        self.work_limit = limit.unwrap_or(u64::MAX);
     }
 
     /// [`multiply_sum_out`](Self::multiply_sum_out) eliminates on dense arrays

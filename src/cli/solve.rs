@@ -9,6 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::model::Model;
 use crate::policy::PolicyFile;
+use crate::solve::dense_backup::BackupMode;
 use crate::solve::mdp::{self, MdpOptions, MdpSolution};
 use crate::solve::perseus::{self, PerseusOptions, PerseusSolution};
 use crate::solve::{peak_memory_bytes, Limits, ProgressEvent, Report, StopFlag};
@@ -92,6 +93,35 @@ pub struct SolveArgs {
     /// nodes plus leaves.
     #[arg(long, default_value_t = crate::solve::DEFAULT_MAX_NODES)]
     pub max_nodes: usize,
+    /// MDPs: how backups are computed. `diagrams` keeps every function a
+    /// diagram; `dense` computes each action's regression, the maximum and the
+    /// policy on arrays over the states (at most 2^22 of them) and makes
+    /// diagrams of the new value and policy only; `auto` uses diagrams, and
+    /// moves to dense backups once a diagram backup costs more work than a
+    /// dense one would.
+    #[arg(long, value_enum, default_value_t = BackupArg::Auto)]
+    pub backups: BackupArg,
+}
+
+/// Values of `--backups`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackupArg {
+    /// Diagrams until a backup costs more than a dense one.
+    Auto,
+    /// Always diagrams.
+    Diagrams,
+    /// Always dense tables.
+    Dense,
+}
+
+impl From<BackupArg> for BackupMode {
+    fn from(a: BackupArg) -> Self {
+        match a {
+            BackupArg::Auto => BackupMode::Auto,
+            BackupArg::Diagrams => BackupMode::Diagrams,
+            BackupArg::Dense => BackupMode::Dense,
+        }
+    }
 }
 
 /// Values of `--strategy-search`.
@@ -144,6 +174,12 @@ impl SolveArgs {
         put("max_vectors", self.max_vectors.map(|x| x.to_string()));
         put("episode_length", self.episode_length.map(|x| x.to_string()));
         put("explore", self.explore.map(|x| x.to_string()));
+        if self.backups != BackupArg::Auto {
+            put(
+                "backups",
+                Some(format!("{:?}", self.backups).to_lowercase()),
+            );
+        }
         if self.strategy_search != StrategyArg::Auto {
             put(
                 "strategy_search",
@@ -195,6 +231,8 @@ impl Progress {
 /// The report of an MDP solution.
 pub fn mdp_report(model: &mut Model, sol: &MdpSolution, seconds: f64) -> add::AddResult<Report> {
     let (v, p) = sol.steps[0];
+    // The solver always keeps the first step's value.
+    let v = v.ok_or_else(|| add::AddError::Invalid("the first step has no value".into()))?;
     let cur = model.current_vars();
     let states = model.state_count() as f64;
     let m = &mut model.mgr;
@@ -220,6 +258,7 @@ pub fn mdp_report(model: &mut Model, sol: &MdpSolution, seconds: f64) -> add::Ad
         vector_nodes: None,
         belief_points: None,
         steps_solved: None,
+        dense_backups: Some(sol.dense_backups),
     })
 }
 
@@ -255,6 +294,8 @@ pub fn run(args: SolveArgs) -> ExitCode {
         max_error: args.max_error,
         merge_inside: args.merge_inside,
         threads: args.threads,
+        backups: args.backups.into(),
+        kept_value_nodes: None,
     };
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
@@ -349,6 +390,7 @@ pub fn pomdp_report(
         vector_nodes: Some(vector_nodes),
         belief_points: Some(sol.belief_points),
         steps_solved: sol.steps_solved,
+        dense_backups: None,
     })
 }
 

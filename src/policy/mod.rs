@@ -6,7 +6,9 @@
 //! ([`add::AddTable`]) shared by every stored diagram, and the policy itself:
 //! - MDP: per decision step (one step for a stationary policy; `H` steps for a
 //!   finite horizon, `steps[0]` being the first decision, with `H` steps to go) a
-//!   value diagram and a policy diagram whose leaves are action indices;
+//!   value diagram and a policy diagram whose leaves are action indices (the
+//!   value may be left out of steps after the first, when the solver kept only
+//!   so many value nodes: version 2);
 //! - POMDP: per decision step a set of alpha vectors, each a diagram over current
 //!   state variables tagged with its action, its information-action choices and
 //!   its observation strategy (which vector of the next step each observation
@@ -31,7 +33,12 @@ pub use show::{show, write_dot};
 /// The `format` field of every policy file.
 pub const FORMAT: &str = "sperseus-policy";
 /// The current version of the format.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
+
+/// The oldest format version this build reads. Version 2 lets an MDP step
+/// leave out its value; a file that uses no version-2 feature is written as
+/// version 1, which older builds read.
+pub const OLDEST_VERSION: u32 = 1;
 
 /// A named variable with its values.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -123,8 +130,10 @@ pub struct SolverInfo {
 /// One step of an MDP policy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MdpStep {
-    /// Root of the value diagram (over current state variables).
-    pub value: u32,
+    /// Root of the value diagram (over current state variables); `None` when
+    /// the solver did not keep it (the first step always has one).
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "bare_root")]
+    pub value: Option<u32>,
     /// Root of the policy diagram (leaves: action indices).
     pub policy: u32,
 }
@@ -230,11 +239,12 @@ impl PolicyFile {
                 message: format!("format is `{}`, expected `{FORMAT}`", p.format),
             });
         }
-        if p.version != VERSION {
+        if !(OLDEST_VERSION..=VERSION).contains(&p.version) {
             return Err(PolicyError::Parse {
                 path: path.to_string(),
                 message: format!(
-                    "version {} is not supported (this build reads version {VERSION})",
+                    "version {} is not supported (this build reads versions \
+                     {OLDEST_VERSION} to {VERSION})",
                     p.version
                 ),
             });
@@ -327,18 +337,22 @@ impl PolicyFile {
     ) -> Result<PolicyFile, PolicyError> {
         let mut roots = Vec::with_capacity(sol.steps.len() * 2);
         let mut steps = Vec::with_capacity(sol.steps.len());
-        for (i, &(v, p)) in sol.steps.iter().enumerate() {
-            roots.push(v);
+        for &(v, p) in &sol.steps {
+            let value = v.map(|v: Add| {
+                roots.push(v);
+                (roots.len() - 1) as u32
+            });
             roots.push(p);
             steps.push(MdpStep {
-                value: (2 * i) as u32,
-                policy: (2 * i + 1) as u32,
+                value,
+                policy: (roots.len() - 1) as u32,
             });
         }
         let table = model.mgr.export(&roots)?;
+        let all_values = steps.iter().all(|s| s.value.is_some());
         Ok(PolicyFile {
             format: FORMAT.to_string(),
-            version: VERSION,
+            version: if all_values { OLDEST_VERSION } else { VERSION },
             model: ModelHeader::of(model, sol.discount, sol.horizon),
             solver: SolverInfo {
                 algorithm: "spudd".to_string(),
@@ -385,7 +399,8 @@ impl PolicyFile {
         let table = model.mgr.export(&roots)?;
         Ok(PolicyFile {
             format: FORMAT.to_string(),
-            version: VERSION,
+            // Nothing of version 2 (MDP steps without values) is used.
+            version: OLDEST_VERSION,
             model: ModelHeader::of(model, sol.discount, sol.horizon),
             solver: SolverInfo {
                 algorithm: "perseus".to_string(),
@@ -507,7 +522,13 @@ impl PolicyFile {
                     return Err("no policy steps".into());
                 }
                 for (s, st) in steps.iter().enumerate() {
-                    root(st.value, &format!("step {s} value"))?;
+                    match st.value {
+                        Some(v) => {
+                            root(v, &format!("step {s} value"))?;
+                        }
+                        None if s == 0 => return Err("step 0 has no value".into()),
+                        None => {}
+                    }
                     let p = root(st.policy, &format!("step {s} policy"))?;
                     if let Some(x) = leaves_of(p).into_iter().find(|&x| !is_index(x, na)) {
                         return Err(format!(
@@ -553,5 +574,22 @@ impl PolicyFile {
             }
         }
         Ok(())
+    }
+}
+
+/// Serde of [`MdpStep::value`]: a bare root index (as version 1 wrote it),
+/// the field absent when there is none.
+mod bare_root {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &Option<u32>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            Some(x) => s.serialize_u32(*x),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<u32>, D::Error> {
+        u32::deserialize(d).map(Some)
     }
 }

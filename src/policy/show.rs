@@ -88,8 +88,14 @@ pub fn show(p: &PolicyFile) -> String {
             for (t, st) in steps.iter().enumerate().take(5) {
                 let _ = writeln!(
                     s,
-                    "    step {t}: value {} nodes, policy {} nodes",
-                    table_node_count(&p.table, p.table.roots[st.value as usize]),
+                    "    step {t}: value {}, policy {} nodes",
+                    match st.value {
+                        Some(v) => format!(
+                            "{} nodes",
+                            table_node_count(&p.table, p.table.roots[v as usize])
+                        ),
+                        None => "not kept".to_string(),
+                    },
                     table_node_count(&p.table, p.table.roots[st.policy as usize])
                 );
             }
@@ -173,9 +179,11 @@ pub fn write_dot(p: &PolicyFile, dir: &Path) -> Result<Vec<std::path::PathBuf>, 
                 } else {
                     format!("-{t}")
                 };
-                let v = roots[st.value as usize];
                 let pol = roots[st.policy as usize];
-                emit(format!("value{suffix}.dot"), m.to_dot(&[("value", v)])?)?;
+                if let Some(v) = st.value {
+                    let v = roots[v as usize];
+                    emit(format!("value{suffix}.dot"), m.to_dot(&[("value", v)])?)?;
+                }
                 emit(
                     format!("policy{suffix}.dot"),
                     m.to_dot_with(&[("policy", pol)], &action_label)?,

@@ -57,7 +57,8 @@ pub fn q_function_merging(
 /// within [`TIE_TOLERANCE`] times the value scale are ties, so that rounding
 /// differences in the last bit do not decide between equally good actions.
 pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
-    let (v, p, _) = bellman_until(model, v, gamma, 0.0, &|| false, None)?.expect("never stopped");
+    let (v, p, _) =
+        bellman_until(model, v, gamma, 0.0, &|| false, None, None)?.expect("never stopped");
     Ok((v, p))
 }
 
@@ -68,7 +69,9 @@ pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
 /// ([`q_function_merging`]); the third value is the largest error that caused
 /// in a Q-function (so in the new value). With `workers`, the actions beyond
 /// the caller's range are backed up on their threads
-/// ([`super::workers::Workers`]).
+/// ([`super::workers::Workers`]). With a `budget`, each thread's share fails
+/// with [`add::AddError::WorkLimit`] once it has done that much work
+/// ([`add::Manager::work`]).
 pub(crate) fn bellman_until(
     model: &mut Model,
     v: Add,
@@ -76,6 +79,7 @@ pub(crate) fn bellman_until(
     eps: f64,
     stop: &dyn Fn() -> bool,
     workers: Option<&Workers>,
+    budget: Option<u64>,
 ) -> AddResult<Option<(Add, Add, f64)>> {
     let prime = model.prime_map();
     let vp = model.mgr.rename(v, &prime)?;
@@ -87,10 +91,10 @@ pub(crate) fn bellman_until(
     }
     let Some(w) = workers else {
         let all = 0..model.actions.len();
-        return Ok(Some(fold_actions(model, vp, all, gamma, eps, tie)?));
+        return Ok(Some(fold_within(model, vp, all, gamma, eps, tie, budget)?));
     };
-    w.send(model, vp, gamma, eps, tie)?;
-    let own = fold_actions(model, vp, w.own_range(), gamma, eps, tie);
+    w.send(model, vp, gamma, eps, tie, budget)?;
+    let own = fold_within(model, vp, w.own_range(), gamma, eps, tie, budget);
     let parts = w.receive(model);
     let (mut bv, mut bp, mut err) = own?;
     for (pv, pp, e) in parts? {
@@ -98,6 +102,26 @@ pub(crate) fn bellman_until(
         err = err.max(e);
     }
     Ok(Some((bv, bp, err)))
+}
+
+/// [`fold_actions`] that fails with [`add::AddError::WorkLimit`] after `budget`
+/// units of work (none when `None`).
+pub(crate) fn fold_within(
+    model: &mut Model,
+    vp: Add,
+    range: Range<usize>,
+    gamma: f64,
+    eps: f64,
+    tie: f64,
+    budget: Option<u64>,
+) -> AddResult<(Add, Add, f64)> {
+    let w = model.mgr.work();
+    model
+        .mgr
+        .set_work_limit(budget.map(|b| w.saturating_add(b)));
+    let r = fold_actions(model, vp, range, gamma, eps, tie);
+    model.mgr.set_work_limit(None);
+    r
 }
 
 /// The Q-functions of the actions of `range` (non-empty) against `vp` (the

@@ -6,10 +6,15 @@
 //! 1), exactly `H` backups from `V_0 = 0`, keeping the policy of every step to go
 //! (a non-stationary policy). `max_error` merges value leaves within that distance
 //! after every backup (APRICODD); the reported error bound accounts for it.
+//! Backups run on diagrams, or on dense tables where the values do not
+//! compress ([`super::dense_backup`]).
+
+use std::cell::RefCell;
 
 use add::{Add, AddError};
 
 use super::backup::bellman_until;
+use super::dense_backup::{BackupMode, DenseBackups};
 use super::workers::Workers;
 use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
@@ -34,14 +39,22 @@ pub struct MdpOptions {
     /// Threads for the backups (0 or 1: the caller's only; see
     /// the `workers` module).
     pub threads: usize,
+    /// Diagram or dense-table backups ([`super::dense_backup`]).
+    pub backups: BackupMode,
+    /// Finite horizon: the most value nodes kept besides the newest value
+    /// (`None`: [`KEPT_VALUE_NODES`]).
+    pub kept_value_nodes: Option<usize>,
 }
 
 /// The result of value iteration.
 #[derive(Clone, Debug)]
 pub struct MdpSolution {
     /// `(value, policy)` per decision step: one for a stationary policy, else
-    /// `steps[t]` for decision `t` (with `H - t` steps to go).
-    pub steps: Vec<(Add, Add)>,
+    /// `steps[t]` for decision `t` (with `H - t` steps to go). The value of
+    /// `steps[0]` is always there; those of later steps are dropped, fewest
+    /// steps to go first, when the values kept would pass
+    /// [`KEPT_VALUE_NODES`].
+    pub steps: Vec<(Option<Add>, Add)>,
     /// Iterations: for a converged infinite-horizon solve, the backups until the
     /// change was within tolerance (SPUDD's count; the policy sweep after them is
     /// not counted); otherwise the backups performed.
@@ -58,6 +71,8 @@ pub struct MdpSolution {
     pub horizon: Option<u32>,
     /// Tolerance used.
     pub tolerance: f64,
+    /// Backups computed on dense tables ([`super::dense_backup`]).
+    pub dense_backups: u64,
 }
 
 impl MdpSolution {
@@ -69,6 +84,13 @@ impl MdpSolution {
         )
     }
 }
+
+/// The most nodes (summed over steps) the values of a finite-horizon solve
+/// keep besides the newest: beyond that, older values are dropped, fewest
+/// steps to go first (their policies stay). Values that do not compress
+/// (sysadmin_3: 2 million nodes per step) would otherwise fill memory and the
+/// policy file 40 times over.
+pub const KEPT_VALUE_NODES: usize = 4_000_000;
 
 /// `max |f - g|`.
 fn sup_distance(model: &mut Model, f: Add, g: Add) -> Result<f64, AddError> {
@@ -96,6 +118,11 @@ pub fn solve(
         ));
     }
     let tolerance = opts.tolerance.unwrap_or(model.tolerance);
+    if let Ok(m) = std::env::var("SPERSEUS_DENSE_MAX") {
+        model
+            .mgr
+            .set_dense_range(add::DENSE_TABLE_MIN, m.parse().unwrap());
+    }
     let delta = opts.max_error.unwrap_or(0.0);
     if delta < 0.0 || delta.is_nan() {
         return Err(SolveError::Options(format!(
@@ -115,6 +142,24 @@ pub fn solve(
             0.0
         },
     };
+    let tables = match opts.backups {
+        BackupMode::Diagrams => None,
+        _ if merge.inside > 0.0 => None,
+        _ => DenseBackups::new(model)?,
+    };
+    if opts.backups == BackupMode::Dense && tables.is_none() {
+        return Err(SolveError::Options(format!(
+            "dense backups need at most {} states, rewards of the current state only, \
+             and no merging inside backups",
+            super::dense_backup::DENSE_STATES
+        )));
+    }
+    let dense = RefCell::new(Dense {
+        on: opts.backups == BackupMode::Dense,
+        auto: opts.backups == BackupMode::Auto,
+        tables,
+        count: 0,
+    });
     let clock = Clock::start(limits.clone());
     clock.arm(model);
     let r = std::thread::scope(|scope| {
@@ -128,11 +173,18 @@ pub fn solve(
             merge,
             clock: &clock,
             workers: workers.as_ref(),
+            threads: opts.threads.max(1),
+            dense: &dense,
+            kept_value_nodes: opts.kept_value_nodes.unwrap_or(KEPT_VALUE_NODES),
         };
         match horizon {
             Some(h) => finite(model, &run, h, tolerance, progress),
             None => infinite(model, &run, tolerance, progress),
         }
+    });
+    let r = r.map(|mut s| {
+        s.dense_backups = dense.borrow().count;
+        s
     });
     model.mgr.set_interrupt(None, None);
     r
@@ -144,6 +196,65 @@ struct Run<'a> {
     merge: Merge,
     clock: &'a Clock,
     workers: Option<&'a Workers>,
+    threads: usize,
+    dense: &'a RefCell<Dense>,
+    kept_value_nodes: usize,
+}
+
+/// Dense backups through one solve.
+struct Dense {
+    /// Backups are dense from now on.
+    on: bool,
+    /// Whether to move to dense backups once a diagram backup costs more.
+    auto: bool,
+    /// `None` when the model is too large for them.
+    tables: Option<DenseBackups>,
+    /// Dense backups done.
+    count: u64,
+}
+
+/// One Bellman backup of `v` (`None` when stopped): dense when the solve has
+/// moved to dense backups; otherwise on diagrams, within the work of a dense
+/// backup when that is an option (`auto`), and dense from then on when that
+/// budget does not suffice. With the value, the policy and the largest error
+/// of merges inside, `max |V' - v|` when a dense backup knew `v`'s table.
+type Backup = (Add, Add, f64, Option<f64>);
+
+fn backup(model: &mut Model, v: Add, run: &Run) -> Result<Option<Backup>, AddError> {
+    let clock = run.clock;
+    let stop = || clock.interrupted().is_some();
+    let mut guard = run.dense.borrow_mut();
+    let d = &mut *guard;
+    let mut budget = None;
+    if let Some(t) = d.tables.as_mut() {
+        if d.on || d.auto {
+            // `None`: this value's regressions do not fit dense tables.
+            if let Some(cost) = t.cost(model, v)? {
+                if d.on {
+                    d.count += 1;
+                    let r = t.backup(model, v, run.gamma, run.threads, &stop)?;
+                    return Ok(r.map(|(v, p, c)| (v, p, 0.0, c)));
+                }
+                budget = Some(cost / run.threads as u64);
+            }
+        }
+    }
+    let r = bellman_until(
+        model,
+        v,
+        run.gamma,
+        run.merge.inside,
+        &stop,
+        run.workers,
+        budget,
+    );
+    if let (Err(AddError::WorkLimit { .. }), Some(t)) = (&r, d.tables.as_mut()) {
+        d.on = true;
+        d.count += 1;
+        let r = t.backup(model, v, run.gamma, run.threads, &stop)?;
+        return Ok(r.map(|(v, p, c)| (v, p, 0.0, c)));
+    }
+    Ok(r?.map(|(v, p, e)| (v, p, e, None)))
 }
 
 /// Leaf merging: of the new value after each backup (`delta`, APRICODD), and of
@@ -169,22 +280,21 @@ struct Sweep {
 /// One backup of `v` with optional leaf merging; `None` when stopped.
 fn sweep(model: &mut Model, v: Add, run: &Run) -> Result<Option<Sweep>, AddError> {
     let delta = run.merge.delta;
-    let clock = run.clock;
-    let Some((mut nv, pol, inner_err)) = bellman_until(
-        model,
-        v,
-        run.gamma,
-        run.merge.inside,
-        &|| clock.interrupted().is_some(),
-        run.workers,
-    )?
-    else {
+    let Some((mut nv, pol, inner_err, change)) = backup(model, v, run)? else {
         return Ok(None);
     };
-    let change = sup_distance(model, nv, v)?;
+    let change = match change {
+        Some(c) => c,
+        None => sup_distance(model, nv, v)?,
+    };
     let mut approx = inner_err;
     if delta > 0.0 {
         let (a, e) = model.mgr.approximate(nv, delta, &[])?;
+        if a != nv {
+            if let Some(t) = run.dense.borrow_mut().tables.as_mut() {
+                t.forget();
+            }
+        }
         nv = a;
         approx += e;
     }
@@ -286,7 +396,7 @@ fn infinite(
         it
     };
     Ok(MdpSolution {
-        steps: vec![(v, pol)],
+        steps: vec![(Some(v), pol)],
         iterations,
         bellman_error: err,
         stop_reason: reason,
@@ -294,6 +404,7 @@ fn infinite(
         discount: gamma,
         horizon: None,
         tolerance,
+        dense_backups: 0,
     })
 }
 
@@ -305,8 +416,9 @@ fn finite(
     progress: &mut dyn FnMut(&ProgressEvent),
 ) -> Result<MdpSolution, SolveError> {
     let (gamma, clock) = (run.gamma, run.clock);
-    // by_togo[k-1] = (V_k, pi_k): k steps to go.
-    let mut by_togo: Vec<(Add, Add)> = Vec::with_capacity(h as usize);
+    // by_togo[k-1] = (V_k, pi_k): k steps to go (V_k dropped past the budget).
+    let mut by_togo: Vec<(Option<Add>, Add)> = Vec::with_capacity(h as usize);
+    let mut kept: Vec<usize> = Vec::with_capacity(h as usize);
     let mut v = model.mgr.zero();
     let mut err = f64::INFINITY;
     let mut total_approx = 0.0;
@@ -327,7 +439,19 @@ fn finite(
         v = s.value;
         err = s.change;
         total_approx += s.approx * gamma.powi(0);
-        by_togo.push((s.value, s.policy));
+        by_togo.push((Some(s.value), s.policy));
+        kept.push(model.mgr.node_count(s.value)?);
+        // The newest value stays; older ones go, oldest first, past the budget.
+        let mut total: usize = kept[..kept.len() - 1].iter().sum();
+        for (i, n) in kept.iter_mut().enumerate().take(by_togo.len() - 1) {
+            if total <= run.kept_value_nodes {
+                break;
+            }
+            if by_togo[i].0.take().is_some() {
+                total -= *n;
+                *n = 0;
+            }
+        }
         let ev = event(
             model,
             u64::from(k),
@@ -343,12 +467,12 @@ fn finite(
     let done = by_togo.len();
     if done == 0 {
         let zero = model.mgr.zero();
-        by_togo.push((zero, zero));
+        by_togo.push((Some(zero), zero));
     }
     // Decision t has H - t steps to go; missing long horizons reuse the longest
     // policy computed (a receding-horizon fallback when interrupted).
     let longest = *by_togo.last().expect("non-empty");
-    let steps: Vec<(Add, Add)> = (0..h as usize)
+    let steps: Vec<(Option<Add>, Add)> = (0..h as usize)
         .map(|t| {
             let togo = h as usize - t;
             if togo <= by_togo.len() {
@@ -367,5 +491,6 @@ fn finite(
         discount: gamma,
         horizon: Some(h),
         tolerance,
+        dense_backups: 0,
     })
 }

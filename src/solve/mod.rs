@@ -4,6 +4,7 @@
 //! flag (Ctrl-C, time limit), progress events and the JSON report.
 
 pub mod backup;
+pub mod dense_backup;
 pub mod factored;
 pub mod mdp;
 pub mod perseus;
@@ -215,6 +216,9 @@ pub struct Report {
     /// early; `initial_value` is then that many steps' value).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub steps_solved: Option<u32>,
+    /// MDP: backups computed on dense tables ([`dense_backup`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dense_backups: Option<u64>,
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`), 0 when unknown.

@@ -20,7 +20,7 @@ use std::thread::Scope;
 
 use add::{Add, AddError, AddResult, AddTable};
 
-use super::backup::fold_actions;
+use super::backup::fold_within;
 use super::Clock;
 use crate::model::Model;
 
@@ -97,6 +97,7 @@ struct Job {
     gamma: f64,
     eps: f64,
     tie: f64,
+    budget: Option<u64>,
 }
 
 /// Workers for the actions beyond the first range.
@@ -138,6 +139,7 @@ impl Workers {
         gamma: f64,
         eps: f64,
         tie: f64,
+        budget: Option<u64>,
     ) -> AddResult<()> {
         let table = Arc::new(model.mgr.export(&[v_next])?);
         self.pool.send(self.ranges[1..].iter().map(|range| Job {
@@ -146,6 +148,7 @@ impl Workers {
             gamma,
             eps,
             tie,
+            budget,
         }))
     }
 
@@ -165,7 +168,7 @@ impl Workers {
 /// A worker's part of one backup.
 fn backup_part(model: &mut Model, job: Job) -> AddResult<(AddTable, f64)> {
     let v = model.mgr.import(&job.v_next)?[0];
-    let (pv, pp, err) = fold_actions(model, v, job.range, job.gamma, job.eps, job.tie)?;
+    let (pv, pp, err) = fold_within(model, v, job.range, job.gamma, job.eps, job.tie, job.budget)?;
     Ok((model.mgr.export(&[pv, pp])?, err))
 }
 

@@ -31,7 +31,7 @@
 
 use std::time::Instant;
 
-use add::{Add, AddResult, Roots, Var};
+use add::{Add, AddError, AddResult, Roots, Var};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -1282,6 +1282,9 @@ pub fn solve(
         max_error: None,
         merge_inside: false,
         threads: opts.threads,
+        // The bound only guides sampling; diagrams keep it as it was.
+        backups: crate::solve::dense_backup::BackupMode::Diagrams,
+        kept_value_nodes: None,
     };
     let mdp_sol = timed(
         |t| &mut t.qmdp,
@@ -1301,14 +1304,19 @@ pub fn solve(
     // Value range for the merge tolerance.
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for &(v, _) in &mdp_sol.steps {
-        lo = lo.min(model.mgr.leaf_min(v)?);
-        hi = hi.max(model.mgr.leaf_max(v)?);
+        if let Some(v) = v {
+            lo = lo.min(model.mgr.leaf_min(v)?);
+            hi = hi.max(model.mgr.leaf_max(v)?);
+        }
     }
     let merge_eps = opts.merge * (hi - lo).abs().max(1e-12);
     // QMDP Q-functions (infinite horizon only: the MDP's value is a fixed point).
     let mut qmdp_q = Vec::new();
     if horizon.is_none() && mdp_sol.converged() {
-        let vp = model.mgr.rename(mdp_sol.steps[0].0, &model.prime_map())?;
+        let v = mdp_sol.steps[0]
+            .0
+            .ok_or(AddError::Invalid("no QMDP value".into()))?;
+        let vp = model.mgr.rename(v, &model.prime_map())?;
         // The MDP value is within its error bound of V*: add it so Q stays an upper bound.
         let slack = mdp_sol.error_bound.unwrap_or(0.0);
         // The MDP has no information rewards; the IR values of later steps are at
