@@ -52,6 +52,27 @@ pub(crate) fn size_of(arity: impl Iterator<Item = usize>, limit: usize) -> Optio
     Some(n)
 }
 
+/// Below this, a bound on a dense table's magnitudes leaves room for rounding
+/// without overflow.
+const SAFE_BOUND: f64 = 1e300;
+
+/// The largest magnitude in `t` (infinite when some entry is not finite; NaN
+/// counts as infinite).
+fn magnitude(t: &[f64]) -> f64 {
+    t.iter().fold(0.0f64, |a, &x| {
+        if x.is_finite() {
+            a.max(x.abs())
+        } else {
+            f64::INFINITY
+        }
+    })
+}
+
+thread_local! {
+    /// The arena of [`DenseEliminator::run`], kept between runs.
+    static ARENA: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// Places tables of lengths `lens` in one arena, table `i` written at step `i`
 /// and last read at step `until[i]`: first fit among the places of the tables
 /// still to be read, so that memory is the largest live set rather than the
@@ -190,19 +211,28 @@ impl Contraction {
         }
     }
 
-    /// Runs the contraction on the input tables (in `inputs` order).
-    /// `out` must hold `out_len` zeros.
-    fn apply(&self, tables: &[&[f64]], out: &mut [f64]) -> AddResult<()> {
-        let safe = tables.iter().all(|t| t.iter().all(|x| x.is_finite()));
-        if safe {
+    /// Runs the contraction on the input tables (in `inputs` order) into
+    /// `out` (`out_len` entries, overwritten), given a bound on the magnitude
+    /// of each input's entries (infinite when some entry is not finite);
+    /// returns one for the results.
+    fn apply(&self, tables: &[&[f64]], out: &mut [f64], bounds: &[f64]) -> AddResult<f64> {
+        if bounds.iter().all(|b| b.is_finite()) {
             self.apply_blocks(tables, out);
+            // Sums of `e_len` products: no overflow (so no infinity or NaN)
+            // below this bound; the results need no scan.
+            let e_len = (self.e_off.len() / tables.len().max(1)) as f64;
+            let bound = bounds.iter().fold(e_len, |p, b| p * b);
+            if bound < SAFE_BOUND {
+                return Ok(bound);
+            }
         } else {
             self.apply_each(tables, out);
         }
-        if out.iter().any(|x| x.is_nan()) {
+        let top = out.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        if top.is_nan() || out.iter().any(|x| x.is_nan()) {
             return Err(AddError::NaN);
         }
-        Ok(())
+        Ok(top)
     }
 
     /// Moves the inputs' base offsets to the next assignment of the first
@@ -227,7 +257,8 @@ impl Contraction {
 
     /// Finite inputs: whole inner blocks at a time (each input a slice or a
     /// constant over the block), products in input order, sums in the order of
-    /// the summed assignments.
+    /// the summed assignments. Overwrites `data` (the first term is added to
+    /// 0, as an accumulation from zeros would).
     fn apply_blocks(&self, tables: &[&[f64]], data: &mut [f64]) {
         let m = tables.len();
         let n = self.block_len;
@@ -235,66 +266,91 @@ impl Contraction {
         let mut base = vec![0usize; m];
         let mut idx = vec![0usize; outer];
         let mut tmp = vec![0.0; n];
-        let c = &self.contiguous;
         for chunk in data.chunks_exact_mut(n) {
-            for off in self.e_off.chunks_exact(m) {
-                let at = |i: usize| base[i] + off[i];
-                if m == 2 {
-                    let (s0, s1) = (at(0), at(1));
-                    let (t0, t1) = (tables[0], tables[1]);
-                    match (c[0], c[1]) {
-                        (true, true) => {
-                            for ((o, x), y) in
-                                chunk.iter_mut().zip(&t0[s0..s0 + n]).zip(&t1[s1..s1 + n])
-                            {
-                                *o += x * y;
-                            }
-                        }
-                        (true, false) => {
-                            let y = t1[s1];
-                            for (o, x) in chunk.iter_mut().zip(&t0[s0..s0 + n]) {
-                                *o += x * y;
-                            }
-                        }
-                        (false, true) => {
-                            let x = t0[s0];
-                            for (o, y) in chunk.iter_mut().zip(&t1[s1..s1 + n]) {
-                                *o += x * y;
-                            }
-                        }
-                        (false, false) => {
-                            let p = t0[s0] * t1[s1];
-                            for o in chunk.iter_mut() {
-                                *o += p;
-                            }
-                        }
-                    }
-                    continue;
-                }
-                let s0 = at(0);
-                if c[0] {
-                    tmp.copy_from_slice(&tables[0][s0..s0 + n]);
-                } else {
-                    tmp.fill(tables[0][s0]);
-                }
-                for i in 1..m {
-                    let si = at(i);
-                    if c[i] {
-                        for (x, y) in tmp.iter_mut().zip(&tables[i][si..si + n]) {
-                            *x *= y;
-                        }
-                    } else {
-                        let y = tables[i][si];
-                        for x in tmp.iter_mut() {
-                            *x *= y;
-                        }
-                    }
-                }
-                for (o, x) in chunk.iter_mut().zip(&tmp) {
-                    *o += x;
-                }
+            let mut offs = self.e_off.chunks_exact(m);
+            let first = offs.next().expect("one assignment at least");
+            self.block_term::<true>(tables, &base, first, chunk, &mut tmp);
+            for off in offs {
+                self.block_term::<false>(tables, &base, off, chunk, &mut tmp);
             }
             self.advance(outer, &mut idx, &mut base);
+        }
+    }
+
+    /// One summed assignment's products over a block, into `chunk`
+    /// (`0 + x` for the first, `+= x` after).
+    #[inline(always)]
+    fn block_term<const FIRST: bool>(
+        &self,
+        tables: &[&[f64]],
+        base: &[usize],
+        off: &[usize],
+        chunk: &mut [f64],
+        tmp: &mut [f64],
+    ) {
+        #[inline(always)]
+        fn put<const FIRST: bool>(o: &mut f64, x: f64) {
+            if FIRST {
+                *o = 0.0 + x;
+            } else {
+                *o += x;
+            }
+        }
+        let m = tables.len();
+        let n = chunk.len();
+        let c = &self.contiguous;
+        let at = |i: usize| base[i] + off[i];
+        if m == 2 {
+            let (s0, s1) = (at(0), at(1));
+            let (t0, t1) = (tables[0], tables[1]);
+            match (c[0], c[1]) {
+                (true, true) => {
+                    for ((o, x), y) in chunk.iter_mut().zip(&t0[s0..s0 + n]).zip(&t1[s1..s1 + n]) {
+                        put::<FIRST>(o, x * y);
+                    }
+                }
+                (true, false) => {
+                    let y = t1[s1];
+                    for (o, x) in chunk.iter_mut().zip(&t0[s0..s0 + n]) {
+                        put::<FIRST>(o, x * y);
+                    }
+                }
+                (false, true) => {
+                    let x = t0[s0];
+                    for (o, y) in chunk.iter_mut().zip(&t1[s1..s1 + n]) {
+                        put::<FIRST>(o, x * y);
+                    }
+                }
+                (false, false) => {
+                    let p = t0[s0] * t1[s1];
+                    for o in chunk.iter_mut() {
+                        put::<FIRST>(o, p);
+                    }
+                }
+            }
+            return;
+        }
+        let s0 = at(0);
+        if c[0] {
+            tmp.copy_from_slice(&tables[0][s0..s0 + n]);
+        } else {
+            tmp.fill(tables[0][s0]);
+        }
+        for i in 1..m {
+            let si = at(i);
+            if c[i] {
+                for (x, y) in tmp.iter_mut().zip(&tables[i][si..si + n]) {
+                    *x *= y;
+                }
+            } else {
+                let y = tables[i][si];
+                for x in tmp.iter_mut() {
+                    *x *= y;
+                }
+            }
+        }
+        for (o, &x) in chunk.iter_mut().zip(tmp.iter()) {
+            put::<FIRST>(o, x);
         }
     }
 
@@ -398,6 +454,9 @@ pub struct DenseEliminator {
     made_at: Vec<(usize, usize)>,
     /// Entries of the arena of a (single) run.
     arena_len: usize,
+    /// The largest magnitude in each fixed table (infinite when some entry is
+    /// not finite; the input's place: 0).
+    bound: Vec<f64>,
     /// The step that reads each step's table (`steps.len()`: the last).
     until: Vec<usize>,
     last: Contraction,
@@ -466,24 +525,42 @@ impl DenseEliminator {
                 self.input_len
             )));
         }
-        // Every step's table in one allocation.
-        let mut arena = vec![0.0; self.arena_len];
-        for (i, step) in self.steps.iter().enumerate() {
-            let (o, l) = self.made_at[i];
-            let (lo, rest) = arena.split_at_mut(o);
-            let (out, hi) = rest.split_at_mut(l);
-            if i > 0 {
-                out.fill(0.0);
+        // A bound on each slot's magnitudes: the input, the fixed factors,
+        // then the steps' results.
+        let n = self.fixed.len();
+        let mut bound = self.bound.clone();
+        if let Some(k) = self.input {
+            bound[k] = magnitude(input);
+        }
+        let bounds = |c: &Contraction, bound: &[f64]| -> Vec<f64> {
+            c.inputs.iter().map(|&k| bound[k]).collect()
+        };
+        // Every step's table in one arena, kept by the thread between runs (a
+        // fresh one per run spent a tenth of a large backup in page faults).
+        let mut arena = ARENA.with(|a| std::mem::take(&mut *a.borrow_mut()));
+        if arena.len() < self.arena_len {
+            arena = vec![0.0; self.arena_len];
+        }
+        let result = (|| {
+            for (i, step) in self.steps.iter().enumerate() {
+                let (o, l) = self.made_at[i];
+                let (lo, rest) = arena.split_at_mut(o);
+                let (out, hi) = rest.split_at_mut(l);
+                let ins = self.inputs_of(step, input, (lo, hi, o + l), &self.made_at);
+                let b = step.apply(&ins, out, &bounds(step, &bound))?;
+                bound.push(b);
             }
-            let ins = self.inputs_of(step, input, (lo, hi, o + l), &self.made_at);
-            step.apply(&ins, out)?;
-        }
-        let mut out = vec![1.0; self.last.out_len];
-        if !self.last.inputs.is_empty() {
-            let ins = self.inputs_of(&self.last, input, (&arena, &[], 0), &self.made_at);
-            out.fill(0.0);
-            self.last.apply(&ins, &mut out)?;
-        }
+            debug_assert_eq!(bound.len(), n + self.steps.len());
+            let mut out = vec![1.0; self.last.out_len];
+            if !self.last.inputs.is_empty() {
+                let ins = self.inputs_of(&self.last, input, (&arena, &[], 0), &self.made_at);
+                self.last
+                    .apply(&ins, &mut out, &bounds(&self.last, &bound))?;
+            }
+            Ok(out)
+        })();
+        ARENA.with(|a| *a.borrow_mut() = arena);
+        let mut out = result?;
         if self.scale != 1.0 {
             for x in &mut out {
                 *x = mul(*x, self.scale);
@@ -734,9 +811,11 @@ impl Manager {
         }
         let lens: Vec<usize> = steps.iter().map(|c| c.out_len).collect();
         let (made_at, arena_len) = place(&lens, &until);
+        let bound = fixed.iter().map(|t| magnitude(t)).collect();
         Ok(Some(DenseEliminator {
             made_at,
             arena_len,
+            bound,
             until,
             fixed,
             input: input.map(|_| 0),

@@ -31,11 +31,17 @@ pub const DENSE_STATES: usize = 1 << 22;
 /// The largest table (entries) of a dense regression: 128 MB.
 pub const DENSE_TABLE: usize = 1 << 24;
 
-/// Dense table entries counted as one node construction when the work of a
-/// dense backup is compared with a diagram backup's. Measured on
-/// elevators_1 and sysadmin_2 (see the solver's notes): a node construction
-/// costs about as much as this many entries of a dense elimination.
-pub const ENTRIES_PER_NODE: u64 = 16;
+/// Dense table entries counted as one unit of work (like one node
+/// construction) in [`DenseBackups::cost`]. A unit so counted took 100-140 ns
+/// in dense backups of elevators_1, sysadmin_2 and sysadmin_3.
+pub const ENTRIES_PER_UNIT: u64 = 16;
+
+/// The budget of a diagram backup under `auto` is the dense backup's cost
+/// over this. Diagram work units took 24-41 ns on elevators_1 and sysadmin_2
+/// (small tables, cache-resident), but 635 ns on sysadmin_3, whose second
+/// backup builds tens of millions of nodes: with this share, a diagram attempt
+/// that runs out of budget costs about as much as one dense backup.
+pub const DIAGRAM_SHARE: u64 = 6;
 
 /// How MDP backups are computed (`--backups`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -178,15 +184,15 @@ impl DenseBackups {
         Ok(self.elims[key].as_deref())
     }
 
-    /// The work of a dense backup of `v` in node constructions (its entries
-    /// over [`ENTRIES_PER_NODE`], plus the diagrams built from the result), or
-    /// `None` when it does not fit.
+    /// The work of a dense backup of `v` in units of [`add::Manager::work`]
+    /// (its entries over [`ENTRIES_PER_UNIT`], plus the diagrams built from
+    /// the result), or `None` when it does not fit.
     pub(crate) fn cost(&mut self, model: &mut Model, v: Add) -> AddResult<Option<u64>> {
         let (key, next) = self.input_vars(model, v)?;
         let states = self.states as u64;
         Ok(self.eliminators(model, &key, &next)?.map(|es| {
             let entries: u64 = es.iter().map(|e| e.work() + states).sum();
-            entries / ENTRIES_PER_NODE + 2 * states
+            entries / ENTRIES_PER_UNIT + 2 * states
         }))
     }
 

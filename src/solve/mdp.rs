@@ -14,7 +14,7 @@ use std::cell::RefCell;
 use add::{Add, AddError};
 
 use super::backup::bellman_until;
-use super::dense_backup::{BackupMode, DenseBackups};
+use super::dense_backup::{BackupMode, DenseBackups, DIAGRAM_SHARE};
 use super::workers::Workers;
 use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
@@ -235,7 +235,7 @@ fn backup(model: &mut Model, v: Add, run: &Run) -> Result<Option<Backup>, AddErr
                     let r = t.backup(model, v, run.gamma, run.threads, &stop)?;
                     return Ok(r.map(|(v, p, c)| (v, p, 0.0, c)));
                 }
-                budget = Some(cost / run.threads as u64);
+                budget = Some(cost / DIAGRAM_SHARE / run.threads as u64);
             }
         }
     }
