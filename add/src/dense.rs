@@ -915,3 +915,39 @@ impl Manager {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::place;
+
+    /// Tables placed in one arena never overlap a table that is still to be
+    /// read, and places are reused once their table has been read.
+    #[test]
+    fn placed_tables_do_not_overlap_live_ones() {
+        // A chain (each step reads the last), a tree, and tables read late.
+        let cases: [(&[usize], &[usize]); 3] = [
+            (&[8, 8, 8, 8], &[1, 2, 3, 4]),
+            (&[4, 6, 5, 9, 3], &[2, 2, 4, 4, 5]),
+            (&[10, 1, 7, 2, 7], &[5, 2, 5, 4, 5]),
+        ];
+        for (lens, until) in cases {
+            let (at, total) = place(lens, until);
+            for i in 0..lens.len() {
+                assert_eq!(at[i].1, lens[i]);
+                assert!(at[i].0 + lens[i] <= total);
+                for j in 0..i {
+                    // Table j is live while step i writes when j is read at
+                    // step i or later.
+                    if until[j] >= i {
+                        let (a, b) = (at[i], at[j]);
+                        assert!(a.0 + a.1 <= b.0 || b.0 + b.1 <= a.0, "{i} overlaps {j}");
+                    }
+                }
+            }
+        }
+        // The chain needs two tables' room, not four; the tree reuses the
+        // first two places for the fourth table.
+        assert_eq!(place(&[8, 8, 8, 8], &[1, 2, 3, 4]).1, 16);
+        assert_eq!(place(&[4, 6, 5, 9, 3], &[2, 2, 4, 4, 5]).1, 18);
+    }
+}
