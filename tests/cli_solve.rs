@@ -237,6 +237,43 @@ fn discount_one_infinite_horizon_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--backups dense` solves an included model with every backup on tables:
+/// the report counts them, the policy file records the option, and the value
+/// is the diagrams' (machine.spudd, 49 iterations and the policy sweep).
+#[test]
+fn solve_with_dense_backups() {
+    let dir = temp_dir("dense");
+    let model = common::project_model("machine.spudd");
+    let mut values = Vec::new();
+    for mode in ["dense", "diagrams"] {
+        let p = dir.join(format!("{mode}.policy"));
+        let r = dir.join(format!("{mode}.json"));
+        let out = sperseus(&[
+            &"solve",
+            &model,
+            &"-o",
+            &p,
+            &"--report",
+            &r,
+            &"--quiet",
+            &"--backups",
+            &mode,
+        ]);
+        assert_success(mode, &out);
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+        let dense = if mode == "dense" { 50 } else { 0 };
+        assert_eq!(report["dense_backups"], serde_json::json!(dense), "{report}");
+        assert_eq!(report["iterations"], serde_json::json!(49), "{report}");
+        values.push(report["value_mean"].as_f64().unwrap());
+        let file = PolicyFile::read(&p).unwrap();
+        let opt = ("backups".to_string(), mode.to_string());
+        assert!(file.solver.options.contains(&opt), "{:?}", file.solver.options);
+    }
+    assert!((values[0] - values[1]).abs() <= 1e-9 * values[1].abs(), "{values:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A model that takes several seconds to solve (~5 s unloaded; elevators_1
 /// took that long on diagrams, and takes 0.5 s with dense backups).
 fn slow_model() -> Option<PathBuf> {
