@@ -263,14 +263,25 @@ fn solve_with_dense_backups() {
         let report: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
         let dense = if mode == "dense" { 50 } else { 0 };
-        assert_eq!(report["dense_backups"], serde_json::json!(dense), "{report}");
+        assert_eq!(
+            report["dense_backups"],
+            serde_json::json!(dense),
+            "{report}"
+        );
         assert_eq!(report["iterations"], serde_json::json!(49), "{report}");
         values.push(report["value_mean"].as_f64().unwrap());
         let file = PolicyFile::read(&p).unwrap();
         let opt = ("backups".to_string(), mode.to_string());
-        assert!(file.solver.options.contains(&opt), "{:?}", file.solver.options);
+        assert!(
+            file.solver.options.contains(&opt),
+            "{:?}",
+            file.solver.options
+        );
     }
-    assert!((values[0] - values[1]).abs() <= 1e-9 * values[1].abs(), "{values:?}");
+    assert!(
+        (values[0] - values[1]).abs() <= 1e-9 * values[1].abs(),
+        "{values:?}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

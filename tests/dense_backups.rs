@@ -73,7 +73,7 @@ fn dense_backups_match_diagram_backups() {
         "ippc2011/mdp/navigation_inst_mdp__2.spudd",
         "spudd/mv/coffee/coffee3.cost.dat",
         "spudd/mv/elev/elev1.dat",
-        "spudd/mv/factory/factory0.dat",
+        "spudd/mv/factory/factory.dat",
     ] {
         let mut model = load(&corpus.join(rel));
         let diagrams = run(&mut model, BackupMode::Diagrams, 1);

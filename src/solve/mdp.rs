@@ -238,6 +238,9 @@ fn backup(model: &mut Model, v: Add, run: &Run) -> Result<Option<Backup>, AddErr
                 budget = Some(cost / DIAGRAM_SHARE / run.threads as u64);
             }
         }
+        // The diagrams compute the next value: a table kept from an earlier
+        // dense backup would not be its table.
+        t.forget();
     }
     let r = bellman_until(
         model,
