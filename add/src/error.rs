@@ -20,11 +20,11 @@ pub enum AddError {
     /// [`Manager::set_interrupt`](crate::Manager::set_interrupt)).
     #[error("interrupted (deadline passed or stop requested)")]
     Interrupted,
-    /// The work limit passed during an operation (see
-    /// [`Manager::set_work_limit`](crate::Manager::set_work_limit)).
-    #[error("work limit of {limit} reached")]
-    WorkLimit {
-        /// The limit in force (a count of [`Manager::work`](crate::Manager::work)).
+    /// The build limit passed during an operation (see
+    /// [`Manager::set_build_limit`](crate::Manager::set_build_limit)).
+    #[error("limit of {limit} node constructions reached")]
+    BuildLimit {
+        /// The limit in force (a count of [`Manager::built`](crate::Manager::built)).
         limit: u64,
     },
     /// The allocator refused to grow a table.

@@ -102,8 +102,10 @@ pub struct Manager {
     pub(crate) dense_range: (usize, usize),
     interrupt: Option<Interrupt>,
     inserts: u64,
-    /// [`Manager::set_work_limit`] (`u64::MAX`: none).
-    work_limit: u64,
+    /// Node and leaf constructions ([`Manager::built`]).
+    built: u64,
+    /// [`Manager::set_build_limit`] (`u64::MAX`: none).
+    build_limit: u64,
     peak: usize,
     gcs: u64,
     sets: Vec<Vec<u32>>,
@@ -175,7 +177,8 @@ impl Manager {
                 crate::dense::DENSE_TABLE_LIMIT,
             ),
             interrupt: None,
-            work_limit: u64::MAX,
+            built: 0,
+            build_limit: u64::MAX,
             inserts: 0,
             peak: 0,
             gcs: 0,
@@ -384,6 +387,7 @@ impl Manager {
             });
         }
         self.inserts = self.inserts.wrapping_add(1);
+        self.built = self.built.wrapping_add(1);
         if self.inserts % 4096 == 0 {
             self.check_limits()?;
         }
@@ -442,6 +446,7 @@ impl Manager {
             return Ok(first);
         }
         self.inserts = self.inserts.wrapping_add(1);
+        self.built = self.built.wrapping_add(1);
         if self.inserts % 8192 == 0 {
             self.check_limits()?;
         }
@@ -635,9 +640,9 @@ impl Manager {
     /// The periodic check of the interrupt and the work limit.
     #[cold]
     fn check_limits(&self) -> AddResult<()> {
-        if self.inserts > self.work_limit {
-            return Err(AddError::WorkLimit {
-                limit: self.work_limit,
+        if self.built > self.build_limit {
+            return Err(AddError::BuildLimit {
+                limit: self.build_limit,
             });
         }
         if let Some(i) = &self.interrupt {
@@ -648,13 +653,20 @@ impl Manager {
         Ok(())
     }
 
-    /// Operations fail with [`AddError::WorkLimit`] once [`work`](Self::work)
-    /// passes `limit` (checked every few thousand units, like the interrupt);
-    /// `None` removes the limit. For trying a computation within a budget, as
-    /// `set_work_limit(Some(mgr.work() + budget))`: the manager stays
-    /// consistent when it fails.
-    pub fn set_work_limit(&mut self, limit: Option<u64>) {
-        self.work_limit = limit.unwrap_or(u64::MAX);
+    /// Node and leaf constructions so far (lookups that were not trivially
+    /// reduced): [`work`](Self::work) without the entries of dense
+    /// eliminations, which cost far less each.
+    pub fn built(&self) -> u64 {
+        self.built
+    }
+
+    /// Operations fail with [`AddError::BuildLimit`] once [`built`](Self::built)
+    /// passes `limit` (checked every few thousand constructions, like the
+    /// interrupt); `None` removes the limit. For trying a computation within a
+    /// budget, as `set_build_limit(Some(mgr.built() + budget))`: the manager
+    /// stays consistent when it fails.
+    pub fn set_build_limit(&mut self, limit: Option<u64>) {
+        self.build_limit = limit.unwrap_or(u64::MAX);
     }
 
     /// [`multiply_sum_out`](Self::multiply_sum_out) eliminates on dense arrays

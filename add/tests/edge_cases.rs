@@ -472,7 +472,7 @@ fn node_limit() {
 /// A work limit stops an operation that would pass it (as an error, the
 /// manager consistent); below it, or without it, the same operation succeeds.
 #[test]
-fn work_limit() {
+fn build_limit() {
     let n = 16;
     let build = |m: &mut Manager, vars: &[Var]| -> Result<Add, AddError> {
         let mut acc = m.zero();
@@ -487,19 +487,22 @@ fn work_limit() {
         .map(|i| m.new_var(&format!("x{i}"), 2).unwrap())
         .collect();
     let small = m.var_table(vars[0], &[3.0, 4.0]).unwrap();
-    // 2^16 distinct leaves and as many nodes: far more than 10000 units.
-    let limit = m.work() + 10_000;
-    m.set_work_limit(Some(limit));
-    assert_eq!(build(&mut m, &vars), Err(AddError::WorkLimit { limit }));
-    assert!(m.work() <= limit + 8192, "checked every few thousand units");
+    // 2^16 distinct leaves and as many nodes: far more than 10000 constructions.
+    let limit = m.built() + 10_000;
+    m.set_build_limit(Some(limit));
+    assert_eq!(build(&mut m, &vars), Err(AddError::BuildLimit { limit }));
+    assert!(
+        m.built() <= limit + 8192,
+        "checked every few thousand constructions"
+    );
     assert_eq!(m.eval(small, &vec![1; n]).unwrap(), 4.0);
     let mut roots = vec![small];
     m.gc(&mut roots).unwrap();
     // Room enough: the same build succeeds.
-    m.set_work_limit(Some(m.work() + 1_000_000));
+    m.set_build_limit(Some(m.built() + 1_000_000));
     let r = build(&mut m, &vars).unwrap();
     assert_eq!(m.leaf_count(r).unwrap(), 1 << n);
-    m.set_work_limit(None);
+    m.set_build_limit(None);
     let again = build(&mut m, &vars).unwrap();
     assert_eq!(again, r);
 }

@@ -70,8 +70,8 @@ pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
 /// in a Q-function (so in the new value). With `workers`, the actions beyond
 /// the caller's range are backed up on their threads
 /// ([`super::workers::Workers`]). With a `budget`, each thread's share fails
-/// with [`add::AddError::WorkLimit`] once it has done that much work
-/// ([`add::Manager::work`]).
+/// with [`add::AddError::BuildLimit`] once it has built that many nodes
+/// ([`add::Manager::built`]).
 pub(crate) fn bellman_until(
     model: &mut Model,
     v: Add,
@@ -104,8 +104,8 @@ pub(crate) fn bellman_until(
     Ok(Some((bv, bp, err)))
 }
 
-/// [`fold_actions`] that fails with [`add::AddError::WorkLimit`] after `budget`
-/// units of work (none when `None`).
+/// [`fold_actions`] that fails with [`add::AddError::BuildLimit`] after `budget`
+/// node constructions (none when `None`).
 pub(crate) fn fold_within(
     model: &mut Model,
     vp: Add,
@@ -115,12 +115,12 @@ pub(crate) fn fold_within(
     tie: f64,
     budget: Option<u64>,
 ) -> AddResult<(Add, Add, f64)> {
-    let w = model.mgr.work();
+    let w = model.mgr.built();
     model
         .mgr
-        .set_work_limit(budget.map(|b| w.saturating_add(b)));
+        .set_build_limit(budget.map(|b| w.saturating_add(b)));
     let r = fold_actions(model, vp, range, gamma, eps, tie);
-    model.mgr.set_work_limit(None);
+    model.mgr.set_build_limit(None);
     r
 }
 

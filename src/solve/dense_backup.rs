@@ -12,10 +12,10 @@
 //! new value and policy become diagrams. The eliminations are plain arrays, so
 //! actions run on several threads without replicas of the model.
 //!
-//! `auto` (the default) tries each backup on diagrams within a work budget worth
-//! the dense backup, and moves to dense backups for the rest of the solve when
-//! that budget runs out. The budget is a count of node constructions, not a
-//! clock, so the choice is the same on every run.
+//! `auto` (the default) tries each backup on diagrams within a budget of node
+//! constructions worth the dense backup ([`DIAGRAM_SHARE`]), and moves to dense
+//! backups for the rest of the solve when that budget runs out. The budget is a
+//! count, not a clock, so the choice is the same on every run.
 
 use std::ops::Range;
 
@@ -31,16 +31,19 @@ pub const DENSE_STATES: usize = 1 << 22;
 /// The largest table (entries) of a dense regression: 128 MB.
 pub const DENSE_TABLE: usize = 1 << 24;
 
-/// Dense table entries counted as one unit of work (like one node
-/// construction) in [`DenseBackups::cost`]. A unit so counted took 100-140 ns
-/// in dense backups of elevators_1, sysadmin_2 and sysadmin_3.
+/// Dense table entries counted as one node construction in
+/// [`DenseBackups::cost`]. A unit so counted took 73-138 ns in the dense
+/// backups of navigation_2, elevators_1, sysadmin_2 and sysadmin_3.
 pub const ENTRIES_PER_UNIT: u64 = 16;
 
-/// The budget of a diagram backup under `auto` is the dense backup's cost
-/// over this. Diagram work units took 24-41 ns on elevators_1 and sysadmin_2
-/// (small tables, cache-resident), but 635 ns on sysadmin_3, whose second
-/// backup builds tens of millions of nodes: with this share, a diagram attempt
-/// that runs out of budget costs about as much as one dense backup.
+/// Under `auto`, a diagram backup may build ([`add::Manager::built`]) the
+/// dense backup's cost over this many nodes before the solve moves to dense
+/// backups. A construction took 635 ns in sysadmin_3's second backup (tens of
+/// millions of nodes), so an attempt that runs out of budget costs about one
+/// dense backup there. Where the budget runs out on small models (elevators_1,
+/// sysadmin_1-2, game_of_life_1-3, skill_teaching_1-2), the dense backups
+/// were 2-10 times faster than the diagram ones; where it does not
+/// (navigation_2, whose values compress), diagrams stay.
 pub const DIAGRAM_SHARE: u64 = 6;
 
 /// How MDP backups are computed (`--backups`).
@@ -184,9 +187,9 @@ impl DenseBackups {
         Ok(self.elims[key].as_deref())
     }
 
-    /// The work of a dense backup of `v` in units of [`add::Manager::work`]
-    /// (its entries over [`ENTRIES_PER_UNIT`], plus the diagrams built from
-    /// the result), or `None` when it does not fit.
+    /// The work of a dense backup of `v` in node constructions: its entries
+    /// over [`ENTRIES_PER_UNIT`], plus the diagrams built from the result.
+    /// `None` when it does not fit.
     pub(crate) fn cost(&mut self, model: &mut Model, v: Add) -> AddResult<Option<u64>> {
         let (key, next) = self.input_vars(model, v)?;
         let states = self.states as u64;

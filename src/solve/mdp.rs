@@ -251,7 +251,7 @@ fn backup(model: &mut Model, v: Add, run: &Run) -> Result<Option<Backup>, AddErr
         run.workers,
         budget,
     );
-    if let (Err(AddError::WorkLimit { .. }), Some(t)) = (&r, d.tables.as_mut()) {
+    if let (Err(AddError::BuildLimit { .. }), Some(t)) = (&r, d.tables.as_mut()) {
         d.on = true;
         d.count += 1;
         let r = t.backup(model, v, run.gamma, run.threads, &stop)?;
