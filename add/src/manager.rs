@@ -637,7 +637,7 @@ impl Manager {
         Ok(())
     }
 
-    /// The periodic check of the interrupt and the work limit.
+    /// The periodic check of the interrupt and the build limit.
     #[cold]
     fn check_limits(&self) -> AddResult<()> {
         if self.built > self.build_limit {

@@ -71,11 +71,12 @@ pub struct SolveArgs {
     pub explore: Option<f64>,
     /// Threads, each with its own copy of the model's diagrams: MDP value
     /// iteration (and a POMDP's QMDP bound) splits each backup's actions among
-    /// them (dense backups share their tables, without copies); Perseus with exact strategies (infinite horizon) splits the
-    /// back-projections of new vectors into diagrams (dense-table ones, for
-    /// small models, stay on the solver's thread); point backups run on one. Results do
-    /// not depend on it, except how Q-values equal up to rounding break ties.
-    /// `--max-nodes` applies to each thread.
+    /// them (dense backups share their tables, without copies); Perseus with
+    /// exact strategies (infinite horizon) splits the back-projections of new
+    /// vectors into diagrams (dense-table ones, for small models, stay on the
+    /// solver's thread); point backups run on one. Results do not depend on it,
+    /// except how Q-values equal up to rounding break ties. `--max-nodes`
+    /// applies to each thread.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// POMDPs: continue from the vectors of this policy file.

@@ -115,10 +115,10 @@ pub(crate) fn fold_within(
     tie: f64,
     budget: Option<u64>,
 ) -> AddResult<(Add, Add, f64)> {
-    let w = model.mgr.built();
+    let built = model.mgr.built();
     model
         .mgr
-        .set_build_limit(budget.map(|b| w.saturating_add(b)));
+        .set_build_limit(budget.map(|b| built.saturating_add(b)));
     let r = fold_actions(model, vp, range, gamma, eps, tie);
     model.mgr.set_build_limit(None);
     r

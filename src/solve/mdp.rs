@@ -118,11 +118,6 @@ pub fn solve(
         ));
     }
     let tolerance = opts.tolerance.unwrap_or(model.tolerance);
-    if let Ok(m) = std::env::var("SPERSEUS_DENSE_MAX") {
-        model
-            .mgr
-            .set_dense_range(add::DENSE_TABLE_MIN, m.parse().unwrap());
-    }
     let delta = opts.max_error.unwrap_or(0.0);
     if delta < 0.0 || delta.is_nan() {
         return Err(SolveError::Options(format!(
