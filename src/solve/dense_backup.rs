@@ -32,7 +32,7 @@ pub const DENSE_STATES: usize = 1 << 22;
 pub const DENSE_TABLE: usize = 1 << 24;
 
 /// Dense table entries counted as one node construction in
-/// [`DenseBackups::cost`]. A unit so counted took 73-138 ns in the dense
+/// the cost of a dense backup. A unit so counted took 73-138 ns in the dense
 /// backups of navigation_2, elevators_1, sysadmin_2 and sysadmin_3.
 pub const ENTRIES_PER_UNIT: u64 = 16;
 
