@@ -402,22 +402,30 @@ fn multivalued_infinite_leaf_rename() {
     );
 }
 
-#[test]
-fn node_limit() {
-    let n = 16;
-    let build = |m: &mut Manager, vars: &[Var]| -> Result<Add, AddError> {
-        let mut acc = m.zero();
-        for (i, &v) in vars.iter().enumerate() {
-            let t = m.var_table(v, &[0.0, (1u64 << i) as f64])?;
-            acc = m.plus(acc, t)?;
-        }
-        Ok(acc)
-    };
+/// `sum_i 2^i x_i`: as many distinct leaves as assignments.
+fn build(m: &mut Manager, vars: &[Var]) -> Result<Add, AddError> {
+    let mut acc = m.zero();
+    for (i, &v) in vars.iter().enumerate() {
+        let t = m.var_table(v, &[0.0, (1u64 << i) as f64])?;
+        acc = m.plus(acc, t)?;
+    }
+    Ok(acc)
+}
+
+/// A manager with `n` binary variables and a small diagram over the first.
+fn binary_space(n: usize) -> (Manager, Vec<Var>, Add) {
     let mut m = Manager::new();
     let vars: Vec<Var> = (0..n)
         .map(|i| m.new_var(&format!("x{i}"), 2).unwrap())
         .collect();
     let small = m.var_table(vars[0], &[3.0, 4.0]).unwrap();
+    (m, vars, small)
+}
+
+#[test]
+fn node_limit() {
+    let n = 16;
+    let (mut m, vars, small) = binary_space(n);
     let base = m.stats();
     let limit = base.nodes + base.leaves + 200;
     m.set_node_limit(Some(limit));
@@ -469,24 +477,12 @@ fn node_limit() {
     assert_eq!(m.constant(7.0).unwrap(), m.constant(7.0).unwrap());
 }
 
-/// A work limit stops an operation that would pass it (as an error, the
+/// A build limit stops an operation that would pass it (as an error, the
 /// manager consistent); below it, or without it, the same operation succeeds.
 #[test]
 fn build_limit() {
     let n = 16;
-    let build = |m: &mut Manager, vars: &[Var]| -> Result<Add, AddError> {
-        let mut acc = m.zero();
-        for (i, &v) in vars.iter().enumerate() {
-            let t = m.var_table(v, &[0.0, (1u64 << i) as f64])?;
-            acc = m.plus(acc, t)?;
-        }
-        Ok(acc)
-    };
-    let mut m = Manager::new();
-    let vars: Vec<Var> = (0..n)
-        .map(|i| m.new_var(&format!("x{i}"), 2).unwrap())
-        .collect();
-    let small = m.var_table(vars[0], &[3.0, 4.0]).unwrap();
+    let (mut m, vars, small) = binary_space(n);
     // 2^16 distinct leaves and as many nodes: far more than 10000 constructions.
     let limit = m.built() + 10_000;
     m.set_build_limit(Some(limit));

@@ -17,12 +17,13 @@
 //! backups for the rest of the solve when that budget runs out. The budget is a
 //! count, not a clock, so the choice is the same on every run.
 
+use std::borrow::Cow;
 use std::ops::Range;
 
 use add::{Add, AddError, AddResult, DenseEliminator, Var};
 use hashbrown::HashMap;
 
-use crate::model::Model;
+use crate::model::{Model, StateVar};
 
 /// The most states (current assignments) a dense backup takes: a value table
 /// of 32 MB.
@@ -151,14 +152,7 @@ impl DenseBackups {
                 .map(|s| sup[s.var.index()])
                 .collect()
         };
-        let mut next: Vec<Var> = model
-            .state_vars
-            .iter()
-            .zip(&key)
-            .filter(|(_, &k)| k)
-            .map(|(s, _)| s.next)
-            .collect();
-        next.sort_by_key(|v| v.index());
+        let next = of_key(model, &key, |s| s.next);
         Ok((key, next))
     }
 
@@ -215,23 +209,15 @@ impl DenseBackups {
     ) -> AddResult<Option<(Add, Add, Option<f64>)>> {
         let (key, next) = self.input_vars(model, v)?;
         let known = self.last.take();
-        let input = match &known {
-            Some(t) if self.same_order => t.clone(),
+        let input: Cow<[f64]> = match &known {
+            Some(t) if self.same_order => Cow::Borrowed(t),
             _ if self.same_order => {
-                let mut cur: Vec<Var> = model
-                    .state_vars
-                    .iter()
-                    .zip(&key)
-                    .filter(|(_, &k)| k)
-                    .map(|(s, _)| s.var)
-                    .collect();
-                cur.sort_by_key(|v| v.index());
-                model.mgr.to_dense(v, &cur)?
+                Cow::Owned(model.mgr.to_dense(v, &of_key(model, &key, |s| s.var))?)
             }
             _ => {
                 let prime = model.prime_map();
                 let vp = model.mgr.rename(v, &prime)?;
-                model.mgr.to_dense(vp, &next)?
+                Cow::Owned(model.mgr.to_dense(vp, &next)?)
             }
         };
         let (lo, hi) = match &known {
@@ -330,6 +316,20 @@ impl DenseBackups {
         self.last = Some(b.value);
         Ok(Some((value, policy, change)))
     }
+}
+
+/// The variables (`pick`: current or next) of the state variables in `key`,
+/// in diagram order.
+fn of_key(model: &Model, key: &[bool], pick: fn(&StateVar) -> Var) -> Vec<Var> {
+    let mut vs: Vec<Var> = model
+        .state_vars
+        .iter()
+        .zip(key)
+        .filter(|(_, &k)| k)
+        .map(|(s, _)| pick(s))
+        .collect();
+    vs.sort_by_key(|v| v.index());
+    vs
 }
 
 /// Folds `q` (with the choice `choice`, or the constant `index`) into the
