@@ -7,6 +7,8 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use sperseus::policy::{PolicyBody, PolicyError, PolicyFile, FORMAT, OLDEST_VERSION, VERSION};
+use sperseus::runtime::Controller;
+use sperseus::simulate::{simulate, SimOptions};
 use sperseus::solve::mdp::{solve, MdpOptions, MdpSolution};
 use sperseus::solve::Limits;
 use sperseus::Model;
@@ -381,6 +383,20 @@ fn values_past_the_budget_are_dropped() {
     let back = PolicyFile::from_ron("dropped", &text).unwrap();
     assert_eq!(back, file);
     back.check_model(&model).unwrap();
+
+    // Executing it needs only the policies: the same returns as the full file.
+    let sim = |file: &PolicyFile| {
+        let m = load_named("tiny-finite.spudd", TINY_FINITE.as_bytes());
+        let mut c = Controller::new(m, file).unwrap();
+        let opts = SimOptions {
+            episodes: 50,
+            steps: 3,
+            seed: 7,
+        };
+        simulate(&mut c, &opts, None).unwrap()
+    };
+    let full_file = PolicyFile::from_mdp(&whole, &full, vec![]).unwrap();
+    assert_eq!(sim(&back), sim(&full_file));
 
     let mut bad = file.clone();
     let PolicyBody::Mdp { steps } = &mut bad.body else {
