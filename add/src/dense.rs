@@ -266,6 +266,22 @@ impl Contraction {
         let mut base = vec![0usize; m];
         let mut idx = vec![0usize; outer];
         let mut tmp = vec![0.0; n];
+        if m == 2 && self.e_off.len() == 4 && !self.contiguous[0] && self.contiguous[1] {
+            // The common case of an MDP regression: a CPT (constant over the
+            // block) times a table, one binary variable summed out. Both terms
+            // in one pass: `(0 + x0) + x1`, as the general loop adds them.
+            let (t0, t1) = (tables[0], tables[1]);
+            let (a0, b0, a1, b1) = (self.e_off[0], self.e_off[1], self.e_off[2], self.e_off[3]);
+            for chunk in data.chunks_exact_mut(n) {
+                let (p, q) = (t0[base[0] + a0], t0[base[0] + a1]);
+                let (s, r) = (base[1] + b0, base[1] + b1);
+                for ((o, x), y) in chunk.iter_mut().zip(&t1[s..s + n]).zip(&t1[r..r + n]) {
+                    *o = (0.0 + p * x) + q * y;
+                }
+                self.advance(outer, &mut idx, &mut base);
+            }
+            return;
+        }
         for chunk in data.chunks_exact_mut(n) {
             let mut offs = self.e_off.chunks_exact(m);
             let first = offs.next().expect("one assignment at least");
