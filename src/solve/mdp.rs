@@ -105,18 +105,7 @@ pub fn solve(
     limits: &Limits,
     progress: &mut dyn FnMut(&ProgressEvent),
 ) -> Result<MdpSolution, SolveError> {
-    let gamma = opts.discount.unwrap_or(model.discount);
-    if !(gamma > 0.0 && gamma <= 1.0) {
-        return Err(SolveError::Options(format!(
-            "discount {gamma} is not in (0, 1]"
-        )));
-    }
-    let horizon = opts.horizon.unwrap_or(model.horizon);
-    if gamma >= 1.0 && horizon.is_none() {
-        return Err(SolveError::Options(
-            "discount 1 needs a finite horizon (give --horizon H or --discount G < 1)".into(),
-        ));
-    }
+    let (gamma, horizon) = super::discount_and_horizon(model, opts.discount, opts.horizon)?;
     let tolerance = opts.tolerance.unwrap_or(model.tolerance);
     let delta = opts.max_error.unwrap_or(0.0);
     if delta < 0.0 || delta.is_nan() {

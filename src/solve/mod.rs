@@ -221,6 +221,29 @@ pub struct Report {
     pub dense_backups: Option<u64>,
 }
 
+/// The discount and horizon of a solve: the options' overrides, else the
+/// model's. An options error when the discount is outside (0, 1], or is 1
+/// without a finite horizon.
+pub(crate) fn discount_and_horizon(
+    model: &crate::model::Model,
+    discount: Option<f64>,
+    horizon: Option<Option<u32>>,
+) -> Result<(f64, Option<u32>), SolveError> {
+    let gamma = discount.unwrap_or(model.discount);
+    if !(gamma > 0.0 && gamma <= 1.0) {
+        return Err(SolveError::Options(format!(
+            "discount {gamma} is not in (0, 1]"
+        )));
+    }
+    let horizon = horizon.unwrap_or(model.horizon);
+    if gamma >= 1.0 && horizon.is_none() {
+        return Err(SolveError::Options(
+            "discount 1 needs a finite horizon (give --horizon H or --discount G < 1)".into(),
+        ));
+    }
+    Ok((gamma, horizon))
+}
+
 /// Peak resident memory of this process (Linux `VmHWM`), 0 when unknown.
 pub fn peak_memory_bytes() -> u64 {
     let Ok(status) = std::fs::read_to_string("/proc/self/status") else {

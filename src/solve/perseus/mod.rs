@@ -1254,18 +1254,7 @@ pub fn solve(
             "the model has no observations: solve it as an MDP".into(),
         ));
     }
-    let gamma = opts.discount.unwrap_or(model.discount);
-    if !(gamma > 0.0 && gamma <= 1.0) {
-        return Err(SolveError::Options(format!(
-            "discount {gamma} is not in (0, 1]"
-        )));
-    }
-    let horizon = opts.horizon.unwrap_or(model.horizon);
-    if gamma >= 1.0 && horizon.is_none() {
-        return Err(SolveError::Options(
-            "discount 1 needs a finite horizon (give --horizon H or --discount G < 1)".into(),
-        ));
-    }
+    let (gamma, horizon) = super::discount_and_horizon(model, opts.discount, opts.horizon)?;
     let tol = opts.tolerance.unwrap_or(model.tolerance);
     let clock = Clock::start(limits.clone());
     // QMDP (the MDP solution) guides the sampling.
