@@ -11,7 +11,7 @@ use crate::apply::BinOp;
 use hashbrown::HashMap;
 
 use crate::error::{AddError, AddResult};
-use crate::manager::{Add, Manager, Var, ZERO};
+use crate::manager::{Add, Manager, Var, ONE, ZERO};
 
 /// How a variable is eliminated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -47,6 +47,7 @@ impl AbstractOp {
 }
 
 const OP_MULSUM: u32 = 60;
+const OP_ANDEX: u32 = 61;
 
 /// One step of a bucket elimination ([`Manager::bucket_plan`]).
 pub(crate) struct BucketStep {
@@ -346,6 +347,56 @@ impl Manager {
         Ok(r)
     }
 
+    /// Fused `max_{vars} f * g` for 0/1 diagrams `f` and `g`: the relational
+    /// product of BDDs (`exists vars. f and g`), without building `f * g`. A
+    /// maximum that reaches 1 skips the remaining values of an eliminated
+    /// variable, so other inputs must stay within `[0, 1]` for the result to be
+    /// that maximum.
+    pub fn and_exists(&mut self, f: Add, g: Add, vars: &[Var]) -> AddResult<Add> {
+        let (a, b) = (self.raw(f)?, self.raw(g)?);
+        let (set, vs) = self.intern_set(vars)?;
+        let r = self.ae_top(a, b, set, &vs, 0)?;
+        Ok(self.wrap(r))
+    }
+
+    fn ae_top(&mut self, f: u32, g: u32, set: u32, vs: &[u32], pos: usize) -> AddResult<u32> {
+        if f == ZERO || g == ZERO {
+            return Ok(ZERO);
+        }
+        let lv = self.level(f).min(self.level(g));
+        let mut p = pos;
+        while p < vs.len() && vs[p] < lv {
+            p += 1;
+        }
+        if p == vs.len() {
+            return self.apply_rec(BinOp::Times, f, g);
+        }
+        let (f, g) = if f > g { (g, f) } else { (f, g) };
+        if let Some(r) = self.cache.get(OP_ANDEX, f, g, set) {
+            return Ok(r);
+        }
+        let ar = self.arity_of_level(lv);
+        let r = if vs[p] == lv {
+            let mut acc = ZERO;
+            for j in 0..ar {
+                let rj = self.ae_top(self.cof(f, lv, j), self.cof(g, lv, j), set, vs, p + 1)?;
+                acc = self.apply_rec(BinOp::Max, acc, rj)?;
+                if acc == ONE {
+                    break;
+                }
+            }
+            acc
+        } else {
+            let mut out = Vec::with_capacity(ar);
+            for j in 0..ar {
+                out.push(self.ae_top(self.cof(f, lv, j), self.cof(g, lv, j), set, vs, p)?);
+            }
+            self.mk(lv, &out)?
+        };
+        self.cache.put(OP_ANDEX, f, g, set, r);
+        Ok(r)
+    }
+
     /// `sum_{order} prod_i factors[i]`, eliminating the variables of `order` one
     /// at a time in that order (bucket elimination): for each variable, the factors
     /// that mention it are multiplied together and the variable is summed out by the
@@ -373,6 +424,35 @@ impl Manager {
         order: &[Var],
         eps: f64,
     ) -> AddResult<(Add, f64)> {
+        self.multiply_sum_out_on(factors, order, eps, None)
+    }
+
+    /// [`multiply_sum_out_merging`](Self::multiply_sum_out_merging) whose
+    /// intermediate results, and result, are also simplified on `care`
+    /// ([`simplify_on`](Self::simplify_on)): the result is exact (within the
+    /// merges) where `care` is nonzero, and free elsewhere. `care` must not
+    /// mention the eliminated variables (an error otherwise): every
+    /// intermediate result is then needed only where `care` holds.
+    pub fn multiply_sum_out_on(
+        &mut self,
+        factors: &[Add],
+        order: &[Var],
+        eps: f64,
+        care: Option<Add>,
+    ) -> AddResult<(Add, f64)> {
+        if let Some(c) = care {
+            let sup = self.support_mask(c)?;
+            if let Some(v) = order.iter().find(|v| sup.get(v.index()) == Some(&true)) {
+                return Err(AddError::Invalid(format!(
+                    "the care set mentions `{}`, which is summed out",
+                    self.var_name(*v)
+                )));
+            }
+        }
+        let simplify = |m: &mut Self, r: Add| match care {
+            Some(c) => m.simplify_on(r, c),
+            None => Ok(r),
+        };
         if eps.is_nan() || eps < 0.0 {
             return Err(AddError::Invalid(format!("approximation tolerance {eps}")));
         }
@@ -392,7 +472,8 @@ impl Manager {
             if let Some(e) = self.compile_dense(None, factors, &plan, None, limit)? {
                 let t = self.run_dense(&e, &[])?;
                 let levels: Vec<u32> = e.vars().iter().map(|v| v.0).collect();
-                return Ok((self.build_table(&levels, &t)?, 0.0));
+                let r = self.build_table(&levels, &t)?;
+                return Ok((simplify(self, r)?, 0.0));
             }
         }
         // The slots: the factors, then each step's result; whether each derives
@@ -421,6 +502,7 @@ impl Manager {
             } else {
                 r
             };
+            let r = simplify(self, r)?;
             slots.push(r);
             carries.push(carry);
         }
@@ -431,7 +513,7 @@ impl Manager {
         if plan.scale != 1.0 {
             acc = self.scale(acc, plan.scale)?;
         }
-        Ok((acc, merged))
+        Ok((simplify(self, acc)?, merged))
     }
 
     /// The buckets of `sum_{order} prod_i f_i` from the supports of the `f_i`:

@@ -78,6 +78,7 @@ mod abstraction;
 mod apply;
 mod argmax;
 mod cache;
+mod care;
 mod combine;
 mod dense;
 mod dot;
