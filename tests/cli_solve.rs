@@ -285,6 +285,64 @@ fn solve_with_dense_backups() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--reachable`: the report counts the reachable states and gives the
+/// statistics over the first decision's (courier.spudd starts in one state),
+/// the policy file records the option and `policy show` says what it means,
+/// and V(init) is the full solve's. A POMDP is refused.
+#[test]
+fn solve_reachable_states_only() {
+    let dir = temp_dir("reachable");
+    let model = common::project_model("courier.spudd");
+    let mut reports = Vec::new();
+    for (name, extra) in [("full", None), ("reachable", Some("--reachable"))] {
+        let p = dir.join(format!("{name}.policy"));
+        let r = dir.join(format!("{name}.json"));
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
+            vec![&"solve", &model, &"-o", &p, &"--report", &r, &"--quiet"];
+        if let Some(x) = &extra {
+            args.push(x);
+        }
+        let out = sperseus(&args);
+        assert_success(name, &out);
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+        let shown = sperseus(&[&"policy", &"show", &p]);
+        assert_success("show", &shown);
+        let mentions = text(&shown.stdout).contains("reachable from the initial state only");
+        assert_eq!(mentions, extra.is_some(), "{}", text(&shown.stdout));
+        let file = PolicyFile::read(&p).unwrap();
+        let opt = ("reachable".to_string(), "true".to_string());
+        assert_eq!(file.solver.options.contains(&opt), extra.is_some());
+        reports.push(report);
+    }
+    let (full, reach) = (&reports[0], &reports[1]);
+    assert!(full.get("reachable_states").is_none(), "{full}");
+    assert_eq!(
+        reach["reachable_states"],
+        serde_json::json!(12.0),
+        "{reach}"
+    );
+    let v = full["initial_value"].as_f64().unwrap();
+    assert!((reach["initial_value"].as_f64().unwrap() - v).abs() <= 1e-12);
+    for key in ["value_min", "value_max", "value_mean"] {
+        assert!(
+            (reach[key].as_f64().unwrap() - v).abs() <= 1e-12,
+            "{key}: {reach}"
+        );
+    }
+    assert!(full["value_min"].as_f64().unwrap() < v, "{full}");
+    let pomdp = sperseus(&[
+        &"solve",
+        &common::project_model("tiger.sp"),
+        &"-o",
+        &dir.join("tiger.policy"),
+        &"--reachable",
+    ]);
+    assert_eq!(pomdp.status.code(), Some(2));
+    assert!(text(&pomdp.stderr).contains("--reachable applies to MDPs only"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A model that takes several seconds to solve (~5 s unloaded; elevators_1
 /// took that long on diagrams, and takes 0.5 s with dense backups).
 fn slow_model() -> Option<PathBuf> {

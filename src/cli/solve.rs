@@ -51,6 +51,13 @@ pub struct SolveArgs {
     /// where one exact backup does not fit in memory; slower otherwise.
     #[arg(long, requires = "max_error")]
     pub merge_inside: bool,
+    /// MDPs: solve only for the states reachable from the file's initial
+    /// state (found first, step by step): smaller diagrams where many states
+    /// cannot occur. Each step's value and policy are exact on the states its
+    /// decision can meet, unspecified elsewhere; the report's value statistics
+    /// are over the first decision's states.
+    #[arg(long)]
+    pub reachable: bool,
     /// POMDPs: seed of every random choice.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -165,6 +172,7 @@ impl SolveArgs {
             "merge_inside",
             self.merge_inside.then(|| "true".to_string()),
         );
+        put("reachable", self.reachable.then(|| "true".to_string()));
         put(
             "threads",
             (self.threads > 1).then(|| self.threads.to_string()),
@@ -238,15 +246,31 @@ pub fn mdp_report(model: &mut Model, sol: &MdpSolution, seconds: f64) -> add::Ad
     let states = model.state_count() as f64;
     let m = &mut model.mgr;
     let init_value = m.mul_sum_out(model.init, v, &cur)?;
-    let total = m.sum_out(v, &cur)?;
+    // Over every state, or over the first decision's reachable ones.
+    let (total, states, value_min, value_max) = match sol.reachable {
+        None => (m.sum_out(v, &cur)?, states, m.leaf_min(v)?, m.leaf_max(v)?),
+        Some((care, _)) => {
+            let n = m.sum_out(care, &cur)?;
+            let n = m.constant_value(n)?.unwrap_or(f64::NAN);
+            let (hi, lo) = (m.constant(f64::INFINITY)?, m.constant(f64::NEG_INFINITY)?);
+            let above = m.ite(care, v, hi)?;
+            let below = m.ite(care, v, lo)?;
+            (
+                m.mul_sum_out(care, v, &cur)?,
+                n,
+                m.leaf_min(above)?,
+                m.leaf_max(below)?,
+            )
+        }
+    };
     Ok(Report {
         iterations: sol.iterations,
         bellman_error: sol.bellman_error,
         value_nodes: m.node_count(v)?,
         policy_nodes: m.node_count(p)?,
         initial_value: m.constant_value(init_value)?.unwrap_or(f64::NAN),
-        value_min: m.leaf_min(v)?,
-        value_max: m.leaf_max(v)?,
+        value_min,
+        value_max,
         value_mean: m.constant_value(total)?.unwrap_or(f64::NAN) / states,
         seconds,
         peak_memory_bytes: peak_memory_bytes(),
@@ -260,6 +284,7 @@ pub fn mdp_report(model: &mut Model, sol: &MdpSolution, seconds: f64) -> add::Ad
         belief_points: None,
         steps_solved: None,
         dense_backups: Some(sol.dense_backups),
+        reachable_states: sol.reachable.map(|(_, n)| n),
     })
 }
 
@@ -297,6 +322,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
         threads: args.threads,
         backups: args.backups.into(),
         kept_value_nodes: None,
+        reachable: args.reachable,
     };
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
@@ -392,10 +418,24 @@ pub fn pomdp_report(
         belief_points: Some(sol.belief_points),
         steps_solved: sol.steps_solved,
         dense_backups: None,
+        reachable_states: None,
     })
 }
 
 fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
+    let mdp_only = [
+        ("--max-error", args.max_error.is_some()),
+        ("--merge-inside", args.merge_inside),
+        ("--reachable", args.reachable),
+        ("--backups", args.backups != BackupArg::Auto),
+    ];
+    if let Some((flag, _)) = mdp_only.iter().find(|(_, given)| *given) {
+        eprintln!(
+            "error: {flag} applies to MDPs only, and {} is a POMDP",
+            args.model.display()
+        );
+        return ExitCode::from(2);
+    }
     let d = PerseusOptions::default();
     let mut opts = PerseusOptions {
         seed: args.seed,

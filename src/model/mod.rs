@@ -314,19 +314,22 @@ pub fn sum_over_next(
     cpts: &[Add],
     next: &[Var],
 ) -> AddResult<Add> {
-    Ok(sum_over_next_merging(mgr, factors, cpts, next, 0.0)?.0)
+    Ok(sum_over_next_merging(mgr, factors, cpts, next, 0.0, None)?.0)
 }
 
 /// [`sum_over_next`] that merges the leaves of intermediate results derived from
 /// `factors[0]` within `eps` ([`add::Manager::multiply_sum_out_merging`]), with
 /// the sum of the largest changes made: the result's error when the CPTs have
-/// no synchronic arcs and `factors` is one function.
+/// no synchronic arcs and `factors` is one function. With a `care` set over
+/// current-state variables, intermediate results are simplified on it
+/// ([`add::Manager::multiply_sum_out_on`]): the result is exact there only.
 pub fn sum_over_next_merging(
     mgr: &mut add::Manager,
     factors: &[Add],
     cpts: &[Add],
     next: &[Var],
     eps: f64,
+    care: Option<Add>,
 ) -> AddResult<(Add, f64)> {
     let mut sups = Vec::with_capacity(factors.len());
     for &f in factors {
@@ -337,7 +340,7 @@ pub fn sum_over_next_merging(
     };
     let mut all = factors.to_vec();
     all.extend(needed.iter().map(|&i| cpts[i]));
-    mgr.multiply_sum_out_merging(&all, &order, eps)
+    mgr.multiply_sum_out_on(&all, &order, eps, care)
 }
 
 /// For `sum_{next} prod factors * prod_i cpts[i]` with factors of the given

@@ -72,6 +72,17 @@ pub fn show(p: &PolicyFile) -> String {
     if let Some(e) = sv.error_bound {
         let _ = writeln!(s, "  error bound {e:.6e}");
     }
+    if sv
+        .options
+        .iter()
+        .any(|(k, v)| k == "reachable" && v == "true")
+    {
+        let _ = writeln!(
+            s,
+            "  solved for the states reachable from the initial state only (--reachable): \
+             elsewhere its values and actions are unspecified"
+        );
+    }
     let _ = writeln!(s, "  shared node table: {} entries", p.table.nodes.len());
     match &p.body {
         PolicyBody::Mdp { steps } => {

@@ -27,29 +27,47 @@ pub fn regress_with(model: &mut Model, cpts: &[Add], next: Add) -> AddResult<Add
 /// `Q_a = R_a + gamma * regress(a, V')` where `v_next` is V over next-step
 /// variables.
 pub fn q_function(model: &mut Model, action: usize, v_next: Add, gamma: f64) -> AddResult<Add> {
-    Ok(q_function_merging(model, action, v_next, gamma, 0.0)?.0)
+    Ok(q_function_merging(model, action, v_next, gamma, Regression::default())?.0)
+}
+
+/// How a backup's regressions may depart from the exact ones.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Regression {
+    /// Merge intermediate leaves within this distance (0: none).
+    pub eps: f64,
+    /// Results are needed only where this 0/1 function of current-state
+    /// variables is 1 (`None`: everywhere); intermediate results are
+    /// simplified on it ([`add::Manager::simplify_on`]).
+    pub care: Option<Add>,
 }
 
 /// Q-values closer than this (relative to the value scale) count as ties.
 pub const TIE_TOLERANCE: f64 = 1e-12;
 
 /// [`q_function`] that merges intermediate leaves of the regression within
-/// `eps` ([`crate::model::sum_over_next_merging`]); with the sum of the changes
-/// made, times `gamma` (the error of `Q_a` when the CPTs have no synchronic arcs).
+/// `reg.eps` ([`crate::model::sum_over_next_merging`]), and is exact only on
+/// `reg.care` (simplified there); with the sum of the merges' changes, times
+/// `gamma` (the error of `Q_a` when the CPTs have no synchronic arcs).
 pub fn q_function_merging(
     model: &mut Model,
     action: usize,
     v_next: Add,
     gamma: f64,
-    eps: f64,
+    reg: Regression,
 ) -> AddResult<(Add, f64)> {
     let r = model.actions[action].reward;
     let next_vars = model.next_vars();
     let cpts = model.actions[action].cpts.clone();
+    let m = &mut model.mgr;
     let (e, err) =
-        crate::model::sum_over_next_merging(&mut model.mgr, &[v_next], &cpts, &next_vars, eps)?;
-    let e = model.mgr.scale(e, gamma)?;
-    Ok((model.mgr.plus(r, e)?, gamma * err))
+        crate::model::sum_over_next_merging(m, &[v_next], &cpts, &next_vars, reg.eps, reg.care)?;
+    let e = m.scale(e, gamma)?;
+    let q = m.plus(r, e)?;
+    let q = match reg.care {
+        Some(c) => m.simplify_on(q, c)?,
+        None => q,
+    };
+    Ok((q, gamma * err))
 }
 
 /// One full backup: the new value `max_a Q_a` and the greedy policy (leaves are
@@ -57,17 +75,24 @@ pub fn q_function_merging(
 /// within [`TIE_TOLERANCE`] times the value scale are ties, so that rounding
 /// differences in the last bit do not decide between equally good actions.
 pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
-    let (v, p, _) =
-        bellman_until(model, v, gamma, 0.0, &|| false, None, None)?.expect("never stopped");
+    let (v, p, _) = bellman_until(
+        model,
+        v,
+        gamma,
+        Regression::default(),
+        &|| false,
+        None,
+        None,
+    )?
+    .expect("never stopped");
     Ok((v, p))
 }
 
 /// [`bellman`] that checks `stop` first and gives up (returning `None`) when it
 /// says so (a long backup is cut by the managers' interrupt, armed with the
 /// same limits, as [`add::AddError::Interrupted`]).
-/// With `eps > 0` the regressions merge intermediate leaves within `eps`
-/// ([`q_function_merging`]); the third value is the largest error that caused
-/// in a Q-function (so in the new value). With `workers`, the actions beyond
+/// The regressions follow `reg` ([`q_function_merging`]); the third value is
+/// the largest error its merges caused in a Q-function (so in the new value). With `workers`, the actions beyond
 /// the caller's range are backed up on their threads
 /// ([`super::workers::Workers`]). With a `budget`, each thread's share fails
 /// with [`add::AddError::BuildLimit`] once it has built that many nodes
@@ -76,7 +101,7 @@ pub(crate) fn bellman_until(
     model: &mut Model,
     v: Add,
     gamma: f64,
-    eps: f64,
+    reg: Regression,
     stop: &dyn Fn() -> bool,
     workers: Option<&Workers>,
     budget: Option<u64>,
@@ -91,10 +116,10 @@ pub(crate) fn bellman_until(
     }
     let Some(w) = workers else {
         let all = 0..model.actions.len();
-        return Ok(Some(fold_within(model, vp, all, gamma, eps, tie, budget)?));
+        return Ok(Some(fold_within(model, vp, all, gamma, reg, tie, budget)?));
     };
-    w.send(model, vp, gamma, eps, tie, budget)?;
-    let own = fold_within(model, vp, w.own_range(), gamma, eps, tie, budget);
+    w.send(model, vp, gamma, reg, tie, budget)?;
+    let own = fold_within(model, vp, w.own_range(), gamma, reg, tie, budget);
     let parts = w.receive(model);
     let (mut bv, mut bp, mut err) = own?;
     for (pv, pp, e) in parts? {
@@ -111,7 +136,7 @@ pub(crate) fn fold_within(
     vp: Add,
     range: Range<usize>,
     gamma: f64,
-    eps: f64,
+    reg: Regression,
     tie: f64,
     budget: Option<u64>,
 ) -> AddResult<(Add, Add, f64)> {
@@ -119,7 +144,7 @@ pub(crate) fn fold_within(
     model
         .mgr
         .set_build_limit(budget.map(|b| built.saturating_add(b)));
-    let r = fold_actions(model, vp, range, gamma, eps, tie);
+    let r = fold_actions(model, vp, range, gamma, reg, tie);
     model.mgr.set_build_limit(None);
     r
 }
@@ -127,19 +152,19 @@ pub(crate) fn fold_within(
 /// The Q-functions of the actions of `range` (non-empty) against `vp` (the
 /// value over next-step variables), folded into their maximum and the policy
 /// that attains it (ties within `tie` to the later action), with the largest
-/// error of the merges within `eps`.
+/// error of the merges within `reg.eps`.
 pub(crate) fn fold_actions(
     model: &mut Model,
     vp: Add,
     range: Range<usize>,
     gamma: f64,
-    eps: f64,
+    reg: Regression,
     tie: f64,
 ) -> AddResult<(Add, Add, f64)> {
     let mut best: Option<(Add, Add)> = None;
     let mut err = 0.0f64;
     for a in range {
-        let (q, e) = q_function_merging(model, a, vp, gamma, eps)?;
+        let (q, e) = q_function_merging(model, a, vp, gamma, reg)?;
         err = err.max(e);
         let m = &mut model.mgr;
         best = Some(match best {

@@ -13,8 +13,9 @@ use std::cell::RefCell;
 
 use add::{Add, AddError};
 
-use super::backup::bellman_until;
+use super::backup::{bellman_until, Regression};
 use super::dense_backup::{BackupMode, DenseBackups, DIAGRAM_SHARE};
+use super::reach::Reachable;
 use super::workers::Workers;
 use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
@@ -44,6 +45,11 @@ pub struct MdpOptions {
     /// Finite horizon: the most value nodes kept besides the newest value
     /// (`None`: [`KEPT_VALUE_NODES`]).
     pub kept_value_nodes: Option<usize>,
+    /// Solve only for the states reachable from the initial state
+    /// ([`super::reach`]): each step's value and policy are exact on the
+    /// states reachable by its decision (every reachable state when the
+    /// horizon is infinite), and unspecified elsewhere.
+    pub reachable: bool,
 }
 
 /// The result of value iteration.
@@ -73,6 +79,10 @@ pub struct MdpSolution {
     pub tolerance: f64,
     /// Backups computed on dense tables ([`super::dense_backup`]).
     pub dense_backups: u64,
+    /// With [`MdpOptions::reachable`]: the states where the first step's value
+    /// and policy hold (0/1 over current-state variables), and the number of
+    /// states reachable at all (within the horizon).
+    pub reachable: Option<(Add, f64)>,
 }
 
 impl MdpSolution {
@@ -161,9 +171,32 @@ pub fn solve(
             dense: &dense,
             kept_value_nodes: opts.kept_value_nodes.unwrap_or(KEPT_VALUE_NODES),
         };
+        let reach = if opts.reachable {
+            // Finite horizon: decisions 0..H-1 need layers up to H - 1.
+            let steps = horizon.map(|h| h.saturating_sub(1) as usize);
+            // Cut short (a limit or a stop): the solve goes on for all states,
+            // or stops at its first check.
+            let mut r = super::unless_interrupted(Reachable::compute(model, steps))?;
+            // Its intermediate diagrams are garbage now (all of the manager's
+            // nodes when it ran out of them).
+            model.gc(&mut r.as_mut().map(Reachable::roots))?;
+            if r.is_none() {
+                progress(&ProgressEvent {
+                    iteration: 0,
+                    bellman_error: f64::INFINITY,
+                    value_nodes: 0,
+                    policy_nodes: 0,
+                    elapsed: clock.elapsed(),
+                    note: "reachable states not computed: solving for all states".into(),
+                });
+            }
+            r
+        } else {
+            None
+        };
         match horizon {
-            Some(h) => finite(model, &run, h, tolerance, progress),
-            None => infinite(model, &run, tolerance, progress),
+            Some(h) => finite(model, &run, h, tolerance, reach, progress),
+            None => infinite(model, &run, tolerance, reach, progress),
         }
     });
     let r = r.map(|mut s| {
@@ -204,7 +237,12 @@ struct Dense {
 /// of merges inside, `max |V' - v|` when a dense backup knew `v`'s table.
 type Backup = (Add, Add, f64, Option<f64>);
 
-fn backup(model: &mut Model, v: Add, run: &Run) -> Result<Option<Backup>, AddError> {
+fn backup(
+    model: &mut Model,
+    v: Add,
+    run: &Run,
+    care: Option<Add>,
+) -> Result<Option<Backup>, AddError> {
     let clock = run.clock;
     let stop = || clock.interrupted().is_some();
     let mut guard = run.dense.borrow_mut();
@@ -230,7 +268,10 @@ fn backup(model: &mut Model, v: Add, run: &Run) -> Result<Option<Backup>, AddErr
         model,
         v,
         run.gamma,
-        run.merge.inside,
+        Regression {
+            eps: run.merge.inside,
+            care,
+        },
         &stop,
         run.workers,
         budget,
@@ -253,8 +294,13 @@ struct Merge {
 }
 
 /// [`sweep`] that treats an interrupted operation as a stop.
-fn sweep_or_stop(model: &mut Model, v: Add, run: &Run) -> Result<Option<Sweep>, AddError> {
-    Ok(super::unless_interrupted(sweep(model, v, run))?.flatten())
+fn sweep_or_stop(
+    model: &mut Model,
+    v: Add,
+    run: &Run,
+    care: Option<Add>,
+) -> Result<Option<Sweep>, AddError> {
+    Ok(super::unless_interrupted(sweep(model, v, run, care))?.flatten())
 }
 
 struct Sweep {
@@ -264,15 +310,27 @@ struct Sweep {
     approx: f64,
 }
 
-/// One backup of `v` with optional leaf merging; `None` when stopped.
-fn sweep(model: &mut Model, v: Add, run: &Run) -> Result<Option<Sweep>, AddError> {
+/// One backup of `v` with optional leaf merging; `None` when stopped. With a
+/// `care` set (0/1), the change is measured there, and the new value and
+/// policy are simplified on it ([`add::Manager::simplify_on`]).
+fn sweep(
+    model: &mut Model,
+    v: Add,
+    run: &Run,
+    care: Option<Add>,
+) -> Result<Option<Sweep>, AddError> {
     let delta = run.merge.delta;
-    let Some((mut nv, pol, inner_err, change)) = backup(model, v, run)? else {
+    let Some((mut nv, mut pol, inner_err, change)) = backup(model, v, run, care)? else {
         return Ok(None);
     };
-    let change = match change {
-        Some(c) => c,
-        None => sup_distance(model, nv, v)?,
+    let change = match (care, change) {
+        (Some(c), _) => {
+            let a = model.mgr.times(nv, c)?;
+            let b = model.mgr.times(v, c)?;
+            sup_distance(model, a, b)?
+        }
+        (None, Some(c)) => c,
+        (None, None) => sup_distance(model, nv, v)?,
     };
     let mut approx = inner_err;
     if delta > 0.0 {
@@ -284,6 +342,16 @@ fn sweep(model: &mut Model, v: Add, run: &Run) -> Result<Option<Sweep>, AddError
         }
         nv = a;
         approx += e;
+    }
+    if let Some(c) = care {
+        let a = model.mgr.simplify_on(nv, c)?;
+        if a != nv {
+            if let Some(t) = run.dense.borrow_mut().tables.as_mut() {
+                t.forget();
+            }
+        }
+        nv = a;
+        pol = model.mgr.simplify_on(pol, c)?;
     }
     Ok(Some(Sweep {
         value: nv,
@@ -316,6 +384,7 @@ fn infinite(
     model: &mut Model,
     run: &Run,
     tolerance: f64,
+    mut reach: Option<Reachable>,
     progress: &mut dyn FnMut(&ProgressEvent),
 ) -> Result<MdpSolution, SolveError> {
     let (gamma, merge, clock) = (run.gamma, run.merge, run.clock);
@@ -334,7 +403,9 @@ fn infinite(
             reason = Some(StopReason::IterationLimit);
             break;
         }
-        let Some(s) = sweep_or_stop(model, v, run)? else {
+        // Every reachable state: the last layer is closed.
+        let care = reach.as_ref().map(|r| r.layer(usize::MAX));
+        let Some(s) = sweep_or_stop(model, v, run, care)? else {
             reason = Some(clock.cut_reason());
             break;
         };
@@ -357,7 +428,7 @@ fn infinite(
         };
         if err <= threshold {
             // One more sweep for the policy (SPUDD).
-            let Some(s) = sweep_or_stop(model, v, run)? else {
+            let Some(s) = sweep_or_stop(model, v, run, care)? else {
                 reason = Some(clock.cut_reason());
                 break;
             };
@@ -370,7 +441,7 @@ fn infinite(
             progress(&ev);
             reason = Some(StopReason::Converged);
         }
-        model.gc(&mut (&mut v, &mut pol))?;
+        model.gc(&mut (&mut v, &mut pol, reach.as_mut().map(Reachable::roots)))?;
     }
     // ||V - V*|| <= (gamma * change + delta) / (1 - gamma).
     let bound =
@@ -382,6 +453,7 @@ fn infinite(
     } else {
         it
     };
+    let reachable = reach_summary(reach.as_ref(), usize::MAX);
     Ok(MdpSolution {
         steps: vec![(Some(v), pol)],
         iterations,
@@ -392,6 +464,7 @@ fn infinite(
         horizon: None,
         tolerance,
         dense_backups: 0,
+        reachable,
     })
 }
 
@@ -400,6 +473,7 @@ fn finite(
     run: &Run,
     h: u32,
     tolerance: f64,
+    mut reach: Option<Reachable>,
     progress: &mut dyn FnMut(&ProgressEvent),
 ) -> Result<MdpSolution, SolveError> {
     let (gamma, clock) = (run.gamma, run.clock);
@@ -419,7 +493,9 @@ fn finite(
             reason = StopReason::IterationLimit;
             break;
         }
-        let Some(s) = sweep_or_stop(model, v, run)? else {
+        // V_k serves decision H - k.
+        let care = reach.as_ref().map(|r| r.layer((h - k) as usize));
+        let Some(s) = sweep_or_stop(model, v, run, care)? else {
             reason = clock.cut_reason();
             break;
         };
@@ -449,9 +525,10 @@ fn finite(
             format!("{k} of {h} steps to go"),
         );
         progress(&ev);
-        model.gc(&mut (&mut v, &mut by_togo))?;
+        model.gc(&mut (&mut v, &mut by_togo, reach.as_mut().map(Reachable::roots)))?;
     }
     let done = by_togo.len();
+    let reachable = reach_summary(reach.as_ref(), 0);
     if done == 0 {
         let zero = model.mgr.zero();
         by_togo.push((Some(zero), zero));
@@ -479,5 +556,12 @@ fn finite(
         horizon: Some(h),
         tolerance,
         dense_backups: 0,
+        reachable,
     })
+}
+
+/// [`MdpSolution::reachable`]: layer `first` (the first decision's states)
+/// and the number of states in the last layer.
+fn reach_summary(reach: Option<&Reachable>, first: usize) -> Option<(Add, f64)> {
+    reach.map(|r| (r.layer(first), r.states))
 }

@@ -9,6 +9,7 @@ pub mod factored;
 pub mod mdp;
 pub mod perseus;
 mod predictive;
+pub mod reach;
 mod workers;
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -219,6 +220,11 @@ pub struct Report {
     /// MDP: backups computed on dense tables ([`dense_backup`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dense_backups: Option<u64>,
+    /// MDP with `--reachable`: the states reachable from the initial state
+    /// (within the horizon). `value_min`, `value_max` and `value_mean` are
+    /// then over the first decision's states.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reachable_states: Option<f64>,
 }
 
 /// The discount and horizon of a solve: the options' overrides, else the

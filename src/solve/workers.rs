@@ -20,7 +20,7 @@ use std::thread::Scope;
 
 use add::{Add, AddError, AddResult, AddTable};
 
-use super::backup::fold_within;
+use super::backup::{fold_within, Regression};
 use super::Clock;
 use crate::model::Model;
 
@@ -91,7 +91,7 @@ impl<J: Send, R: Send> Pool<J, R> {
 
 /// One backup's work for a worker.
 struct Job {
-    /// The value over next-step variables.
+    /// The value over next-step variables, then the care set if any.
     v_next: Arc<AddTable>,
     range: Range<usize>,
     gamma: f64,
@@ -137,16 +137,18 @@ impl Workers {
         model: &Model,
         v_next: Add,
         gamma: f64,
-        eps: f64,
+        reg: Regression,
         tie: f64,
         budget: Option<u64>,
     ) -> AddResult<()> {
-        let table = Arc::new(model.mgr.export(&[v_next])?);
+        let mut roots = vec![v_next];
+        roots.extend(reg.care);
+        let table = Arc::new(model.mgr.export(&roots)?);
         self.pool.send(self.ranges[1..].iter().map(|range| Job {
             v_next: Arc::clone(&table),
             range: range.clone(),
             gamma,
-            eps,
+            eps: reg.eps,
             tie,
             budget,
         }))
@@ -167,8 +169,12 @@ impl Workers {
 
 /// A worker's part of one backup.
 fn backup_part(model: &mut Model, job: Job) -> AddResult<(AddTable, f64)> {
-    let v = model.mgr.import(&job.v_next)?[0];
-    let (pv, pp, err) = fold_within(model, v, job.range, job.gamma, job.eps, job.tie, job.budget)?;
+    let h = model.mgr.import(&job.v_next)?;
+    let reg = Regression {
+        eps: job.eps,
+        care: h.get(1).copied(),
+    };
+    let (pv, pp, err) = fold_within(model, h[0], job.range, job.gamma, reg, job.tie, job.budget)?;
     Ok((model.mgr.export(&[pv, pp])?, err))
 }
 

@@ -1274,6 +1274,7 @@ pub fn solve(
         // The bound only guides sampling; diagrams keep it as it was.
         backups: crate::solve::dense_backup::BackupMode::Diagrams,
         kept_value_nodes: None,
+        reachable: false,
     };
     let mdp_sol = timed(
         |t| &mut t.qmdp,
