@@ -143,7 +143,9 @@ fn eliminations_on_a_care_set() {
             let vs: Vec<_> = sup.iter().map(|&v| sp.vars[v]).collect();
             (m.from_dense(&vs, &small).unwrap(), d)
         };
-        let (r, err) = m.multiply_sum_out_on(&factors, &order, 0.0, Some(c)).unwrap();
+        let (r, err) = m
+            .multiply_sum_out_on(&factors, &order, 0.0, Some(c))
+            .unwrap();
         assert_eq!(err, 0.0);
         let rd = m.to_dense(r, &sp.vars).unwrap();
         for i in 0..sp.size {
@@ -154,7 +156,9 @@ fn eliminations_on_a_care_set() {
         }
         if !elim.is_empty() {
             let bad = m.indicator(sp.vars[elim[0]], 0).unwrap();
-            assert!(m.multiply_sum_out_on(&factors, &order, 0.0, Some(bad)).is_err());
+            assert!(m
+                .multiply_sum_out_on(&factors, &order, 0.0, Some(bad))
+                .is_err());
         }
     }
 }
