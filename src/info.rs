@@ -76,9 +76,35 @@ pub struct Info {
     pub warnings: Vec<String>,
     /// The model fingerprint.
     pub fingerprint: String,
+    /// With `info --reachable`: the states reachable from the initial state.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reachable: Option<ReachSummary>,
+}
+
+/// The states reachable from the initial state ([`crate::solve::reach`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ReachSummary {
+    /// How many (within the horizon, if any).
+    pub states: f64,
+    /// Steps of the last layer computed.
+    pub steps: usize,
+    /// Whether that layer is closed (nothing new is reachable later).
+    pub closed: bool,
 }
 
 impl Info {
+    /// Adds the states reachable from the initial state (within the horizon).
+    pub fn with_reachable(mut self, model: &mut Model) -> add::AddResult<Info> {
+        let steps = model.horizon.map(|h| h.saturating_sub(1) as usize);
+        let r = crate::solve::reach::Reachable::compute(model, steps)?;
+        self.reachable = Some(ReachSummary {
+            states: r.states,
+            steps: r.layers.len() - 1,
+            closed: r.closed,
+        });
+        Ok(self)
+    }
+
     /// Summarises a compiled model.
     pub fn of(model: &mut Model) -> add::AddResult<Info> {
         let states = model.state_count();
@@ -169,6 +195,7 @@ impl Info {
                 .map(|w| format!("{}:{}:{}: {}", w.file, w.line, w.column, w.message))
                 .collect(),
             fingerprint: model.fingerprint.clone(),
+            reachable: None,
         })
     }
 
@@ -246,6 +273,15 @@ impl Info {
             self.reward_range.0, self.reward_range.1
         );
         let _ = writeln!(s, "  fingerprint: {}", self.fingerprint);
+        if let Some(r) = &self.reachable {
+            let _ = writeln!(
+                s,
+                "  reachable from the initial state: {} states, {} after {} steps",
+                r.states,
+                if r.closed { "closed" } else { "the horizon" },
+                r.steps
+            );
+        }
         if self.warnings.is_empty() {
             let _ = writeln!(s, "  warnings: none");
         } else {

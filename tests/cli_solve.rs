@@ -331,6 +331,22 @@ fn solve_reachable_states_only() {
         );
     }
     assert!(full["value_min"].as_f64().unwrap() < v, "{full}");
+    // `info --reachable` counts what the solve restricts to.
+    for (flag, want) in [
+        (None, serde_json::Value::Null),
+        (Some("--reachable"), {
+            serde_json::json!({"states": 12.0, "steps": 8, "closed": true})
+        }),
+    ] {
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![&"info", &model, &"--json"];
+        if let Some(f) = &flag {
+            args.push(f);
+        }
+        let out = sperseus(&args);
+        assert_success("info", &out);
+        let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(info["reachable"], want, "{info}");
+    }
     let pomdp = sperseus(&[
         &"solve",
         &common::project_model("tiger.sp"),

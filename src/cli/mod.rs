@@ -33,6 +33,10 @@ pub enum Command {
         /// Print one JSON object instead of text.
         #[arg(long)]
         json: bool,
+        /// Also count the states reachable from the initial state (within the
+        /// horizon), what `solve --reachable` solves for.
+        #[arg(long)]
+        reachable: bool,
     },
     /// Solve a model: SPUDD value iteration for MDPs.
     Solve(solve::SolveArgs),
@@ -112,7 +116,11 @@ pub fn run(cli: Cli) -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Info { model, json } => {
+        Command::Info {
+            model,
+            json,
+            reachable,
+        } => {
             let mut m = match load_model(&model) {
                 Ok(m) => m,
                 Err(code) => return code,
@@ -122,7 +130,14 @@ pub fn run(cli: Cli) -> ExitCode {
                     eprint!("{}", render(w));
                 }
             }
-            match Info::of(&mut m) {
+            let info = Info::of(&mut m).and_then(|i| {
+                if reachable {
+                    i.with_reachable(&mut m)
+                } else {
+                    Ok(i)
+                }
+            });
+            match info {
                 Ok(info) => {
                     if json {
                         println!("{}", serde_json::to_string(&info).expect("serialisable"));
