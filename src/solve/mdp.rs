@@ -404,7 +404,7 @@ fn infinite(
             break;
         }
         // Every reachable state: the last layer is closed.
-        let care = reach.as_ref().map(|r| r.layer(usize::MAX));
+        let care = reach.as_ref().and_then(|r| r.care(usize::MAX));
         let Some(s) = sweep_or_stop(model, v, run, care)? else {
             reason = Some(clock.cut_reason());
             break;
@@ -494,7 +494,7 @@ fn finite(
             break;
         }
         // V_k serves decision H - k.
-        let care = reach.as_ref().map(|r| r.layer((h - k) as usize));
+        let care = reach.as_ref().and_then(|r| r.care((h - k) as usize));
         let Some(s) = sweep_or_stop(model, v, run, care)? else {
             reason = clock.cut_reason();
             break;

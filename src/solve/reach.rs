@@ -26,12 +26,20 @@ pub struct Reachable {
     pub closed: bool,
     /// The number of states in the last layer (exact up to 2^53).
     pub states: f64,
+    /// Whether each layer holds every state.
+    whole: Vec<bool>,
 }
 
 impl Reachable {
     /// The states reachable within `t` steps.
     pub fn layer(&self, t: usize) -> Add {
         self.layers[t.min(self.layers.len() - 1)]
+    }
+
+    /// Layer `t` as a care set: `None` when it holds every state.
+    pub fn care(&self, t: usize) -> Option<Add> {
+        let t = t.min(self.layers.len() - 1);
+        (!self.whole[t]).then_some(self.layers[t])
     }
 
     /// Computes layers `0..=steps` (all until closed when `steps` is `None`),
@@ -67,10 +75,13 @@ impl Reachable {
         let last = *layers.last().expect("non-empty");
         let n = model.mgr.sum_out(last, &cur)?;
         let states = model.mgr.constant_value(n)?.unwrap_or(f64::NAN);
+        let one = model.mgr.one();
+        let whole = layers.iter().map(|&l| l == one).collect();
         Ok(Reachable {
             layers,
             closed,
             states,
+            whole,
         })
     }
 
