@@ -7,7 +7,9 @@
 //! (a non-stationary policy). `max_error` merges value leaves within that distance
 //! after every backup (APRICODD); the reported error bound accounts for it.
 //! Backups run on diagrams, or on dense tables where the values do not
-//! compress ([`super::dense_backup`]).
+//! compress ([`super::dense_backup`]). With `reachable`, each value, its
+//! policy and the intermediate results of its regressions are simplified on
+//! the states its decision can meet ([`super::reach`]).
 
 use std::cell::RefCell;
 

@@ -1,7 +1,9 @@
 //! Solvers: SPUDD-style symbolic value iteration for MDPs ([`mdp`]), Symbolic
 //! Perseus for POMDPs ([`perseus`], on [`factored`] beliefs), the Bellman backup
-//! they share ([`backup`]), plus what every long solve needs: a stop
-//! flag (Ctrl-C, time limit), progress events and the JSON report.
+//! they share ([`backup`]), the states reachable from the initial state that
+//! `--reachable` restricts an MDP solve to ([`reach`]), plus what every long
+//! solve needs: a stop flag (Ctrl-C, time limit), progress events and the JSON
+//! report.
 
 pub mod backup;
 pub mod dense_backup;
