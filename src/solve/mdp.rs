@@ -334,26 +334,24 @@ fn sweep(
         (None, Some(c)) => c,
         (None, None) => sup_distance(model, nv, v)?,
     };
+    let backed_up = nv;
+    // Simplified first, so that merging sees only the leaves of states that
+    // matter.
+    if let Some(c) = care {
+        nv = model.mgr.simplify_on(nv, c)?;
+        pol = model.mgr.simplify_on(pol, c)?;
+    }
     let mut approx = inner_err;
     if delta > 0.0 {
         let (a, e) = model.mgr.approximate(nv, delta, &[])?;
-        if a != nv {
-            if let Some(t) = run.dense.borrow_mut().tables.as_mut() {
-                t.forget();
-            }
-        }
         nv = a;
         approx += e;
     }
-    if let Some(c) = care {
-        let a = model.mgr.simplify_on(nv, c)?;
-        if a != nv {
-            if let Some(t) = run.dense.borrow_mut().tables.as_mut() {
-                t.forget();
-            }
+    if nv != backed_up {
+        // A table kept from a dense backup is not this value's.
+        if let Some(t) = run.dense.borrow_mut().tables.as_mut() {
+            t.forget();
         }
-        nv = a;
-        pol = model.mgr.simplify_on(pol, c)?;
     }
     Ok(Some(Sweep {
         value: nv,
