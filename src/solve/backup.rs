@@ -92,11 +92,11 @@ pub fn bellman(model: &mut Model, v: Add, gamma: f64) -> AddResult<(Add, Add)> {
 /// says so (a long backup is cut by the managers' interrupt, armed with the
 /// same limits, as [`add::AddError::Interrupted`]).
 /// The regressions follow `reg` ([`q_function_merging`]); the third value is
-/// the largest error its merges caused in a Q-function (so in the new value). With `workers`, the actions beyond
-/// the caller's range are backed up on their threads
-/// ([`super::workers::Workers`]). With a `budget`, each thread's share fails
-/// with [`add::AddError::BuildLimit`] once it has built that many nodes
-/// ([`add::Manager::built`]).
+/// the largest error its merges caused in a Q-function (so in the new value).
+/// With `workers`, the actions beyond the caller's range are backed up on
+/// their threads ([`super::workers::Workers`]). With a `budget`, each
+/// thread's share fails with [`add::AddError::BuildLimit`] once it has built
+/// that many nodes ([`add::Manager::built`]).
 pub(crate) fn bellman_until(
     model: &mut Model,
     v: Add,
