@@ -5,6 +5,7 @@ use std::fmt::Write;
 use serde::Serialize;
 
 use crate::model::Model;
+use crate::solve::reach::{Reachable, REACH_BUDGET};
 
 /// A variable and its values.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -84,8 +85,9 @@ pub struct Info {
 /// The states reachable from the initial state ([`crate::solve::reach`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ReachSummary {
-    /// How many (within the horizon, if any).
-    pub states: f64,
+    /// How many (within the horizon, if any); `None` when not computed
+    /// within [`REACH_BUDGET`] node constructions.
+    pub states: Option<f64>,
     /// Steps of the last layer computed.
     pub steps: usize,
     /// Whether that layer is closed (nothing new is reachable later).
@@ -93,15 +95,24 @@ pub struct ReachSummary {
 }
 
 impl Info {
-    /// Adds the states reachable from the initial state (within the horizon).
+    /// Adds the states reachable from the initial state (within the horizon),
+    /// unless they take more than [`REACH_BUDGET`] node constructions (what
+    /// `solve --reachable` allows them).
     pub fn with_reachable(mut self, model: &mut Model) -> add::AddResult<Info> {
         let steps = model.horizon.map(|h| h.saturating_sub(1) as usize);
-        let r = crate::solve::reach::Reachable::compute(model, steps)?;
-        self.reachable = Some(ReachSummary {
-            states: r.states,
-            steps: r.layers.len() - 1,
-            closed: r.closed,
-        });
+        self.reachable = match Reachable::compute(model, steps, Some(REACH_BUDGET)) {
+            Ok(r) => Some(ReachSummary {
+                states: Some(r.states),
+                steps: r.layers.len() - 1,
+                closed: r.closed,
+            }),
+            Err(add::AddError::BuildLimit { .. }) => Some(ReachSummary {
+                states: None,
+                steps: 0,
+                closed: false,
+            }),
+            Err(e) => return Err(e),
+        };
         Ok(self)
     }
 
@@ -273,14 +284,26 @@ impl Info {
             self.reward_range.0, self.reward_range.1
         );
         let _ = writeln!(s, "  fingerprint: {}", self.fingerprint);
-        if let Some(r) = &self.reachable {
-            let _ = writeln!(
-                s,
-                "  reachable from the initial state: {} states, {} after {} steps",
-                r.states,
-                if r.closed { "closed" } else { "the horizon" },
-                r.steps
-            );
+        match &self.reachable {
+            Some(ReachSummary {
+                states: Some(n),
+                closed,
+                steps,
+            }) => {
+                let _ = writeln!(
+                    s,
+                    "  reachable from the initial state: {n} states, {} after {steps} steps",
+                    if *closed { "closed" } else { "the horizon" },
+                );
+            }
+            Some(_) => {
+                let _ = writeln!(
+                    s,
+                    "  reachable from the initial state: not computed within \
+                     {REACH_BUDGET} node constructions"
+                );
+            }
+            None => {}
         }
         if self.warnings.is_empty() {
             let _ = writeln!(s, "  warnings: none");

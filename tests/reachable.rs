@@ -121,7 +121,7 @@ fn layers_match_a_breadth_first_search() {
     }
     for mut model in models {
         assert!(!model.has_synchronic_arcs().unwrap(), "{}", model.file);
-        let r = Reachable::compute(&mut model, None).unwrap();
+        let r = Reachable::compute(&mut model, None, None).unwrap();
         assert!(r.closed);
         println!(
             "{}: {} reachable of {} states, closed after {} steps",
@@ -132,7 +132,7 @@ fn layers_match_a_breadth_first_search() {
         );
         check_layers(&mut model, &r);
         // Fewer layers than asked for when closed earlier; exactly as many otherwise.
-        let short = Reachable::compute(&mut model, Some(2)).unwrap();
+        let short = Reachable::compute(&mut model, Some(2), None).unwrap();
         assert_eq!(short.layers.len(), 3.min(r.layers.len()), "{}", model.file);
         check_layers(&mut model, &short);
     }
@@ -167,7 +167,7 @@ fn check_restricted(model: &mut Model, base: MdpOptions) {
         ..base.clone()
     };
     let sol = run(model, &opts);
-    let r = Reachable::compute(model, None).unwrap();
+    let r = Reachable::compute(model, None, None).unwrap();
     let (care, n) = sol.reachable.expect("reachable states");
     assert_eq!(n, r.states);
     assert_eq!(
@@ -283,4 +283,22 @@ fn reachability_past_the_node_limit_falls_back() {
     );
     assert_eq!(sol.steps.len(), 40);
     println!("{:?} after {} backups", sol.stop_reason, sol.iterations);
+}
+
+/// A construction budget stops the layers with `BuildLimit`, the same way on
+/// every run, and is lifted afterwards (recon_1's layers take 2.5 million
+/// constructions; the limit is checked every few thousand).
+#[test]
+fn reachability_within_a_budget() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let mut model = load(&corpus.join("ippc2011/mdp/recon_inst_mdp__1.spudd"));
+    let r = Reachable::compute(&mut model, None, Some(100_000));
+    assert!(matches!(r, Err(add::AddError::BuildLimit { .. })), "{r:?}");
+    let r = Reachable::compute(&mut model, None, Some(10_000_000)).unwrap();
+    assert_eq!(r.states, 468_512.0);
+    // No limit left behind: a long computation builds freely.
+    let r = Reachable::compute(&mut model, None, None).unwrap();
+    assert_eq!(r.states, 468_512.0);
 }

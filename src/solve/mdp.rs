@@ -17,7 +17,7 @@ use add::{Add, AddError};
 
 use super::backup::{bellman_until, Regression};
 use super::dense_backup::{BackupMode, DenseBackups, DIAGRAM_SHARE};
-use super::reach::Reachable;
+use super::reach::{Reachable, REACH_BUDGET};
 use super::workers::Workers;
 use super::{Clock, Limits, ProgressEvent, SolveError, StopReason};
 use crate::model::Model;
@@ -178,7 +178,12 @@ pub fn solve(
             let steps = horizon.map(|h| h.saturating_sub(1) as usize);
             // Cut short (a limit or a stop): the solve goes on for all states,
             // or stops at its first check.
-            let mut r = super::unless_interrupted(Reachable::compute(model, steps))?;
+            let r = Reachable::compute(model, steps, Some(REACH_BUDGET));
+            let r = match r {
+                Err(AddError::BuildLimit { .. }) => Ok(None),
+                r => super::unless_interrupted(r),
+            };
+            let mut r = r?;
             // Its intermediate diagrams are garbage now (all of the manager's
             // nodes when it ran out of them).
             model.gc(&mut r.as_mut().map(Reachable::roots))?;
@@ -189,7 +194,10 @@ pub fn solve(
                     value_nodes: 0,
                     policy_nodes: 0,
                     elapsed: clock.elapsed(),
-                    note: "reachable states not computed: solving for all states".into(),
+                    note: format!(
+                        "reachable states not computed (a limit, or more than {REACH_BUDGET} \
+                         node constructions): solving for all states"
+                    ),
                 });
             }
             r

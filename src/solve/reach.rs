@@ -43,8 +43,25 @@ impl Reachable {
     }
 
     /// Computes layers `0..=steps` (all until closed when `steps` is `None`),
-    /// stopping early once a layer is closed.
-    pub fn compute(model: &mut Model, steps: Option<usize>) -> AddResult<Reachable> {
+    /// stopping early once a layer is closed. With a `budget`, fails with
+    /// [`add::AddError::BuildLimit`] after that many node constructions
+    /// ([`add::Manager::built`]), so that where the layers are costly (IPPC
+    /// traffic_3) a caller can go on without them, the same way on every run.
+    pub fn compute(
+        model: &mut Model,
+        steps: Option<usize>,
+        budget: Option<u64>,
+    ) -> AddResult<Reachable> {
+        let built = model.mgr.built();
+        model
+            .mgr
+            .set_build_limit(budget.map(|b| built.saturating_add(b)));
+        let r = Self::layers(model, steps);
+        model.mgr.set_build_limit(None);
+        r
+    }
+
+    fn layers(model: &mut Model, steps: Option<usize>) -> AddResult<Reachable> {
         let start = model.mgr.unary(UnaryOp::NonZero, model.init)?;
         let (mut relations, moves) = transition_relations(model)?;
         let cur = model.current_vars();
@@ -90,6 +107,11 @@ impl Reachable {
         &mut self.layers
     }
 }
+
+/// The node constructions a solve lets the layers take (recon_3's took 113
+/// million, about 54 s on this project's 2-core machine; traffic_1's 31
+/// million).
+pub const REACH_BUDGET: u64 = 300_000_000;
 
 /// Garbage is collected between images once the manager holds this many
 /// nodes.
