@@ -237,6 +237,27 @@ fn discount_one_infinite_horizon_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `solve MODEL -o DIR/NAME.policy --report DIR/NAME.json --quiet EXTRA...`,
+/// which must succeed: the report, and the policy file's path.
+fn solve_quietly(
+    dir: &Path,
+    model: &Path,
+    name: &str,
+    extra: &[&str],
+) -> (serde_json::Value, PathBuf) {
+    let p = dir.join(format!("{name}.policy"));
+    let r = dir.join(format!("{name}.json"));
+    let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
+        vec![&"solve", &model, &"-o", &p, &"--report", &r, &"--quiet"];
+    for x in extra {
+        args.push(x);
+    }
+    let out = sperseus(&args);
+    assert_success(name, &out);
+    let report = serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+    (report, p)
+}
+
 /// `--backups dense` solves an included model with every backup on tables:
 /// the report counts them, the policy file records the option, and the value
 /// is the diagrams' (machine.spudd, 49 iterations and the policy sweep).
@@ -246,22 +267,7 @@ fn solve_with_dense_backups() {
     let model = common::project_model("machine.spudd");
     let mut values = Vec::new();
     for mode in ["dense", "diagrams"] {
-        let p = dir.join(format!("{mode}.policy"));
-        let r = dir.join(format!("{mode}.json"));
-        let out = sperseus(&[
-            &"solve",
-            &model,
-            &"-o",
-            &p,
-            &"--report",
-            &r,
-            &"--quiet",
-            &"--backups",
-            &mode,
-        ]);
-        assert_success(mode, &out);
-        let report: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+        let (report, p) = solve_quietly(&dir, &model, mode, &["--backups", mode]);
         let dense = if mode == "dense" { 50 } else { 0 };
         assert_eq!(
             report["dense_backups"],
@@ -295,17 +301,8 @@ fn solve_reachable_states_only() {
     let model = common::project_model("courier.spudd");
     let mut reports = Vec::new();
     for (name, extra) in [("full", None), ("reachable", Some("--reachable"))] {
-        let p = dir.join(format!("{name}.policy"));
-        let r = dir.join(format!("{name}.json"));
-        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
-            vec![&"solve", &model, &"-o", &p, &"--report", &r, &"--quiet"];
-        if let Some(x) = &extra {
-            args.push(x);
-        }
-        let out = sperseus(&args);
-        assert_success(name, &out);
-        let report: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+        let flags: Vec<&str> = extra.into_iter().collect();
+        let (report, p) = solve_quietly(&dir, &model, name, &flags);
         let shown = sperseus(&[&"policy", &"show", &p]);
         assert_success("show", &shown);
         let mentions = text(&shown.stdout).contains("reachable from the initial state only");
