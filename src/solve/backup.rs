@@ -153,7 +153,7 @@ pub(crate) fn fold_within(
 /// value over next-step variables), folded into their maximum and the policy
 /// that attains it (ties within `tie` to the later action), with the largest
 /// error of the merges within `reg.eps`.
-pub(crate) fn fold_actions(
+fn fold_actions(
     model: &mut Model,
     vp: Add,
     range: Range<usize>,
