@@ -591,3 +591,44 @@ fn threads_write_the_same_policy() {
         assert_eq!(one.value(), two.value(), "{}", m.display());
     }
 }
+
+/// POMDP-IR ties go to the null value: patrol-ir's `report` pays +1 for the
+/// person's room and -0.5 otherwise, so a commit pays exactly when b(room) >
+/// 1/3. At the uniform initial belief committing and not committing are worth
+/// the same, and the first decision is `none`; over simulated runs every commit
+/// is made above the threshold and every `none` at or below it.
+#[test]
+fn ir_commits_only_above_the_threshold() {
+    use sperseus::run::controller::Controller;
+    use sperseus::run::simulate::{simulate, SimOptions, TraceStep};
+    let dir = temp_dir("ir-ties");
+    let model = common::project_model("patrol-ir.sp");
+    let s = solve(&model, &dir, "patrol", &[]);
+    let m = sperseus::Model::load(&model).unwrap();
+    let none = m.ir_factors[0].values.iter().position(|v| v == "none");
+    let mut c = Controller::new(m, &s.file()).unwrap();
+    c.reset().unwrap();
+    assert_eq!(c.action().unwrap().ir, vec![none.unwrap()]);
+    let (mut commits, mut nulls) = (0u64, 0u64);
+    let mut sink = |_: &sperseus::Model, st: &TraceStep| {
+        let b = &st.marginals[1]; // person
+        match st.ir[0] {
+            3 => {
+                nulls += 1;
+                assert!(b.iter().all(|&p| p <= 1.0 / 3.0 + 1e-9), "{st:?}");
+            }
+            k => {
+                commits += 1;
+                assert!(b[k] > 1.0 / 3.0, "{st:?}");
+            }
+        }
+        Ok(())
+    };
+    let opts = SimOptions {
+        episodes: 50,
+        steps: 30,
+        seed: 4,
+    };
+    simulate(&mut c, &opts, Some(&mut sink)).unwrap();
+    assert!(commits > 0 && nulls > 0, "commits {commits}, nulls {nulls}");
+}

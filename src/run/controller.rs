@@ -2,9 +2,17 @@
 //! the belief exactly ([`crate::run::belief`]) and chooses actions.
 //!
 //! - **POMDP policies** (alpha vectors): the action is that of the vector with the
-//!   largest `E_b[alpha_k]` in the current step's set (ties: the first vector), with
-//!   the vector's information-action (IR) choices; its value is that expectation.
-//!   [`Controller::observe`] takes one value index per observation variable.
+//!   largest `E_b[alpha_k]` in the current step's set (ties: the first vector);
+//!   its value is that expectation. [`Controller::observe`] takes one value index
+//!   per observation variable.
+//! - **Information actions (POMDP-IR)** change only the reward, so they are
+//!   chosen at the current belief: per factor the value of largest expected
+//!   reward, ties to the null value (a commit only above its threshold `beta`,
+//!   [`crate::solve::perseus::ir::prefer_null`]). A vector stands for its plan
+//!   with the IR choices it was built with; with the IR choices of the current
+//!   belief the same plan is worth `E_b[alpha_k] - E_b[R_ir_k] + E_b[R_ir_b] >=
+//!   E_b[alpha_k]`, and the vector maximising that is chosen and its value
+//!   reported (without IR factors this is the rule above).
 //! - **MDP policies**: the controller tracks the true state as a point-mass
 //!   belief, and the "observation" passed to [`Controller::observe`] is the next
 //!   state (one value index per state variable). The action is the policy
@@ -39,6 +47,7 @@ use add::{Add, AddError, Roots};
 use crate::model::Model;
 use crate::policy::{PolicyBody, PolicyError, PolicyFile};
 use crate::run::belief::{self, Belief, BeliefError, UpdatePlan};
+use crate::solve::perseus::ir::prefer_null;
 
 /// What to do now.
 #[derive(Clone, Debug, PartialEq)]
@@ -47,7 +56,8 @@ pub struct Decision {
     pub action: usize,
     /// One value index per information-reward factor (`model.ir_factors`).
     pub ir: Vec<usize>,
-    /// The policy's value of the belief (POMDP: `E_b[alpha]` of the chosen vector;
+    /// The policy's value of the belief (POMDP: `E_b[alpha]` of the chosen vector,
+    /// with its IR rewards replaced by those of the IR choices made at `b`;
     /// MDP: `V(s)` or `E_b[Q_a]`). NaN when unknown (an overridden action with no
     /// vector of its own).
     pub value: f64,
@@ -358,18 +368,17 @@ impl Controller {
                     .filter(|v| v.action == action)
                     .cloned()
                     .collect();
-                let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-                let values = belief::values_of(&self.model, &b, &alphas)?;
-                let mut best: Option<(f64, &Vector)> = None;
-                for (v, &x) in set.iter().zip(&values) {
-                    if best.is_none_or(|(y, _)| x > y) {
-                        best = Some((x, v));
+                let (ir, values) = self.ir_adjusted(&b, &set)?;
+                let mut best: Option<f64> = None;
+                for &x in &values {
+                    if best.is_none_or(|y| x > y) {
+                        best = Some(x);
                     }
                 }
                 match best {
-                    Some((x, v)) => Decision {
+                    Some(x) => Decision {
                         action,
-                        ir: self.fill_ir(&b, &v.ir)?,
+                        ir,
                         value: x,
                     },
                     None => Decision {
@@ -455,9 +464,8 @@ impl Controller {
         let t = self.t.min(self.steps.len() - 1);
         match &self.steps {
             Steps::Pomdp(s) => {
-                let set = &s[t];
-                let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-                let values = belief::values_of(&self.model, &b, &alphas)?;
+                let set = s[t].clone();
+                let (ir, values) = self.ir_adjusted(&b, &set)?;
                 let mut best = 0;
                 let mut best_v = f64::NEG_INFINITY;
                 for (k, &x) in values.iter().enumerate() {
@@ -466,10 +474,9 @@ impl Controller {
                         best = k;
                     }
                 }
-                let v = set[best].clone();
                 Ok(Decision {
-                    action: v.action,
-                    ir: self.fill_ir(&b, &v.ir)?,
+                    action: set[best].action,
+                    ir,
                     value: best_v,
                 })
             }
@@ -560,15 +567,36 @@ impl Controller {
                 continue;
             }
             let values = belief::values_of(&self.model, b, &self.model.ir_factors[i].rewards)?;
-            let mut best = (0, f64::NEG_INFINITY);
-            for (v, x) in values.into_iter().enumerate() {
-                if x > best.1 {
-                    best = (v, x);
-                }
-            }
-            out.push(best.0);
+            out.push(prefer_null(
+                &mut self.model.mgr,
+                &self.model.ir_factors[i],
+                &values,
+            )?);
         }
         Ok(out)
+    }
+
+    /// The IR choices at `b` and each vector's value with them:
+    /// `E_b[alpha_k] - E_b[R_ir_k] + E_b[R_ir_b]` (a vector's IR choices that
+    /// are unknown, `usize::MAX`, count as the belief's).
+    fn ir_adjusted(
+        &mut self,
+        b: &Belief,
+        set: &[Vector],
+    ) -> Result<(Vec<usize>, Vec<f64>), ControlError> {
+        let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+        let mut values = belief::values_of(&self.model, b, &alphas)?;
+        let ir = self.fill_ir(b, &[])?;
+        for (f, &best) in ir.iter().enumerate() {
+            let e = belief::values_of(&self.model, b, &self.model.ir_factors[f].rewards)?;
+            for (x, v) in values.iter_mut().zip(set) {
+                let own = v.ir[f];
+                if own != usize::MAX && own != best {
+                    *x += e[best] - e[own];
+                }
+            }
+        }
+        Ok((ir, values))
     }
 
     /// A full manager assignment with the current state variables set.

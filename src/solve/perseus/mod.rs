@@ -46,7 +46,7 @@ mod driver;
 mod finite;
 mod infinite;
 mod initial;
-mod ir;
+pub mod ir;
 mod iteration;
 mod options;
 mod point_backup;
