@@ -81,7 +81,7 @@ pub fn load_model(path: &std::path::Path) -> Result<Model, ExitCode> {
     }
 }
 
-fn render(d: &Diagnostic) -> String {
+pub(crate) fn render(d: &Diagnostic) -> String {
     let mut s = d.render();
     if !s.ends_with('\n') {
         s.push('\n');

@@ -7,6 +7,7 @@ use clap::Args;
 
 use crate::policy::PolicyFile;
 use crate::run::controller::Controller;
+use crate::run::scenario::{self, RunStats, Scenario, Scripted};
 use crate::run::simulate::{self, SimError, SimOptions};
 use crate::run::trace::TraceWriter;
 
@@ -20,9 +21,10 @@ pub struct SimulateArgs {
     /// Number of episodes.
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,
-    /// Steps per episode (finite-horizon policies stop at their horizon).
-    #[arg(long, default_value_t = 100)]
-    pub steps: u64,
+    /// Steps per episode (finite-horizon policies stop at their horizon; default
+    /// the scenario's `steps`, else 100).
+    #[arg(long)]
+    pub steps: Option<u64>,
     /// Seed of every random draw (same seed, same output).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -32,6 +34,19 @@ pub struct SimulateArgs {
     /// Write every step to this file: CSV if it ends in `.csv`, else JSON lines.
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// A scenario file (RON, or JSON when it ends in `.json`): known initial
+    /// values, scripted true state, end actions, belief watches.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Watch a belief: `VAR=VALUE:THRESHOLD[:ACTION]` measures the steps from a
+    /// switch of VAR's true value to VALUE until b(VAR=VALUE) > THRESHOLD, and
+    /// from there to ACTION (repeatable; added to the scenario's).
+    #[arg(long)]
+    pub detect: Vec<String>,
+    /// End an episode once this action is taken (repeatable; added to the
+    /// scenario's `end`).
+    #[arg(long)]
+    pub end: Vec<String>,
 }
 
 /// Loads a model and a policy into a [`Controller`], printing errors.
@@ -53,15 +68,65 @@ pub fn load_controller(model: &Path, policy: &Path) -> Result<Controller, ExitCo
     }
 }
 
+/// The script of a run: the scenario file's, or a plain one, with the
+/// command line's watches and end actions.
+fn script_of(args: &SimulateArgs, ctrl: &Controller) -> Result<Option<Scripted>, ExitCode> {
+    let model = ctrl.model();
+    let mut script = match &args.scenario {
+        Some(path) => {
+            let checked = Scenario::load(path)
+                .and_then(|(s, src)| Scripted::new(&s, &src, model, args.steps));
+            match checked {
+                Ok(s) => Some(s),
+                Err(d) => {
+                    eprint!("{}", super::render(&d));
+                    return Err(ExitCode::from(2));
+                }
+            }
+        }
+        None if !args.detect.is_empty() || !args.end.is_empty() => {
+            Some(Scripted::plain(model, args.steps.unwrap_or(100)))
+        }
+        None => None,
+    };
+    if let Some(s) = script.as_mut() {
+        for d in &args.detect {
+            match scenario::parse_detect(model, d) {
+                Ok(r) => s.detect.push(r),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return Err(ExitCode::from(2));
+                }
+            }
+        }
+        for a in &args.end {
+            match model.action_index(a) {
+                Some(i) => s.add_end(i),
+                None => {
+                    eprintln!("error: --end {a}: the model has no action `{a}`");
+                    return Err(ExitCode::from(2));
+                }
+            }
+        }
+    }
+    Ok(script)
+}
+
 /// Runs `sperseus simulate`.
 pub fn run(args: SimulateArgs) -> ExitCode {
     let mut ctrl = match load_controller(&args.model, &args.policy) {
         Ok(c) => c,
         Err(code) => return code,
     };
+    let mut script = match script_of(&args, &ctrl) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
     let opts = SimOptions {
         episodes: args.episodes,
-        steps: args.steps,
+        steps: script
+            .as_ref()
+            .map_or(args.steps.unwrap_or(100), |s| s.steps),
         seed: args.seed,
     };
     let mut writer = match &args.trace {
@@ -74,12 +139,33 @@ pub fn run(args: SimulateArgs) -> ExitCode {
         },
         None => None,
     };
-    let result = match writer.as_mut() {
-        Some(w) => {
-            let mut sink = |m: &crate::model::Model, st: &simulate::TraceStep| w.write(m, st);
-            simulate::simulate(&mut ctrl, &opts, Some(&mut sink))
-        }
-        None => simulate::simulate(&mut ctrl, &opts, None),
+    // Per-episode counts for scripted and POMDP-IR runs.
+    let mut stats = (script.is_some() || !ctrl.model().ir_factors.is_empty()).then(|| {
+        let (detect, groups, end) = match &script {
+            Some(s) => (
+                s.detect.clone(),
+                s.groups.clone(),
+                (0..ctrl.model().actions.len())
+                    .filter(|&a| simulate::Script::ends(s, a))
+                    .collect(),
+            ),
+            None => (Vec::new(), Vec::new(), Vec::new()),
+        };
+        RunStats::new(ctrl.model(), detect, groups, end)
+    });
+    let traced = writer.is_some() || stats.is_some();
+    let result = {
+        let mut sink = |m: &crate::model::Model, st: &simulate::TraceStep| {
+            if let Some(s) = stats.as_mut() {
+                s.record(st);
+            }
+            match writer.as_mut() {
+                Some(w) => w.write(m, st),
+                None => Ok(()),
+            }
+        };
+        let script = script.as_mut().map(|s| s as &mut dyn simulate::Script);
+        simulate::simulate_with(&mut ctrl, &opts, script, traced.then_some(&mut sink))
     };
     let result = result.and_then(|r| {
         if let Some(w) = writer.as_mut() {
@@ -87,14 +173,26 @@ pub fn run(args: SimulateArgs) -> ExitCode {
         }
         Ok::<_, SimError>(r)
     });
+    if let Some(s) = stats.as_mut() {
+        s.finish();
+    }
     match result {
         Ok(r) => {
             if args.json {
                 let mut j = r.to_json(ctrl.model());
                 j["seed"] = args.seed.into();
+                if let Some(s) = &stats {
+                    j["per_episode"] = s.to_json(ctrl.model());
+                }
+                if let Some(p) = &args.scenario {
+                    j["scenario"] = p.display().to_string().into();
+                }
                 println!("{j}");
             } else {
                 print!("{}", r.to_text(ctrl.model()));
+                if let Some(s) = &stats {
+                    print!("{}", s.to_text(ctrl.model()));
+                }
             }
             ExitCode::SUCCESS
         }

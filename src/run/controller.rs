@@ -323,6 +323,21 @@ impl Controller {
         Ok(())
     }
 
+    /// Starts an episode from the belief `b` (a distribution over the model's
+    /// current state variables, e.g. the initial belief conditioned on what is
+    /// known of this run; see [`crate::run::scenario`]).
+    pub fn reset_to_belief(&mut self, b: Belief) -> Result<(), ControlError> {
+        self.state = if self.is_mdp() {
+            b.as_point(&mut self.model)?
+        } else {
+            None
+        };
+        self.belief = Some(b);
+        self.t = 0;
+        self.pending = None;
+        Ok(())
+    }
+
     /// Starts an episode at a known state (`state[i]`: value index of state
     /// variable `i`): a point-mass belief.
     pub fn reset_to_state(&mut self, state: &[usize]) -> Result<(), ControlError> {

@@ -6,6 +6,8 @@
 //!   current belief: best action, IR choices, updates on observations.
 //! - [`simulate`]: seeded simulation of a controller on its model.
 //! - [`trace`]: simulation traces as JSON lines or CSV.
+//! - [`scenario`]: scripted runs (scenario files: known initial values, held
+//!   or replaced true transitions, end actions) and their per-episode counts.
 //! - [`session`]: the command protocol of `sperseus run` (JSON lines or a
 //!   readable prompt) over any reader and writer.
 //!
@@ -13,6 +15,7 @@
 
 pub mod belief;
 pub mod controller;
+pub mod scenario;
 pub mod session;
 pub mod simulate;
 pub mod trace;

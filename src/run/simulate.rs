@@ -19,6 +19,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 use crate::model::Model;
+use crate::run::belief::Belief;
 use crate::run::controller::{ControlError, Controller};
 
 /// Errors of a simulation.
@@ -126,6 +127,38 @@ impl World {
         sample_joint(model, init, &cur, rng, "the initial state")
     }
 
+    /// Draws a state from the initial belief conditioned on `fixed` (pairs of a
+    /// state variable's index and its value index); the fixed variables take
+    /// their values without a draw.
+    pub fn initial_state_given(
+        &self,
+        model: &mut Model,
+        fixed: &[(usize, usize)],
+        rng: &mut StdRng,
+    ) -> Result<Vec<usize>, SimError> {
+        if fixed.is_empty() {
+            return self.initial_state(model, rng);
+        }
+        let at: Vec<(Var, usize)> = fixed
+            .iter()
+            .map(|&(i, x)| (model.state_vars[i].var, x))
+            .collect();
+        let init = model.mgr.restrict(model.init, &at)?;
+        let free: Vec<usize> = (0..model.state_vars.len())
+            .filter(|i| fixed.iter().all(|f| f.0 != *i))
+            .collect();
+        let vars: Vec<Var> = free.iter().map(|&i| model.state_vars[i].var).collect();
+        let drawn = sample_joint(model, init, &vars, rng, "the initial state")?;
+        let mut out = vec![0; model.state_vars.len()];
+        for &(i, x) in fixed {
+            out[i] = x;
+        }
+        for (&i, x) in free.iter().zip(drawn) {
+            out[i] = x;
+        }
+        Ok(out)
+    }
+
     /// Draws the next state after `action` in `state`.
     pub fn next_state(
         &self,
@@ -134,7 +167,24 @@ impl World {
         action: usize,
         rng: &mut StdRng,
     ) -> Result<Vec<usize>, SimError> {
+        self.next_state_with(model, state, action, &[], rng)
+    }
+
+    /// Draws the next state after `action` in `state`, with the distribution of
+    /// next value of state variable `i` replaced by `replaced[i]` where that is
+    /// `Some` (one probability per value: an intervention, which the other
+    /// variables' CPTs see through their synchronic arcs). A missing entry
+    /// (`replaced` shorter than the state) follows the model.
+    pub fn next_state_with(
+        &self,
+        model: &mut Model,
+        state: &[usize],
+        action: usize,
+        replaced: &[Option<Vec<f64>>],
+        rng: &mut StdRng,
+    ) -> Result<Vec<usize>, SimError> {
         let n = model.state_vars.len();
+        let replaced_of = |i: usize| replaced.get(i).and_then(|r| r.as_ref());
         if self.simple_cpt[action].iter().all(|&b| b) {
             let mut assign = vec![0usize; model.mgr.var_count()];
             for (sv, &x) in model.state_vars.iter().zip(state) {
@@ -146,9 +196,14 @@ impl World {
                 let sv = &model.state_vars[i];
                 let c = model.actions[action].cpts[i];
                 w.clear();
-                for j in 0..sv.values.len() {
-                    assign[sv.next.index()] = j;
-                    w.push(model.mgr.eval(c, &assign)?);
+                match replaced_of(i) {
+                    Some(p) => w.extend_from_slice(p),
+                    None => {
+                        for j in 0..sv.values.len() {
+                            assign[sv.next.index()] = j;
+                            w.push(model.mgr.eval(c, &assign)?);
+                        }
+                    }
                 }
                 let j = categorical(&w, rng, &|| format!("state variable `{}`", sv.name))?;
                 assign[sv.next.index()] = j;
@@ -163,8 +218,11 @@ impl World {
             .map(|(sv, &x)| (sv.var, x))
             .collect();
         let mut joint = model.mgr.one();
-        for c in model.actions[action].cpts.clone() {
-            let r = model.mgr.restrict(c, &fixed)?;
+        for (i, c) in model.actions[action].cpts.clone().into_iter().enumerate() {
+            let r = match replaced_of(i) {
+                Some(p) => model.mgr.var_table(model.state_vars[i].next, p)?,
+                None => model.mgr.restrict(c, &fixed)?,
+            };
             joint = model.mgr.times(joint, r)?;
         }
         let next = model.next_vars();
@@ -408,12 +466,46 @@ pub(crate) fn num(x: f64) -> serde_json::Value {
 /// A receiver of trace steps (see [`simulate`]).
 pub type TraceSink<'a> = &'a mut dyn FnMut(&Model, &TraceStep) -> Result<(), SimError>;
 
+/// What a scripted run changes in a simulation (a scenario file,
+/// [`crate::run::scenario`]): the true initial state and the robot's initial
+/// belief, the true transitions of some variables, and the actions that end an
+/// episode.
+pub trait Script {
+    /// The true initial state of an episode.
+    fn initial_state(
+        &mut self,
+        model: &mut Model,
+        world: &World,
+        rng: &mut StdRng,
+    ) -> Result<Vec<usize>, SimError>;
+    /// The controller's initial belief (`None`: the model's initial belief).
+    fn initial_belief(&mut self, model: &mut Model) -> Result<Option<Belief>, SimError>;
+    /// Per state variable, the distribution of its value at step `step` (drawn
+    /// after `action` in `state`, the state of step `step - 1`) where the
+    /// script replaces the model's (see [`World::next_state_with`]).
+    fn replaced(&self, step: u64, state: &[usize], action: usize) -> Vec<Option<Vec<f64>>>;
+    /// Whether the episode ends once `action` has been taken.
+    fn ends(&self, action: usize) -> bool;
+}
+
 /// Runs `opts.episodes` episodes of the controller's policy. `trace`, when
 /// given, receives every step (with the belief's marginals; computing them
 /// costs time, so they are only computed for a trace).
 pub fn simulate(
     ctrl: &mut Controller,
     opts: &SimOptions,
+    trace: Option<TraceSink<'_>>,
+) -> Result<SimResult, SimError> {
+    simulate_with(ctrl, opts, None, trace)
+}
+
+/// [`simulate`] with a [`Script`]: its initial state and belief, its
+/// replaced transitions, and episodes that end at its end actions (an episode
+/// that ends early has fewer steps; `SimResult::steps` stays the limit).
+pub fn simulate_with(
+    ctrl: &mut Controller,
+    opts: &SimOptions,
+    mut script: Option<&mut dyn Script>,
     mut trace: Option<TraceSink<'_>>,
 ) -> Result<SimResult, SimError> {
     let world = World::new(ctrl.model_mut())?;
@@ -432,9 +524,18 @@ pub fn simulate(
     };
     for e in 0..opts.episodes {
         let mut rng = episode_rng(opts.seed, e);
-        let mut s = world.initial_state(ctrl.model_mut(), &mut rng)?;
+        let mut s = match script.as_mut() {
+            Some(sc) => sc.initial_state(ctrl.model_mut(), &world, &mut rng)?,
+            None => world.initial_state(ctrl.model_mut(), &mut rng)?,
+        };
+        let b0 = match script.as_mut() {
+            Some(sc) => sc.initial_belief(ctrl.model_mut())?,
+            None => None,
+        };
         if ctrl.is_mdp() {
             ctrl.reset_to_state(&s)?;
+        } else if let Some(b) = b0 {
+            ctrl.reset_to_belief(b)?;
         } else {
             ctrl.reset()?;
         }
@@ -451,7 +552,13 @@ pub fn simulate(
             } else {
                 Vec::new()
             };
-            let next = world.next_state(ctrl.model_mut(), &s, d.action, &mut rng)?;
+            let next = match script.as_ref() {
+                Some(sc) => {
+                    let r = sc.replaced(t + 1, &s, d.action);
+                    world.next_state_with(ctrl.model_mut(), &s, d.action, &r, &mut rng)?
+                }
+                None => world.next_state(ctrl.model_mut(), &s, d.action, &mut rng)?,
+            };
             let o = world.observation(ctrl.model_mut(), &s, &next, d.action, &mut rng)?;
             if let Some(tr) = trace.as_mut() {
                 tr(
@@ -467,6 +574,9 @@ pub fn simulate(
                         reward: r,
                     },
                 )?;
+            }
+            if script.as_ref().is_some_and(|sc| sc.ends(d.action)) {
+                break;
             }
             if t + 1 < steps {
                 if ctrl.is_mdp() {

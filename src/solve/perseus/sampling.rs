@@ -1,5 +1,7 @@
-//! Belief points by simulation from the initial belief: episodes that follow
-//! QMDP at a sampled true state or the current vectors, with random exploration.
+//! Belief points by simulation from the initial belief (or from the model's
+//! extra initial beliefs, `adjunct init...`, when it has some): episodes that
+//! follow QMDP at a sampled true state or the current vectors, with random
+//! exploration.
 
 use add::{Add, AddResult};
 use rand::rngs::StdRng;
@@ -53,6 +55,23 @@ pub(super) fn sample_beliefs(
     let na = model.actions.len();
     let far =
         |points: &[FactoredBelief], b: &FactoredBelief| points.iter().all(|p| p.distance(b) > 1e-3);
+    // Extra initial beliefs (`adjunct init...`, e.g. one per known value of a
+    // constant variable, where b0 leaves it uncertain): points of their own,
+    // and episodes start from each of them in turn (b0 stays the first point).
+    // Without them every episode starts from b0.
+    let mut starts = Vec::with_capacity(model.extra_inits.len());
+    for (_, f) in model.extra_inits.clone() {
+        let Some(b) = unless_interrupted(FactoredBelief::from_joint(model, f))? else {
+            return Ok(points);
+        };
+        if points.len() < opts.beliefs && far(&points, &b) {
+            points.push(b.clone());
+        }
+        starts.push(b);
+    }
+    if starts.is_empty() {
+        starts.push(b0.clone());
+    }
     let mut episodes = 0;
     while points.len() < opts.beliefs
         && episodes < 20 * opts.beliefs.max(1)
@@ -60,8 +79,9 @@ pub(super) fn sample_beliefs(
     {
         episodes += 1;
         let follow_qmdp = set.is_none() || rng.gen::<f64>() < opts.qmdp_episodes;
-        let mut s = sample_state(rng, b0);
-        let mut b = b0.clone();
+        let start = &starts[(episodes - 1) % starts.len()];
+        let mut s = sample_state(rng, start);
+        let mut b = start.clone();
         for t in 0..episode_length {
             let a = if rng.gen::<f64>() < opts.explore {
                 rng.gen_range(0..na)
