@@ -23,6 +23,7 @@ pub mod cli;
 pub mod format;
 pub mod info;
 pub mod model;
+pub mod plot;
 pub mod policy;
 pub mod run;
 pub mod solve;

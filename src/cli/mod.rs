@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod convert;
 pub mod evaluate;
+pub mod plot;
 pub mod run;
 pub mod simulate;
 pub mod solve;
@@ -55,6 +56,12 @@ pub enum Command {
     Evaluate(evaluate::EvaluateArgs),
     /// Convert a model to the Symbolic Perseus dialect or to a `.pomdp` file.
     Convert(convert::ConvertArgs),
+    /// Draw SVG pictures: a simulation trace, a solve's convergence.
+    Plot {
+        /// What to draw.
+        #[command(subcommand)]
+        what: plot::PlotCommand,
+    },
 }
 
 /// `sperseus policy ...`.
@@ -159,5 +166,6 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Evaluate(args) => evaluate::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Plot { what } => plot::run(what),
     }
 }

@@ -12,7 +12,7 @@ use crate::policy::{CheckpointWriter, PolicyFile};
 use crate::solve::dense_backup::BackupMode;
 use crate::solve::mdp::{self, MdpOptions};
 use crate::solve::perseus::{self, PerseusOptions, PerseusSolution};
-use crate::solve::{Limits, ProgressEvent, StopFlag};
+use crate::solve::{Limits, ProgressEvent, Report, SeriesPoint, StopFlag};
 
 /// Options of `sperseus solve`.
 #[derive(Debug, Args)]
@@ -275,7 +275,11 @@ pub fn run(args: SolveArgs) -> ExitCode {
     };
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
-    let result = mdp::solve(&mut model, &opts, &limits, &mut |e| progress.show(e));
+    let mut series = Vec::new();
+    let result = mdp::solve(&mut model, &opts, &limits, &mut |e| {
+        series.push(SeriesPoint::of(e));
+        progress.show(e)
+    });
     progress.finish();
     let sol = match result {
         Ok(s) => s,
@@ -299,7 +303,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
         return ExitCode::FAILURE;
     }
     let report = match sol.report(&mut model, seconds) {
-        Ok(r) => r,
+        Ok(r) => Report { series, ..r },
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::FAILURE;
@@ -381,11 +385,15 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
     // serialisation and I/O, several percent of a short solve).
     let writer = CheckpointWriter::start(args.output.clone());
     let mut build_error = None;
+    let mut series = Vec::new();
     let result = perseus::solve(
         &mut model,
         &opts,
         &limits,
-        &mut |e| progress.show(e),
+        &mut |e| {
+            series.push(SeriesPoint::of(e));
+            progress.show(e)
+        },
         &mut |model, sol| match sol.to_policy(model, options.clone()) {
             Ok(f) => writer.send(f),
             Err(e) => build_error = Some(e.to_string()),
@@ -418,7 +426,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         }
     }
     let report = match sol.report(&mut model, seconds) {
-        Ok(r) => r,
+        Ok(r) => Report { series, ..r },
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::FAILURE;

@@ -218,6 +218,7 @@ pub fn solve(
                         "reachable states not computed (a limit, or more than {REACH_BUDGET} \
                          node constructions): solving for all states"
                     ),
+                    initial_value: None,
                 });
             }
             r
@@ -405,7 +406,15 @@ fn event(
         policy_nodes: model.mgr.node_count(p).unwrap_or(0),
         elapsed: clock.elapsed(),
         note,
+        initial_value: initial_value(model, v),
     }
+}
+
+/// `E_init[V]`, computed without building diagrams (`None` if it fails).
+fn initial_value(model: &Model, v: Add) -> Option<f64> {
+    let cur = model.current_vars();
+    let e = model.mgr.sum_of_products(model.init, &[v], &cur).ok()?;
+    e.first().copied()
 }
 
 fn infinite(
@@ -644,6 +653,7 @@ impl MdpSolution {
             steps_solved: None,
             dense_backups: Some(sol.dense_backups),
             reachable_states: sol.reachable.map(|(_, n)| n),
+            series: Vec::new(),
         })
     }
 }

@@ -18,7 +18,7 @@ mod report;
 mod workers;
 
 pub use limits::{Clock, Limits, StopFlag, StopReason};
-pub use report::{peak_memory_bytes, ProgressEvent, Report};
+pub use report::{peak_memory_bytes, ProgressEvent, Report, SeriesPoint};
 
 /// The discount and horizon of a solve: the options' overrides, else the
 /// model's. An options error when the discount is outside (0, 1], or is 1

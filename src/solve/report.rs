@@ -19,6 +19,37 @@ pub struct ProgressEvent {
     pub elapsed: f64,
     /// Free text (e.g. `round 2`, `V(b0) 12.3`).
     pub note: String,
+    /// The value at the initial belief after this iteration, when known
+    /// (POMDP: of the vector set; MDP: `E_init[V_n]`).
+    pub initial_value: Option<f64>,
+}
+
+/// One iteration of a solve, as the report's `series` records it.
+#[derive(Clone, Debug, Serialize)]
+pub struct SeriesPoint {
+    /// Iteration (backup) number; finite horizon: steps to go.
+    pub iteration: u64,
+    /// The value at the initial belief, when known.
+    pub initial_value: Option<f64>,
+    /// The event's Bellman error (MDP) or best improvement (POMDP).
+    pub bellman_error: f64,
+    /// Node count of the policy (MDP) or number of vectors (POMDP).
+    pub policy_nodes: usize,
+    /// Seconds since the start.
+    pub elapsed: f64,
+}
+
+impl SeriesPoint {
+    /// The series point of a progress event.
+    pub fn of(e: &ProgressEvent) -> SeriesPoint {
+        SeriesPoint {
+            iteration: e.iteration,
+            initial_value: e.initial_value.filter(|v| v.is_finite()),
+            bellman_error: e.bellman_error,
+            policy_nodes: e.policy_nodes,
+            elapsed: e.elapsed,
+        }
+    }
 }
 
 /// The JSON summary of `solve --report FILE`.
@@ -75,6 +106,10 @@ pub struct Report {
     /// then over the first decision's states.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reachable_states: Option<f64>,
+    /// Per iteration: `V(b0)`, the error and the policy's size (what `sperseus
+    /// plot convergence` draws); filled by `sperseus solve --report`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub series: Vec<SeriesPoint>,
 }
 
 /// Peak resident memory of this process (Linux `VmHWM`), 0 when unknown.

@@ -464,7 +464,10 @@ impl Scripted {
                     return Err(src.error_at(
                         &at("until"),
                         ErrorKind::Semantic,
-                        format!("step out of range: `until` {u} is not after `from` {}", e.from),
+                        format!(
+                            "step out of range: `until` {u} is not after `from` {}",
+                            e.from
+                        ),
                         format!("expected a step after {}", e.from),
                     ));
                 }
@@ -472,7 +475,10 @@ impl Scripted {
                     return Err(src.error_at(
                         &at("until"),
                         ErrorKind::Semantic,
-                        format!("step out of range: an episode has {steps} steps (0 to {})", steps - 1),
+                        format!(
+                            "step out of range: an episode has {steps} steps (0 to {})",
+                            steps - 1
+                        ),
                         format!("expected a step up to {steps}"),
                     ));
                 }
@@ -653,11 +659,7 @@ pub fn parse_detect(model: &Model, arg: &str) -> Result<DetectRule, String> {
     let (var, rest) = arg.split_once('=').ok_or_else(bad)?;
     let mut parts = rest.split(':');
     let value = parts.next().ok_or_else(bad)?;
-    let threshold: f64 = parts
-        .next()
-        .ok_or_else(bad)?
-        .parse()
-        .map_err(|_| bad())?;
+    let threshold: f64 = parts.next().ok_or_else(bad)?.parse().map_err(|_| bad())?;
     let then = parts.next();
     if parts.next().is_some() || !(threshold > 0.0 && threshold < 1.0) {
         return Err(bad());
@@ -760,4 +762,3 @@ impl Script for Scripted {
         self.end.get(action).copied().unwrap_or(false)
     }
 }
-

@@ -209,7 +209,11 @@ impl RunStats {
             .map(|(k, r)| {
                 let v = &model.state_vars[r.var];
                 let (d, a) = self.latencies(k);
-                let switched = self.detections.iter().filter(|e| e[k].switch.is_some()).count();
+                let switched = self
+                    .detections
+                    .iter()
+                    .filter(|e| e[k].switch.is_some())
+                    .count();
                 let mut o = json!({
                     "var": v.name,
                     "value": v.values[r.value],

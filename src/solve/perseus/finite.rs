@@ -126,6 +126,7 @@ pub(super) fn finite(
                 policy_nodes: by_togo.last().map_or(0, Vec::len),
                 elapsed: clock.elapsed(),
                 note: format!("round {}  {k} of {h} steps to go  V(b0) {v0:.6}", round + 1),
+                initial_value: Some(v0),
             });
             let mut roots = (&mut by_togo, &mut *qmdp, &mut best);
             model.gc(&mut roots)?;

@@ -141,6 +141,7 @@ pub(super) fn infinite(
                     set.len(),
                     sol.initial_value
                 ),
+                initial_value: Some(sol.initial_value),
             });
             timed(|t| &mut t.writing, || on_iteration(model, &sol));
             proj.retain(&set);

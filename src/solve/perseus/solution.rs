@@ -126,6 +126,7 @@ impl PerseusSolution {
             steps_solved: sol.steps_solved,
             dense_backups: None,
             reachable_states: None,
+            series: Vec::new(),
         })
     }
 }
