@@ -454,6 +454,24 @@ impl Controller {
         Ok(())
     }
 
+    /// MDP policies: records that the next state is `values` even when the
+    /// model gives it probability zero (an intervention of a scripted run,
+    /// [`crate::run::scenario`]), and moves to the next step. POMDP
+    /// policies: the same as [`observe`](Self::observe).
+    pub fn observe_intervened(&mut self, values: &[usize]) -> Result<(), ControlError> {
+        if !self.is_mdp() {
+            return self.observe(values);
+        }
+        self.action()?;
+        let nb = Belief::point(&mut self.model, values)?;
+        self.belief = Some(nb);
+        self.state = Some(values.to_vec());
+        self.t += 1;
+        self.pending = None;
+        self.maybe_gc()?;
+        Ok(())
+    }
+
     /// The marginal of every state variable under the current belief.
     pub fn belief_marginals(&mut self) -> Result<Vec<Vec<f64>>, ControlError> {
         let b = self.belief.ok_or(ControlError::NotStarted)?;

@@ -579,7 +579,9 @@ pub fn simulate_with(
                 break;
             }
             if t + 1 < steps {
-                if ctrl.is_mdp() {
+                if ctrl.is_mdp() && script.is_some() {
+                    ctrl.observe_intervened(&next)?;
+                } else if ctrl.is_mdp() {
                     ctrl.observe(&next)?;
                 } else {
                     ctrl.observe(&o)?;
