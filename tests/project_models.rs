@@ -37,7 +37,13 @@ fn every_project_model_loads_and_matches_its_snapshot() {
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
-    for expected in ["courier.spudd", "machine.spudd", "patrol-ir.sp", "tiger.sp"] {
+    for expected in [
+        "courier.spudd",
+        "machine.spudd",
+        "patrol-ir.sp",
+        "robot-therapist.sp",
+        "tiger.sp",
+    ] {
         assert!(
             names.iter().any(|n| n == expected),
             "{expected} missing from {names:?}"

@@ -152,6 +152,7 @@ pub fn run(args: SimulateArgs) -> ExitCode {
             None => (Vec::new(), Vec::new(), Vec::new()),
         };
         RunStats::new(ctrl.model(), detect, groups, end)
+            .with_step_seconds(script.as_ref().and_then(|s| s.step_seconds))
     });
     let traced = writer.is_some() || stats.is_some();
     let result = {

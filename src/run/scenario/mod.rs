@@ -23,6 +23,7 @@
 //!     detect: [(var: "Fat", value: "Tired", threshold: 0.8, then: "EndTherapy")],
 //!     groups: {"motivation": ["Nurture", "Challenge"]},
 //!     steps: 40,
+//!     step_seconds: 5.0,                 // durations also in seconds
 //! )
 //! ```
 //!
@@ -92,6 +93,10 @@ pub struct Scenario {
     /// Decisions per episode at most (`--steps` overrides it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steps: Option<u64>,
+    /// Seconds per decision step: the per-episode counts also give durations
+    /// in seconds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_seconds: Option<f64>,
 }
 
 /// One scripted variable over a range of steps.
@@ -314,11 +319,15 @@ struct Entry {
     kind: EntryKind,
 }
 
+/// A resolved transition row: action mask, conditions on the state before
+/// (variable, value), the distribution of the variable's value.
+type Row = (Vec<bool>, Vec<(usize, usize)>, Vec<f64>);
+
 #[derive(Clone, Debug)]
 enum EntryKind {
     Hold(usize),
-    /// Rows: (action mask, conditions on the state before, probabilities).
-    Transition(Vec<(Vec<bool>, Vec<(usize, usize)>, Vec<f64>)>),
+    /// Rows tried in order.
+    Transition(Vec<Row>),
 }
 
 /// A resolved belief watch: state variable, value, threshold, timed action.
@@ -348,6 +357,8 @@ pub struct Scripted {
     pub groups: Vec<(String, Vec<usize>)>,
     /// The step limit of an episode.
     pub steps: u64,
+    /// Seconds per decision step, when the scenario gives it.
+    pub step_seconds: Option<f64>,
 }
 
 /// Probabilities must sum to 1 within this.
@@ -613,6 +624,16 @@ impl Scripted {
             }
             groups.push((g.clone(), idx));
         }
+        if let Some(x) = scenario.step_seconds {
+            if !(x > 0.0 && x.is_finite()) {
+                return Err(src.error_at(
+                    &[Step::Field("step_seconds")],
+                    ErrorKind::Semantic,
+                    format!("{x} seconds per step"),
+                    "expected a positive number of seconds",
+                ));
+            }
+        }
         Ok(Scripted {
             known,
             initial,
@@ -621,6 +642,7 @@ impl Scripted {
             detect,
             groups,
             steps,
+            step_seconds: scenario.step_seconds,
         })
     }
 
@@ -635,6 +657,7 @@ impl Scripted {
             detect: Vec::new(),
             groups: Vec::new(),
             steps,
+            step_seconds: None,
         }
     }
 

@@ -48,6 +48,8 @@ pub struct RunStats {
     pub ended: Vec<bool>,
     /// Per episode, per watch, what was measured.
     pub detections: Vec<Vec<Detection>>,
+    /// Seconds per step, for durations in seconds.
+    pub step_seconds: Option<f64>,
 }
 
 impl RunStats {
@@ -79,7 +81,14 @@ impl RunStats {
             lengths: Vec::new(),
             ended: Vec::new(),
             detections: Vec::new(),
+            step_seconds: None,
         }
+    }
+
+    /// Also gives durations in seconds, `seconds` per step.
+    pub fn with_step_seconds(mut self, seconds: Option<f64>) -> RunStats {
+        self.step_seconds = seconds;
+        self
     }
 
     /// Records one step (steps of an episode in order, episodes in order).
@@ -214,6 +223,10 @@ impl RunStats {
                     .iter()
                     .filter(|e| e[k].switch.is_some())
                     .count();
+                let secs = |xs: &[f64]| -> Vec<f64> {
+                    let k = self.step_seconds.unwrap_or(f64::NAN);
+                    xs.iter().map(|x| x * k).collect()
+                };
                 let mut o = json!({
                     "var": v.name,
                     "value": v.values[r.value],
@@ -227,10 +240,16 @@ impl RunStats {
                     o["acted"] = a.len().into();
                     o["steps_to_action"] = stat(&a);
                 }
+                if self.step_seconds.is_some() {
+                    o["seconds_to_detect"] = stat(&secs(&d));
+                    if r.then.is_some() {
+                        o["seconds_to_action"] = stat(&secs(&a));
+                    }
+                }
                 o
             })
             .collect();
-        json!({
+        let mut out = json!({
             "episodes": self.actions.len(),
             "ended": self.ended.iter().filter(|&&e| e).count(),
             "steps": stat(&lengths),
@@ -238,18 +257,27 @@ impl RunStats {
             "groups": groups,
             "ir": ir,
             "detect": detect,
-        })
+        });
+        if let Some(k) = self.step_seconds {
+            let secs: Vec<f64> = lengths.iter().map(|x| x * k).collect();
+            out["step_seconds"] = num(k);
+            out["seconds"] = stat(&secs);
+        }
+        out
     }
 
     /// A readable summary.
     pub fn to_text(&self, model: &Model) -> String {
         let f = |xs: &[f64]| {
             let (m, _, h) = mean_ci(xs);
-            format!("{m:.2} ± {h:.2}")
+            match self.step_seconds {
+                Some(k) => format!("{m:.2} ± {h:.2} steps ({:.1} ± {:.1} s)", m * k, h * k),
+                None => format!("{m:.2} ± {h:.2} steps"),
+            }
         };
         let lengths: Vec<f64> = self.lengths.iter().map(|&x| x as f64).collect();
         let mut s = format!(
-            "per episode ({} episodes, {} ended on an end action):\n  steps {}\n",
+            "per episode ({} episodes, {} ended on an end action):\n  length {}\n",
             self.actions.len(),
             self.ended.iter().filter(|&&e| e).count(),
             f(&lengths)
@@ -266,7 +294,7 @@ impl RunStats {
             let v = &model.state_vars[r.var];
             let (d, a) = self.latencies(k);
             s.push_str(&format!(
-                "  {}={} above {}: detected in {} episodes, {} steps after the switch\n",
+                "  {}={} above {}: detected in {} episodes, {} after the switch\n",
                 v.name,
                 v.values[r.value],
                 r.threshold,
@@ -275,7 +303,7 @@ impl RunStats {
             ));
             if let Some(t) = r.then {
                 s.push_str(&format!(
-                    "    then {} in {} episodes, {} steps after the detection\n",
+                    "    then {} in {} episodes, {} after the detection\n",
                     model.actions[t].name,
                     a.len(),
                     f(&a)
