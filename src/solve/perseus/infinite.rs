@@ -166,6 +166,7 @@ pub(super) fn infinite(
                     sol.initial_value,
                     gap_note(&sol)
                 ),
+                initial_value: Some(sol.initial_value),
             });
             timed(|t| &mut t.writing, || on_iteration(model, &sol));
             proj.retain(&set);

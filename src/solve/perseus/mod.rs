@@ -48,7 +48,7 @@ mod finite;
 mod flat_tables;
 mod infinite;
 mod initial;
-mod ir;
+pub mod ir;
 mod iteration;
 mod options;
 mod point_backup;

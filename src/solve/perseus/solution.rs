@@ -165,6 +165,7 @@ impl PerseusSolution {
             relative_gap: sol.gap().map(|g| g.1),
             dense_backups: None,
             reachable_states: None,
+            series: Vec::new(),
         })
     }
 }
