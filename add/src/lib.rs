@@ -98,4 +98,4 @@ pub use dense::{DenseEliminator, DENSE_TABLE_LIMIT, DENSE_TABLE_MIN};
 pub use error::{AddError, AddResult};
 pub use flat::FlatSet;
 pub use manager::{Add, GcStats, Manager, Roots, Stats, Var, MAX_ARITY};
-pub use serial::{AddTable, TableNode, TableVar};
+pub use serial::{AddTable, Marks, PackedTable, TableEntry, TableNode, TableVar};

@@ -5,6 +5,14 @@
 //! leaf value or a variable with its children as indices of earlier entries, then
 //! the roots. Importing maps variables by name into the target manager, so a table
 //! can be read by a manager whose variable order differs.
+//!
+//! A [`PackedTable`] holds the same content in flat arrays (a quarter of the
+//! memory), checks it as it is built, and serialises exactly as the
+//! [`AddTable`] with the same content.
+
+mod packed;
+
+pub use packed::{Marks, PackedTable, TableEntry};
 
 use hashbrown::HashMap;
 use serde::{Deserialize, Serialize};
