@@ -44,7 +44,7 @@ fn reward_policy(model: &Model) -> PolicyFile {
             error_bound: None,
             options: vec![],
         },
-        table: model.mgr.export(&roots).unwrap(),
+        table: model.mgr.export_packed(&roots).unwrap(),
         body: PolicyBody::Pomdp {
             steps: vec![(0..roots.len())
                 .map(|k| AlphaVector {

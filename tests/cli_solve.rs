@@ -129,15 +129,14 @@ fn solve_with_report() {
     };
     assert_eq!(steps.len(), 1);
     // The file and the report agree on the value range.
-    let roots = file.table.roots.clone();
+    let roots = file.table.roots();
     let mut leaves = vec![];
-    let mut stack = vec![roots[steps[0].value.expect("the first value") as usize] as usize];
-    while let Some(i) = stack.pop() {
-        match &file.table.nodes[i] {
-            add::TableNode::Leaf(x) => leaves.push(*x),
-            add::TableNode::Node(_, kids) => stack.extend(kids.iter().map(|&k| k as usize)),
+    let value = roots[steps[0].value.expect("the first value") as usize];
+    file.table.visit(value, &mut add::Marks::default(), |_, e| {
+        if let add::TableEntry::Leaf(x) = e {
+            leaves.push(x);
         }
-    }
+    });
     let lo = leaves.iter().cloned().fold(f64::INFINITY, f64::min);
     let hi = leaves.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     // (to 1e-12: serde_json's default float parsing is not exactly round-trip)

@@ -27,7 +27,7 @@ fn tmp(name: &str) -> PathBuf {
 fn reward_policy(model_path: &Path, out: &Path) {
     let model = Model::load(model_path).unwrap();
     let roots: Vec<Add> = model.actions.iter().map(|a| a.reward).collect();
-    let table = model.mgr.export(&roots).unwrap();
+    let table = model.mgr.export_packed(&roots).unwrap();
     let p = PolicyFile {
         format: FORMAT.to_string(),
         version: VERSION,

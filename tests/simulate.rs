@@ -61,7 +61,7 @@ fn simulate_json(model: &Path, policy: &Path, args: &[&str]) -> serde_json::Valu
 /// A POMDP policy file holding the given alpha vectors (one stationary step).
 fn hand_policy(model: &Model, vectors: &[(Add, usize)]) -> PolicyFile {
     let roots: Vec<Add> = vectors.iter().map(|v| v.0).collect();
-    let table = model.mgr.export(&roots).unwrap();
+    let table = model.mgr.export_packed(&roots).unwrap();
     PolicyFile {
         format: FORMAT.to_string(),
         version: VERSION,

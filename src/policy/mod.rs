@@ -24,7 +24,7 @@ mod writer;
 use std::io::Write;
 use std::path::Path;
 
-use add::{Add, AddTable};
+use add::{Add, Marks, PackedTable, TableEntry};
 use serde::{Deserialize, Serialize};
 
 use crate::model::Model;
@@ -182,7 +182,7 @@ pub struct PolicyFile {
     /// How it was solved.
     pub solver: SolverInfo,
     /// Every stored diagram, over one shared node table.
-    pub table: AddTable,
+    pub table: PackedTable,
     /// The policy.
     pub body: PolicyBody,
 }
@@ -315,7 +315,7 @@ impl PolicyFile {
 
     /// Rebuilds every stored diagram in `model`'s manager, in table-root order.
     pub fn diagrams(&self, model: &mut Model) -> Result<Vec<Add>, PolicyError> {
-        Ok(model.mgr.import(&self.table)?)
+        Ok(model.mgr.import_packed(&self.table)?)
     }
 }
 
@@ -373,7 +373,7 @@ impl PolicyFile {
                 policy: (roots.len() - 1) as u32,
             });
         }
-        let table = model.mgr.export(&roots)?;
+        let table = model.mgr.export_packed(&roots)?;
         let all_values = steps.iter().all(|s| s.value.is_some());
         Ok(PolicyFile {
             format: FORMAT.to_string(),
@@ -413,7 +413,7 @@ impl PolicyFile {
             }
             steps.push(out);
         }
-        let table = model.mgr.export(&roots)?;
+        let table = model.mgr.export_packed(&roots)?;
         Ok(PolicyFile {
             format: FORMAT.to_string(),
             // Nothing of version 2 (MDP steps without values) is used.
@@ -465,60 +465,33 @@ impl PolicyFile {
 }
 
 impl PolicyFile {
-    /// Checks the structure: table entries refer only to earlier entries and to
-    /// recorded variables with the recorded number of children, roots and step
-    /// references are in range, MDP policy leaves are action indices, vectors name
-    /// valid actions and IR values, and strategies point into the next step's set.
+    /// Checks the structure: roots and step references are in range, MDP
+    /// policy leaves are action indices, vectors name valid actions and IR
+    /// values, and strategies point into the next step's set. (That table
+    /// entries refer only to earlier entries and to recorded variables with
+    /// the recorded number of children is an invariant of [`PackedTable`].)
     pub fn validate(&self) -> Result<(), String> {
-        use add::TableNode;
         let t = &self.table;
-        for (i, n) in t.nodes.iter().enumerate() {
-            if let TableNode::Node(v, kids) = n {
-                let var = t
-                    .vars
-                    .get(*v as usize)
-                    .ok_or_else(|| format!("node {i}: variable {v} not recorded"))?;
-                if kids.len() != var.arity {
-                    return Err(format!(
-                        "node {i}: {} children for `{}` with {} values",
-                        kids.len(),
-                        var.name,
-                        var.arity
-                    ));
-                }
-                if let Some(k) = kids.iter().find(|&&k| k as usize >= i) {
-                    return Err(format!("node {i}: child {k} is not an earlier entry"));
-                }
-            }
-        }
-        if let Some(r) = t.roots.iter().find(|&&r| r as usize >= t.nodes.len()) {
-            return Err(format!(
-                "root entry {r} out of range ({} entries)",
-                t.nodes.len()
-            ));
-        }
         let root = |i: u32, what: &str| -> Result<u32, String> {
-            t.roots.get(i as usize).copied().ok_or_else(|| {
+            t.roots().get(i as usize).copied().ok_or_else(|| {
                 format!(
                     "{what} refers to diagram {i}, but the table holds {}",
-                    t.roots.len()
+                    t.roots().len()
                 )
             })
         };
-        let leaves_of = |entry: u32| -> Vec<f64> {
-            let mut seen = vec![false; t.nodes.len()];
-            let mut out = Vec::new();
-            let mut stack = vec![entry as usize];
-            while let Some(i) = stack.pop() {
-                if std::mem::replace(&mut seen[i], true) {
-                    continue;
+        // One scratch mark per entry, shared by every traversal.
+        let mut marks = Marks::default();
+        let mut bad_leaf = |entry: u32, ok: &dyn Fn(f64) -> bool| -> Option<f64> {
+            let mut bad = None;
+            t.visit(entry, &mut marks, |_, e| {
+                if let TableEntry::Leaf(x) = e {
+                    if bad.is_none() && !ok(x) {
+                        bad = Some(x);
+                    }
                 }
-                match &t.nodes[i] {
-                    TableNode::Leaf(x) => out.push(*x),
-                    TableNode::Node(_, kids) => stack.extend(kids.iter().map(|&k| k as usize)),
-                }
-            }
-            out
+            });
+            bad
         };
         let is_index = |x: f64, n: usize| x >= 0.0 && x.fract() == 0.0 && (x as usize) < n;
         let na = self.model.actions.len();
@@ -536,7 +509,7 @@ impl PolicyFile {
                         None => {}
                     }
                     let p = root(st.policy, &format!("step {s} policy"))?;
-                    if let Some(x) = leaves_of(p).into_iter().find(|&x| !is_index(x, na)) {
+                    if let Some(x) = bad_leaf(p, &|x| is_index(x, na)) {
                         return Err(format!(
                             "step {s}: policy leaf {x} is not an action index (0..{na})"
                         ));
@@ -567,9 +540,7 @@ impl PolicyFile {
                         }
                         if let Some(st) = v.strategy {
                             let e = root(st, &format!("step {s} vector {k} strategy"))?;
-                            if let Some(x) =
-                                leaves_of(e).into_iter().find(|&x| !is_index(x, next_len))
-                            {
+                            if let Some(x) = bad_leaf(e, &|x| is_index(x, next_len)) {
                                 return Err(format!(
                                     "step {s} vector {k}: strategy leaf {x} is not a vector index"
                                 ));

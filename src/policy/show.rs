@@ -3,32 +3,18 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use add::{AddTable, Manager, TableNode};
+use add::{Manager, Marks};
 
 use super::{PolicyBody, PolicyError, PolicyFile};
-
-/// Number of distinct table entries reachable from `root` (internal nodes plus
-/// leaves, as `Manager::node_count`).
-pub fn table_node_count(table: &AddTable, root: u32) -> usize {
-    let mut seen = vec![false; table.nodes.len()];
-    let mut stack = vec![root as usize];
-    let mut n = 0;
-    while let Some(i) = stack.pop() {
-        if i >= seen.len() || seen[i] {
-            continue;
-        }
-        seen[i] = true;
-        n += 1;
-        if let TableNode::Node(_, kids) = &table.nodes[i] {
-            stack.extend(kids.iter().map(|&k| k as usize));
-        }
-    }
-    n
-}
 
 /// The readable summary.
 pub fn show(p: &PolicyFile) -> String {
     let mut s = String::new();
+    let mut marks = Marks::default();
+    let mut count = |root: u32| {
+        p.table
+            .reachable_count(p.table.roots()[root as usize], &mut marks)
+    };
     let h = &p.model;
     let _ = writeln!(
         s,
@@ -83,7 +69,7 @@ pub fn show(p: &PolicyFile) -> String {
              elsewhere its values and actions are unspecified"
         );
     }
-    let _ = writeln!(s, "  shared node table: {} entries", p.table.nodes.len());
+    let _ = writeln!(s, "  shared node table: {} entries", p.table.len());
     match &p.body {
         PolicyBody::Mdp { steps } => {
             let _ = writeln!(
@@ -101,13 +87,10 @@ pub fn show(p: &PolicyFile) -> String {
                     s,
                     "    step {t}: value {}, policy {} nodes",
                     match st.value {
-                        Some(v) => format!(
-                            "{} nodes",
-                            table_node_count(&p.table, p.table.roots[v as usize])
-                        ),
+                        Some(v) => format!("{} nodes", count(v)),
                         None => "not kept".to_string(),
                     },
-                    table_node_count(&p.table, p.table.roots[st.policy as usize])
+                    count(st.policy)
                 );
             }
             if steps.len() > 5 {
@@ -117,10 +100,7 @@ pub fn show(p: &PolicyFile) -> String {
         PolicyBody::Pomdp { steps } => {
             let _ = writeln!(s, "  POMDP policy, {} vector set(s)", steps.len());
             for (t, set) in steps.iter().enumerate().take(5) {
-                let nodes: usize = set
-                    .iter()
-                    .map(|v| table_node_count(&p.table, p.table.roots[v.root as usize]))
-                    .sum();
+                let nodes: usize = set.iter().map(|v| count(v.root)).sum();
                 let mut counts = vec![0usize; h.actions.len()];
                 for v in set {
                     if let Some(c) = counts.get_mut(v.action) {
@@ -165,7 +145,7 @@ pub fn write_dot(p: &PolicyFile, dir: &Path) -> Result<Vec<std::path::PathBuf>, 
         let values: Vec<&str> = v.values.iter().map(String::as_str).collect();
         m.new_var_with_values(&format!("{}'", v.name), &values)?;
     }
-    let roots = m.import(&p.table)?;
+    let roots = m.import_packed(&p.table)?;
     let actions = p.model.actions.clone();
     let action_label = move |x: f64| {
         let i = x as usize;
