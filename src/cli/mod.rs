@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod convert;
 pub mod evaluate;
+pub mod policy;
 pub mod run;
 pub mod simulate;
 pub mod solve;
@@ -45,7 +46,7 @@ pub enum Command {
     Policy {
         /// What to do with the policy.
         #[command(subcommand)]
-        action: PolicyCommand,
+        action: policy::PolicyCommand,
     },
     /// Simulate a policy on its model: returns with confidence intervals.
     Simulate(simulate::SimulateArgs),
@@ -55,19 +56,6 @@ pub enum Command {
     Evaluate(evaluate::EvaluateArgs),
     /// Convert a model to the Symbolic Perseus dialect or to a `.pomdp` file.
     Convert(convert::ConvertArgs),
-}
-
-/// `sperseus policy ...`.
-#[derive(Debug, Subcommand)]
-pub enum PolicyCommand {
-    /// Print a readable summary of a policy file.
-    Show {
-        /// The policy file.
-        policy: PathBuf,
-        /// Also write Graphviz files (value, policy or vectors) into this folder.
-        #[arg(long)]
-        dot: Option<PathBuf>,
-    },
 }
 
 /// Loads a model, printing its diagnostics (rendered with the source line) on failure.
@@ -93,32 +81,7 @@ fn render(d: &Diagnostic) -> String {
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
         Command::Solve(args) => solve::run(args),
-        Command::Policy {
-            action: PolicyCommand::Show { policy, dot },
-        } => {
-            let p = match crate::policy::PolicyFile::read(&policy) {
-                Ok(p) => p,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            print!("{}", crate::policy::show(&p));
-            if let Some(dir) = dot {
-                match crate::policy::write_dot(&p, &dir) {
-                    Ok(files) => {
-                        for f in files {
-                            println!("wrote {}", f.display());
-                        }
-                    }
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::FAILURE;
-                    }
-                }
-            }
-            ExitCode::SUCCESS
-        }
+        Command::Policy { action } => policy::run(action),
         Command::Info {
             model,
             json,

@@ -8,7 +8,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::model::Model;
-use crate::policy::{CheckpointWriter, PolicyFile};
+use crate::policy::{CheckpointWriter, Format, PolicyFile};
 use crate::solve::dense_backup::BackupMode;
 use crate::solve::mdp::{self, MdpOptions};
 use crate::solve::perseus::{self, PerseusOptions, PerseusSolution};
@@ -22,6 +22,11 @@ pub struct SolveArgs {
     /// Where to write the policy (written atomically).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Encoding of the policy file: `ron` (text), `bin` (binary) or `zst`
+    /// (zstd-compressed binary). Default: by the output's extension (`.ron`,
+    /// `.bin`, `.zst`), else `zst`.
+    #[arg(long)]
+    pub format: Option<Format>,
     /// Write a JSON summary of the solve to this file.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -155,6 +160,12 @@ impl From<StrategyArg> for perseus::StrategySearch {
 }
 
 impl SolveArgs {
+    /// The encoding of the policy file.
+    fn output_format(&self) -> Format {
+        self.format
+            .unwrap_or_else(|| Format::for_path(&self.output))
+    }
+
     fn options_list(&self) -> Vec<(String, String)> {
         let mut v = Vec::new();
         let mut put = |k: &str, x: Option<String>| {
@@ -294,7 +305,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    if let Err(e) = file.write(&args.output) {
+    if let Err(e) = file.write_as(&args.output, args.output_format()) {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
@@ -379,7 +390,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
     // Written after every iteration, so an interrupted solve keeps its policy;
     // the solver hands each file to a writer thread and goes on (writing is
     // serialisation and I/O, several percent of a short solve).
-    let writer = CheckpointWriter::start(args.output.clone());
+    let writer = CheckpointWriter::start_as(args.output.clone(), args.output_format());
     let mut build_error = None;
     let result = perseus::solve(
         &mut model,
@@ -409,7 +420,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
     model.mgr.set_node_limit(None);
     match sol
         .to_policy(&model, args.options_list())
-        .and_then(|f| f.write(&args.output))
+        .and_then(|f| f.write_as(&args.output, args.output_format()))
     {
         Ok(()) => {}
         Err(e) => {

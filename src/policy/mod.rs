@@ -1,9 +1,14 @@
-//! The policy file: one versioned format (RON through serde) for MDP and POMDP
-//! policies.
+//! The policy file: one versioned data model for MDP and POMDP policies, in
+//! two encodings: RON text (through serde; readable, diffable) and a compact
+//! binary form ([`binary`]: postcard, optionally zstd-compressed) for large
+//! policies and for robots that load theirs at start-up. Which one is written
+//! is chosen by a [`Format`] (by default from the file's extension); the
+//! reader tells them apart by content, and converting between them loses
+//! nothing (RON -> binary -> RON gives the same text, byte for byte).
 //!
 //! A file holds the model's variable, value and action names, the fingerprint of
 //! the model it was solved for, how it was solved, one node table
-//! ([`add::AddTable`]) shared by every stored diagram, and the policy itself:
+//! ([`add::PackedTable`]) shared by every stored diagram, and the policy itself:
 //! - MDP: per decision step (one step for a stationary policy; `H` steps for a
 //!   finite horizon, `steps[0]` being the first decision, with `H` steps to go) a
 //!   value diagram and a policy diagram whose leaves are action indices (the
@@ -18,6 +23,8 @@
 //! written atomically (a temporary file in the same folder, then a rename), so a
 //! reader never sees a half-written policy.
 
+pub mod binary;
+mod format;
 mod show;
 mod writer;
 
@@ -30,6 +37,7 @@ use serde::{Deserialize, Serialize};
 use crate::model::Model;
 use crate::vectors::Vector;
 
+pub use format::Format;
 pub use show::{show, write_dot};
 pub use writer::CheckpointWriter;
 
@@ -230,6 +238,13 @@ pub enum PolicyError {
     Add(#[from] add::AddError),
 }
 
+/// The message for a version this build does not read.
+fn unsupported_version(v: u32) -> String {
+    format!(
+        "version {v} is not supported (this build reads versions {OLDEST_VERSION} to {VERSION})"
+    )
+}
+
 impl PolicyFile {
     /// Serialises to RON text (the node table one node per line).
     pub fn to_ron(&self) -> String {
@@ -239,59 +254,115 @@ impl PolicyFile {
         ron::ser::to_string_pretty(self, cfg).expect("policy files are serialisable")
     }
 
+    /// Serialises to the binary form ([`binary`]), compressed or not.
+    pub fn to_binary(&self, compression: binary::Compression) -> Vec<u8> {
+        binary::encode(self, compression)
+    }
+
+    /// The file's bytes in `format`.
+    pub fn to_bytes(&self, format: Format) -> Vec<u8> {
+        match format {
+            Format::Ron => self.to_ron().into_bytes(),
+            Format::Bin => self.to_binary(binary::Compression::None),
+            Format::Zst => self.to_binary(binary::Compression::Zstd),
+        }
+    }
+
     /// Parses RON text.
     pub fn from_ron(path: &str, text: &str) -> Result<PolicyFile, PolicyError> {
-        let p: PolicyFile = ron::from_str(text).map_err(|e| PolicyError::Parse {
-            path: path.to_string(),
-            message: e.to_string(),
-        })?;
-        if p.format != FORMAT {
-            return Err(PolicyError::Parse {
-                path: path.to_string(),
-                message: format!("format is `{}`, expected `{FORMAT}`", p.format),
-            });
-        }
-        if !(OLDEST_VERSION..=VERSION).contains(&p.version) {
-            return Err(PolicyError::Parse {
-                path: path.to_string(),
-                message: format!(
-                    "version {} is not supported (this build reads versions \
-                     {OLDEST_VERSION} to {VERSION})",
-                    p.version
-                ),
-            });
-        }
-        p.validate().map_err(|message| PolicyError::Parse {
+        let parse = |message: String| PolicyError::Parse {
             path: path.to_string(),
             message,
-        })?;
+        };
+        let p: PolicyFile = ron::from_str(text).map_err(|e| parse(e.to_string()))?;
+        if p.format != FORMAT {
+            return Err(parse(format!(
+                "format is `{}`, expected `{FORMAT}`",
+                p.format
+            )));
+        }
+        if !(OLDEST_VERSION..=VERSION).contains(&p.version) {
+            return Err(parse(unsupported_version(p.version)));
+        }
+        p.validate().map_err(parse)?;
         Ok(p)
     }
 
-    /// Reads a policy file.
+    /// Parses a binary file ([`binary`]), validating it as
+    /// [`from_ron`](Self::from_ron) does.
+    pub fn from_binary(path: &str, bytes: Vec<u8>) -> Result<PolicyFile, PolicyError> {
+        let parse = |message: String| PolicyError::Parse {
+            path: path.to_string(),
+            message,
+        };
+        let p = binary::decode(bytes).map_err(parse)?;
+        p.validate().map_err(parse)?;
+        Ok(p)
+    }
+
+    /// Parses a policy file in either encoding, told apart by its content: a
+    /// binary file starts with [`binary::MAGIC`], anything else must be RON
+    /// text.
+    pub fn from_bytes(path: &str, bytes: Vec<u8>) -> Result<PolicyFile, PolicyError> {
+        if binary::is_binary(&bytes) {
+            return Self::from_binary(path, bytes);
+        }
+        match String::from_utf8(bytes) {
+            Ok(text) => Self::from_ron(path, &text),
+            Err(e) => {
+                let b = e.as_bytes();
+                let what = if b.starts_with(&[0x28, 0xb5, 0x2f, 0xfd]) {
+                    "a bare zstd stream, not a policy file (policies are compressed inside \
+                     their binary form)"
+                } else {
+                    "neither a binary policy (no sperseus magic bytes) nor RON text (not UTF-8)"
+                };
+                Err(PolicyError::Parse {
+                    path: path.to_string(),
+                    message: what.to_string(),
+                })
+            }
+        }
+    }
+
+    /// Reads a policy file (RON or binary, by content).
     pub fn read(path: &Path) -> Result<PolicyFile, PolicyError> {
-        let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Io {
+        let bytes = std::fs::read(path).map_err(|source| PolicyError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Self::from_ron(&path.display().to_string(), &text)
+        Self::from_bytes(&path.display().to_string(), bytes)
     }
 
-    /// Writes the file atomically: to a temporary file in the same folder, synced,
-    /// then renamed over `path`. A policy that fails [`validate`](Self::validate)
-    /// is refused ([`PolicyError::Invalid`]) and `path` is left as it was: no
-    /// file sperseus writes fails its own reader.
+    /// Writes the file atomically, in the format its extension names
+    /// ([`Format::for_path`]: `.ron`, `.bin`, `.zst`, else compressed binary):
+    /// see [`write_as`](Self::write_as).
     pub fn write(&self, path: &Path) -> Result<(), PolicyError> {
-        self.refuse_invalid(path)?;
-        write_atomic(path, self.to_ron().as_bytes())
+        self.write_as(path, Format::for_path(path))
     }
 
-    /// Like [`write`](Self::write) but without syncing to disk: still atomic for
-    /// readers and against the process being stopped (used after every solver
-    /// iteration, where a sync per iteration would dominate small solves).
-    pub fn write_unsynced(&self, path: &Path) -> Result<(), PolicyError> {
+    /// Writes the file atomically in `format`: to a temporary file in the same
+    /// folder, synced, then renamed over `path`. A policy that fails
+    /// [`validate`](Self::validate) is refused ([`PolicyError::Invalid`]) and
+    /// `path` is left as it was: no file sperseus writes fails its own reader.
+    pub fn write_as(&self, path: &Path, format: Format) -> Result<(), PolicyError> {
         self.refuse_invalid(path)?;
-        write_atomic_with(path, self.to_ron().as_bytes(), false)
+        write_atomic(path, &self.to_bytes(format))
+    }
+
+    /// Like [`write_as`](Self::write_as) but without syncing to disk: still
+    /// atomic for readers and against the process being stopped (used after
+    /// every solver iteration, where a sync per iteration would dominate small
+    /// solves).
+    pub fn write_unsynced_as(&self, path: &Path, format: Format) -> Result<(), PolicyError> {
+        self.refuse_invalid(path)?;
+        write_atomic_with(path, &self.to_bytes(format), false)
+    }
+
+    /// [`write_unsynced_as`](Self::write_unsynced_as) in the format of the
+    /// path's extension.
+    pub fn write_unsynced(&self, path: &Path) -> Result<(), PolicyError> {
+        self.write_unsynced_as(path, Format::for_path(path))
     }
 
     fn refuse_invalid(&self, path: &Path) -> Result<(), PolicyError> {

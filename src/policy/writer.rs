@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use super::PolicyFile;
+use super::{Format, PolicyFile};
 
 /// Writes the policy files of a solve's iterations on a thread of its own: each
 /// file is written atomically; files that arrive while one is being written are
@@ -14,8 +14,15 @@ pub struct CheckpointWriter {
 }
 
 impl CheckpointWriter {
-    /// Starts the writer thread for files at `path`.
+    /// Starts the writer thread for files at `path`, in the format of its
+    /// extension ([`Format::for_path`]).
     pub fn start(path: PathBuf) -> Self {
+        let format = Format::for_path(&path);
+        Self::start_as(path, format)
+    }
+
+    /// Starts the writer thread for files at `path` in `format`.
+    pub fn start_as(path: PathBuf, format: Format) -> Self {
         let (tx, rx) = std::sync::mpsc::channel::<PolicyFile>();
         let handle = std::thread::spawn(move || {
             let mut error = None;
@@ -24,7 +31,7 @@ impl CheckpointWriter {
                 while let Ok(newer) = rx.try_recv() {
                     f = newer;
                 }
-                if let Err(e) = f.write_unsynced(&path) {
+                if let Err(e) = f.write_unsynced_as(&path, format) {
                     error.get_or_insert(e.to_string());
                 }
             }

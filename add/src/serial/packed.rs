@@ -84,11 +84,13 @@ impl PackedTable {
     }
 
     /// The variables used by the nodes.
+    #[inline]
     pub fn vars(&self) -> &[TableVar] {
         &self.vars
     }
 
     /// Number of entries (leaves and nodes).
+    #[inline]
     pub fn len(&self) -> usize {
         self.kinds.len()
     }
@@ -109,6 +111,7 @@ impl PackedTable {
     }
 
     /// The leaf values, in entry order.
+    #[inline]
     pub fn leaves(&self) -> &[f64] {
         &self.leaves
     }
@@ -119,6 +122,7 @@ impl PackedTable {
     }
 
     /// Entry `i`, if there is one.
+    #[inline]
     pub fn entry(&self, i: usize) -> Option<TableEntry<'_>> {
         let kind = *self.kinds.get(i)?;
         let slot = self.slots[i] as usize;
@@ -144,6 +148,7 @@ impl PackedTable {
     }
 
     /// Appends a leaf; returns its entry index.
+    #[inline]
     pub fn push_leaf(&mut self, value: f64) -> AddResult<u32> {
         let i = self.next_index()?;
         let slot = u32::try_from(self.leaves.len())
@@ -157,6 +162,7 @@ impl PackedTable {
     /// Appends a node on variable `var` (an index into [`vars`](Self::vars))
     /// with these children, which must be earlier entries, one per value of
     /// the variable; returns its entry index.
+    #[inline]
     pub fn push_node(&mut self, var: u32, kids: &[u32]) -> AddResult<u32> {
         let i = self.next_index()?;
         let tv = self
@@ -187,6 +193,7 @@ impl PackedTable {
     }
 
     /// Appends a root (an entry index).
+    #[inline]
     pub fn push_root(&mut self, entry: u32) -> AddResult<()> {
         if entry as usize >= self.len() {
             return Err(invalid(format!(
@@ -198,6 +205,7 @@ impl PackedTable {
         Ok(())
     }
 
+    #[inline]
     fn next_index(&self) -> AddResult<u32> {
         u32::try_from(self.len())
             .ok()
