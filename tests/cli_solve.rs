@@ -480,7 +480,8 @@ fn sigint_writes_best_policy() {
 #[test]
 fn policy_show_refuses_corrupted_files() {
     let dir = temp_dir("corrupt");
-    let p = dir.join("p.policy");
+    // RON text (by the extension), to corrupt it by editing.
+    let p = dir.join("p.ron");
     let model = common::project_model("machine.spudd");
     assert_success(
         "solve",
@@ -517,7 +518,7 @@ fn policy_show_refuses_corrupted_files() {
 #[test]
 fn policy_show_bad_step_index_does_not_panic() {
     let dir = temp_dir("badindex");
-    let p = dir.join("p.policy");
+    let p = dir.join("p.ron");
     let model = common::project_model("machine.spudd");
     assert_success(
         "solve",

@@ -290,12 +290,20 @@ impl PolicyFile {
 
     /// Parses a binary file ([`binary`]), validating it as
     /// [`from_ron`](Self::from_ron) does.
-    pub fn from_binary(path: &str, bytes: Vec<u8>) -> Result<PolicyFile, PolicyError> {
+    pub fn from_binary(path: &str, bytes: &[u8]) -> Result<PolicyFile, PolicyError> {
+        Self::binary_from(path, bytes, Some(bytes.len() as u64))
+    }
+
+    fn binary_from(
+        path: &str,
+        input: impl std::io::BufRead,
+        len: Option<u64>,
+    ) -> Result<PolicyFile, PolicyError> {
         let parse = |message: String| PolicyError::Parse {
             path: path.to_string(),
             message,
         };
-        let p = binary::decode(bytes).map_err(parse)?;
+        let p = binary::decode(input, len).map_err(parse)?;
         p.validate().map_err(parse)?;
         Ok(p)
     }
@@ -305,13 +313,16 @@ impl PolicyFile {
     /// text.
     pub fn from_bytes(path: &str, bytes: Vec<u8>) -> Result<PolicyFile, PolicyError> {
         if binary::is_binary(&bytes) {
-            return Self::from_binary(path, bytes);
+            return Self::from_binary(path, &bytes);
         }
+        Self::from_text_bytes(path, bytes)
+    }
+
+    fn from_text_bytes(path: &str, bytes: Vec<u8>) -> Result<PolicyFile, PolicyError> {
         match String::from_utf8(bytes) {
             Ok(text) => Self::from_ron(path, &text),
             Err(e) => {
-                let b = e.as_bytes();
-                let what = if b.starts_with(&[0x28, 0xb5, 0x2f, 0xfd]) {
+                let what = if e.as_bytes().starts_with(&[0x28, 0xb5, 0x2f, 0xfd]) {
                     "a bare zstd stream, not a policy file (policies are compressed inside \
                      their binary form)"
                 } else {
@@ -325,13 +336,24 @@ impl PolicyFile {
         }
     }
 
-    /// Reads a policy file (RON or binary, by content).
+    /// Reads a policy file (RON or binary, by content). A binary file is
+    /// decoded as it is read, without a copy of the whole file in memory.
     pub fn read(path: &Path) -> Result<PolicyFile, PolicyError> {
-        let bytes = std::fs::read(path).map_err(|source| PolicyError::Io {
-            path: path.display().to_string(),
+        use std::io::{BufRead, Read};
+        let shown = path.display().to_string();
+        let io = |source| PolicyError::Io {
+            path: shown.clone(),
             source,
-        })?;
-        Self::from_bytes(&path.display().to_string(), bytes)
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().ok().map(|m| m.len());
+        let mut r = std::io::BufReader::with_capacity(1 << 16, file);
+        if binary::is_binary(r.fill_buf().map_err(io)?) {
+            return Self::binary_from(&shown, r, len);
+        }
+        let mut bytes = Vec::with_capacity(len.unwrap_or(0).min(1 << 32) as usize);
+        r.read_to_end(&mut bytes).map_err(io)?;
+        Self::from_text_bytes(&shown, bytes)
     }
 
     /// Writes the file atomically, in the format its extension names

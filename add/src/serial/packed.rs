@@ -271,7 +271,9 @@ impl PackedTable {
     /// [`reachable_count`](Self::reachable_count).
     pub fn visit(&self, root: u32, marks: &mut Marks, mut f: impl FnMut(u32, TableEntry<'_>)) {
         marks.next(self.len());
-        let mut stack = vec![root];
+        let mut stack = std::mem::take(&mut marks.stack);
+        stack.clear();
+        stack.push(root);
         while let Some(i) = stack.pop() {
             if !marks.mark(i) {
                 continue;
@@ -284,35 +286,41 @@ impl PackedTable {
             }
             f(i, e);
         }
+        marks.stack = stack;
     }
 }
 
-/// Scratch marks for [`PackedTable::visit`]: one stamp per entry, so that
-/// repeated traversals of a large table do not clear or reallocate anything.
+/// Scratch marks for [`PackedTable::visit`]: one bit per entry and the list
+/// of entries marked, so that a traversal costs what it visits, not the size
+/// of the table, and repeated traversals allocate nothing.
 #[derive(Clone, Debug, Default)]
 pub struct Marks {
-    stamps: Vec<u32>,
-    stamp: u32,
+    bits: Vec<u64>,
+    touched: Vec<u32>,
+    stack: Vec<u32>,
 }
 
 impl Marks {
     /// Starts a new traversal over `len` entries.
     fn next(&mut self, len: usize) {
-        if self.stamps.len() < len {
-            self.stamps.resize(len, 0);
+        for &i in &self.touched {
+            self.bits[i as usize / 64] &= !(1 << (i % 64));
         }
-        self.stamp = self.stamp.wrapping_add(1);
-        if self.stamp == 0 {
-            self.stamps.iter_mut().for_each(|s| *s = 0);
-            self.stamp = 1;
+        self.touched.clear();
+        let words = len.div_ceil(64);
+        if self.bits.len() < words {
+            self.bits.resize(words, 0);
         }
     }
 
     /// Marks entry `i`; false if it was already marked (or is out of range).
+    #[inline]
     fn mark(&mut self, i: u32) -> bool {
-        match self.stamps.get_mut(i as usize) {
-            Some(s) if *s != self.stamp => {
-                *s = self.stamp;
+        let (w, b) = (i as usize / 64, i % 64);
+        match self.bits.get_mut(w) {
+            Some(word) if *word & (1 << b) == 0 => {
+                *word |= 1 << b;
+                self.touched.push(i);
                 true
             }
             _ => false,

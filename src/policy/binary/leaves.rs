@@ -55,42 +55,64 @@ fn short_diff(earlier: f64, x: f64) -> Option<f32> {
     (f64::from(f) == d && (earlier + f64::from(f)).to_bits() == x.to_bits()).then_some(f)
 }
 
-/// Encodes `leaves`.
+/// Encodes leaves block by block; a leaf may refer to any earlier leaf.
+#[derive(Default)]
+pub struct Encoder {
+    /// The latest leaf with each value of the low 32 bits.
+    latest: HashMap<u32, usize>,
+    /// The bits of the last leaf encoded.
+    prev: u64,
+    deltas: Vec<u64>,
+}
+
+impl Encoder {
+    /// Encodes `leaves[range]` into `out` (cleared first); every leaf before
+    /// `range` must have been encoded, in order.
+    pub fn block(&mut self, leaves: &[f64], range: std::ops::Range<usize>, out: &mut LeafColumns) {
+        out.refs.clear();
+        out.diffs.clear();
+        out.literals.clear();
+        self.deltas.clear();
+        for i in range {
+            let x = leaves[i];
+            let bits = x.to_bits();
+            let found = self
+                .latest
+                .insert(bits as u32, i)
+                .and_then(|j| short_diff(leaves[j], x).map(|d| (i - j, d)));
+            match found {
+                Some((k, d)) => {
+                    varint::put(&mut out.refs, k as u64);
+                    out.diffs.extend_from_slice(&d.to_bits().to_le_bytes());
+                }
+                None => {
+                    varint::put(&mut out.refs, 0);
+                    self.deltas
+                        .push(zigzag(bits.wrapping_sub(self.prev) as i64));
+                }
+            }
+            self.prev = bits;
+        }
+        let n = self.deltas.len();
+        out.literals.resize(8 * n, 0);
+        for (l, d) in self.deltas.iter().enumerate() {
+            for (plane, b) in d.to_le_bytes().into_iter().enumerate() {
+                out.literals[plane * n + l] = b;
+            }
+        }
+    }
+}
+
+/// Encodes `leaves` as one block.
+#[cfg(test)]
 pub fn encode(leaves: &[f64]) -> LeafColumns {
     let mut out = LeafColumns::default();
-    // The latest leaf with each value of the low 32 bits.
-    let mut latest: HashMap<u32, usize> = HashMap::with_capacity(leaves.len());
-    let mut deltas: Vec<u64> = Vec::new();
-    let mut prev = 0u64;
-    for (i, &x) in leaves.iter().enumerate() {
-        let bits = x.to_bits();
-        let low = bits as u32;
-        let found = latest
-            .insert(low, i)
-            .and_then(|j| short_diff(leaves[j], x).map(|d| (i - j, d)));
-        match found {
-            Some((k, d)) => {
-                varint::put(&mut out.refs, k as u64);
-                out.diffs.extend_from_slice(&d.to_bits().to_le_bytes());
-            }
-            None => {
-                varint::put(&mut out.refs, 0);
-                deltas.push(zigzag(bits.wrapping_sub(prev) as i64));
-            }
-        }
-        prev = bits;
-    }
-    let n = deltas.len();
-    out.literals = vec![0; 8 * n];
-    for (l, d) in deltas.iter().enumerate() {
-        for (plane, b) in d.to_le_bytes().into_iter().enumerate() {
-            out.literals[plane * n + l] = b;
-        }
-    }
+    Encoder::default().block(leaves, 0..leaves.len(), &mut out);
     out
 }
 
-/// Decodes the leaves one at a time (each may refer to earlier ones).
+/// Decodes the leaves of one block, one at a time (each may refer to earlier
+/// ones, of any block).
 pub struct Decoder<'a> {
     refs: Reader<'a>,
     diffs: &'a [u8],
@@ -103,8 +125,14 @@ pub struct Decoder<'a> {
 }
 
 impl<'a> Decoder<'a> {
-    /// A decoder over the three columns.
-    pub fn new(refs: &'a [u8], diffs: &'a [u8], literals: &'a [u8]) -> Result<Decoder<'a>, String> {
+    /// A decoder over one block's columns; `prev` is the bits of the last
+    /// leaf of the blocks before (0 for the first).
+    pub fn new(
+        refs: &'a [u8],
+        diffs: &'a [u8],
+        literals: &'a [u8],
+        prev: u64,
+    ) -> Result<Decoder<'a>, String> {
         if diffs.len() % 4 != 0 || literals.len() % 8 != 0 {
             return Err("the leaf columns have a partial value".into());
         }
@@ -115,11 +143,17 @@ impl<'a> Decoder<'a> {
             planes: literals.len() / 8,
             next_diff: 0,
             next_literal: 0,
-            prev: 0,
+            prev,
         })
     }
 
+    /// The bits of the last leaf decoded (for the next block).
+    pub fn prev(&self) -> u64 {
+        self.prev
+    }
+
     /// The next leaf; `earlier` holds every leaf decoded so far, in order.
+    #[inline]
     pub fn next(&mut self, earlier: &[f64]) -> Result<f64, String> {
         let k = self.refs.next()?;
         let bits = if k == 0 {
@@ -167,7 +201,7 @@ mod tests {
 
     fn round_trip(leaves: &[f64]) -> LeafColumns {
         let cols = encode(leaves);
-        let mut d = Decoder::new(&cols.refs, &cols.diffs, &cols.literals).unwrap();
+        let mut d = Decoder::new(&cols.refs, &cols.diffs, &cols.literals, 0).unwrap();
         let mut out = Vec::new();
         for _ in leaves {
             let x = d.next(&out).unwrap();
@@ -220,7 +254,7 @@ mod tests {
         for _ in 0..100 {
             v.push(x);
             v.push(x - 1.0);
-            x += 0.318_309_886_183_790_7;
+            x += 0.297_531_864_2;
         }
         let cols = round_trip(&v);
         assert_eq!(cols.diffs.len(), 4 * 100, "one diff per pair");
@@ -228,21 +262,51 @@ mod tests {
     }
 
     #[test]
+    fn blocks_refer_to_earlier_blocks() {
+        let mut v: Vec<f64> = Vec::new();
+        for i in 0..150 {
+            // Values with unrelated low bits, each followed by itself minus 1.
+            let x = 130.0 + (f64::from(i) * 0.618_033_988_749_895).fract() * 50.0;
+            v.extend([x, x - 1.0]);
+        }
+        let mut enc = Encoder::default();
+        let mut out = Vec::new();
+        let mut prev = 0;
+        let mut diffs = 0;
+        // Blocks that split every pair: the second of a pair refers back
+        // into the block before.
+        for r in [0..1, 1..101, 101..299, 299..300] {
+            let mut cols = LeafColumns::default();
+            enc.block(&v, r.clone(), &mut cols);
+            diffs += cols.diffs.len() / 4;
+            let mut d = Decoder::new(&cols.refs, &cols.diffs, &cols.literals, prev).unwrap();
+            for _ in r {
+                let x = d.next(&out).unwrap();
+                out.push(x);
+            }
+            d.finish().unwrap();
+            prev = d.prev();
+        }
+        assert_eq!(out, v);
+        assert_eq!(diffs, 150);
+    }
+
+    #[test]
     fn corrupt_columns_are_errors() {
         let cols = encode(&[1.5, 0.5, 2.25]);
         // A reference before the first leaf.
-        let mut d = Decoder::new(&[3], &[0; 4], &[]).unwrap();
+        let mut d = Decoder::new(&[3], &[0; 4], &[], 0).unwrap();
         assert!(d.next(&[]).is_err());
         // A literal the literal column does not hold.
-        let mut d = Decoder::new(&[0], &[], &[]).unwrap();
+        let mut d = Decoder::new(&[0], &[], &[], 0).unwrap();
         assert!(d.next(&[]).is_err());
         // A diff the diff column does not hold.
-        let mut d = Decoder::new(&[1], &[], &[]).unwrap();
+        let mut d = Decoder::new(&[1], &[], &[], 0).unwrap();
         assert!(d.next(&[1.0]).is_err());
         // Partial values, stray values.
-        assert!(Decoder::new(&cols.refs, &cols.diffs, &cols.literals[1..]).is_err());
-        assert!(Decoder::new(&cols.refs, &[0; 3], &cols.literals).is_err());
-        let mut d = Decoder::new(&cols.refs, &cols.diffs, &cols.literals).unwrap();
+        assert!(Decoder::new(&cols.refs, &cols.diffs, &cols.literals[1..], 0).is_err());
+        assert!(Decoder::new(&cols.refs, &[0; 3], &cols.literals, 0).is_err());
+        let mut d = Decoder::new(&cols.refs, &cols.diffs, &cols.literals, 0).unwrap();
         let mut out = vec![];
         for _ in 0..2 {
             let x = d.next(&out).unwrap();

@@ -13,17 +13,20 @@
 //! | 16..24 | the payload's length (`u64`, uncompressed) |
 //! | 24.. | the payload, or one zstd frame of it (with zstd's content checksum) |
 //!
-//! The payload is postcard ([`Payload`]): the model header and solver
-//! information, the table's variables, the node table as byte columns
-//! ([`table`], [`leaves`]), the layout of the roots and the body ([`body`]:
-//! repeated steps stored once). Nothing that is cheap to recompute is stored:
-//! not the format name, not each node's number of children, not where its
-//! children start, not the roots when they follow the body.
+//! The payload is a varint length and that many bytes of postcard
+//! ([`Prefix`]: the model header, the solver information, the table's
+//! variables and counts, the layout of the roots and the body, whose repeated
+//! steps are stored once: [`body`]), then the node table in blocks of byte
+//! columns ([`table`], [`leaves`]). A reader holds one block at a time, so
+//! loading needs little more memory than the loaded policy.
 //!
-//! The same policy always gives the same bytes (for one build of zstd).
+//! Nothing that is cheap to recompute is stored: not the format name, not each
+//! node's number of children or where they start, not the roots when they
+//! follow the body. The same policy always gives the same bytes (for one build
+//! of zstd).
 //!
 //! A field added to the policy data must be added here too, at the end of
-//! [`Payload`] or of the record it belongs to, with a new layout number (the
+//! [`Prefix`] or of the record it belongs to, with a new layout number (the
 //! conversions below destructure every record, so the compiler points at
 //! them); postcard has no optional fields, so `#[serde(skip_serializing_if)]`
 //! must not be used on the binary records.
@@ -33,7 +36,7 @@ mod leaves;
 mod table;
 mod varint;
 
-use std::io::Read;
+use std::io::{BufRead, Read, Write};
 
 use add::TableVar;
 use serde::{Deserialize, Serialize};
@@ -104,30 +107,15 @@ struct TableVarBin {
     arity: u64,
 }
 
-/// The payload; the byte columns borrow from the buffer when read.
+/// The first part of the payload.
 #[derive(Serialize, Deserialize)]
-struct Payload<'a> {
+struct Prefix {
     model: HeaderBin,
     solver: SolverBin,
     vars: Vec<TableVarBin>,
-    #[serde(serialize_with = "bytes")]
-    kinds: &'a [u8],
-    #[serde(serialize_with = "bytes")]
-    kids: &'a [u8],
-    #[serde(serialize_with = "bytes")]
-    leaf_refs: &'a [u8],
-    #[serde(serialize_with = "bytes")]
-    leaf_diffs: &'a [u8],
-    #[serde(serialize_with = "bytes")]
-    leaf_literals: &'a [u8],
+    counts: table::Counts,
     roots: body::Roots,
     body: body::BodyBin,
-}
-
-/// Byte columns as one length and the bytes (postcard writes a `[u8]`
-/// sequence the same way, one call per byte).
-fn bytes<S: serde::Serializer>(b: &&[u8], s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_bytes(b)
 }
 
 fn var_bin(v: &NamedVar) -> VarBin {
@@ -214,19 +202,43 @@ fn solver_of(s: SolverBin) -> SolverInfo {
     }
 }
 
-/// Encodes `p` (which should be valid: see [`PolicyFile::validate`]).
-pub fn encode(p: &PolicyFile, compression: Compression) -> Vec<u8> {
+/// Counts the bytes that pass through.
+struct Counting<T> {
+    inner: T,
+    count: u64,
+}
+
+impl<T: Write> Write for Counting<T> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.count += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl<T: Read> Read for Counting<T> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.count += n as u64;
+        Ok(n)
+    }
+}
+
+/// Writes the payload of `p`.
+fn write_payload(p: &PolicyFile, out: &mut impl Write) -> std::io::Result<()> {
     let PolicyFile {
         format: _,
-        version,
+        version: _,
         model,
         solver,
         table,
         body,
     } = p;
-    let columns = table::encode(table);
     let (roots, body) = body::encode(body, table.roots());
-    let payload = Payload {
+    let prefix = Prefix {
         model: header_bin(model),
         solver: solver_bin(solver),
         vars: table
@@ -237,37 +249,51 @@ pub fn encode(p: &PolicyFile, compression: Compression) -> Vec<u8> {
                 arity: v.arity as u64,
             })
             .collect(),
-        kinds: &columns.kinds,
-        kids: &columns.kids,
-        leaf_refs: &columns.leaves.refs,
-        leaf_diffs: &columns.leaves.diffs,
-        leaf_literals: &columns.leaves.literals,
+        counts: table::counts(table),
         roots,
         body,
     };
-    let raw = postcard::to_allocvec(&payload).expect("a policy serialises");
-    drop(columns);
-    let mut out = Vec::with_capacity(HEADER_LEN + raw.len() / 2);
+    let bytes = postcard::to_allocvec(&prefix).expect("a policy serialises");
+    let mut len = Vec::new();
+    varint::put(&mut len, bytes.len() as u64);
+    out.write_all(&len)?;
+    out.write_all(&bytes)?;
+    table::write(table, out)
+}
+
+/// Encodes `p` (which should be valid: see [`PolicyFile::validate`]).
+pub fn encode(p: &PolicyFile, compression: Compression) -> Vec<u8> {
+    let mut out = Vec::new();
     out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&version.to_le_bytes());
+    out.extend_from_slice(&p.version.to_le_bytes());
     out.push(LAYOUT);
     out.push(match compression {
         Compression::None => 0,
         Compression::Zstd => 1,
     });
-    out.extend_from_slice(&[0, 0]);
-    out.extend_from_slice(&(raw.len() as u64).to_le_bytes());
-    match compression {
-        Compression::None => out.extend_from_slice(&raw),
+    out.extend_from_slice(&[0; 10]);
+    let io = "writing to memory";
+    let (mut out, len) = match compression {
+        Compression::None => {
+            let mut w = Counting {
+                inner: out,
+                count: 0,
+            };
+            write_payload(p, &mut w).expect(io);
+            (w.inner, w.count)
+        }
         Compression::Zstd => {
             let mut enc = zstd::stream::Encoder::new(out, ZSTD_LEVEL).expect("a zstd encoder");
             enc.include_checksum(true).expect("zstd checksums");
-            enc.set_pledged_src_size(Some(raw.len() as u64))
-                .expect("a zstd size");
-            std::io::Write::write_all(&mut enc, &raw).expect("writing to memory");
-            out = enc.finish().expect("compressing in memory");
+            let mut w = Counting {
+                inner: enc,
+                count: 0,
+            };
+            write_payload(p, &mut w).expect(io);
+            (w.inner.finish().expect(io), w.count)
         }
-    }
+    };
+    out[16..24].copy_from_slice(&len.to_le_bytes());
     out
 }
 
@@ -279,14 +305,14 @@ struct Header {
 }
 
 fn header(bytes: &[u8]) -> Result<Header, String> {
+    if !is_binary(bytes) {
+        return Err("not a binary sperseus policy (wrong magic bytes)".into());
+    }
     if bytes.len() < HEADER_LEN {
         return Err(format!(
             "truncated: {} bytes, but a binary policy's header alone is {HEADER_LEN}",
             bytes.len()
         ));
-    }
-    if &bytes[..8] != MAGIC {
-        return Err("not a binary sperseus policy (wrong magic bytes)".into());
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
     if !(super::OLDEST_VERSION..=super::VERSION).contains(&version) {
@@ -314,84 +340,58 @@ fn header(bytes: &[u8]) -> Result<Header, String> {
     })
 }
 
-/// A payload in a buffer, from `start` on.
-struct Raw {
-    bytes: Vec<u8>,
-    start: usize,
-}
-
-/// The payload, decompressed and checked against the header.
-fn payload(bytes: Vec<u8>, h: &Header) -> Result<Raw, String> {
-    let body = &bytes[HEADER_LEN..];
-    match h.compression {
-        Compression::None => {
-            let have = body.len() as u64;
-            if have < h.payload_len {
-                return Err(format!(
-                    "truncated: {have} of the payload's {} bytes",
-                    h.payload_len
-                ));
-            }
-            if have > h.payload_len {
-                return Err(format!(
-                    "{} stray bytes after the payload",
-                    have - h.payload_len
-                ));
-            }
-            // The payload stays where it is: no copy.
-            Ok(Raw {
-                bytes,
-                start: HEADER_LEN,
-            })
-        }
-        Compression::Zstd => {
-            let zerr =
-                |e: std::io::Error| format!("compressed payload: {e} (truncated or damaged?)");
-            let mut dec = zstd::stream::read::Decoder::with_buffer(body).map_err(zerr)?;
-            dec = dec.single_frame();
-            // Reserve what the header promises, within reason for the input.
-            let likely = (body.len() as u64)
-                .saturating_mul(16)
-                .saturating_add(1 << 20);
-            let mut out = Vec::with_capacity(h.payload_len.min(likely) as usize);
-            // Never more than the header promises (and one byte to notice).
-            (&mut dec)
-                .take(h.payload_len.saturating_add(1))
-                .read_to_end(&mut out)
-                .map_err(zerr)?;
-            if out.len() as u64 != h.payload_len {
-                return Err(format!(
-                    "the payload is {} bytes, the header says {}",
-                    out.len(),
-                    h.payload_len
-                ));
-            }
-            let rest = dec.finish();
-            if !rest.is_empty() {
-                return Err(format!("{} stray bytes after the payload", rest.len()));
-            }
-            Ok(Raw {
-                bytes: out,
-                start: 0,
-            })
-        }
+/// An I/O error while reading the payload: most likely a truncated file.
+fn io_error(e: std::io::Error) -> String {
+    if e.kind() == std::io::ErrorKind::UnexpectedEof {
+        "truncated: the payload ends early".into()
+    } else {
+        format!("truncated or damaged: {e}")
     }
 }
 
-/// Decodes a binary policy file. Every failure is a message (the caller adds
-/// the path); nothing here panics on any input.
-pub fn decode(bytes: Vec<u8>) -> Result<PolicyFile, String> {
-    let h = header(&bytes)?;
-    let raw = payload(bytes, &h)?;
-    let raw = &raw.bytes[raw.start..];
+/// Reads a varint from a stream.
+fn read_varint(r: &mut impl Read) -> Result<u64, String> {
+    let mut x = 0u64;
+    for shift in (0..64).step_by(7) {
+        let mut b = [0u8];
+        r.read_exact(&mut b).map_err(io_error)?;
+        let low = u64::from(b[0] & 0x7f);
+        if shift == 63 && low > 1 {
+            break;
+        }
+        x |= low << shift;
+        if b[0] & 0x80 == 0 {
+            return Ok(x);
+        }
+    }
+    Err("an integer out of range".into())
+}
+
+/// Reads exactly `len` bytes into `buf` (replacing its content), allocating
+/// only as the bytes arrive, whatever `len` claims.
+fn read_bytes(r: &mut impl Read, len: u64, buf: &mut Vec<u8>) -> Result<(), String> {
+    buf.clear();
+    r.take(len).read_to_end(buf).map_err(io_error)?;
+    if (buf.len() as u64) < len {
+        return Err("truncated: the payload ends early".into());
+    }
+    Ok(())
+}
+
+/// Reads the payload and checks that the stream ends with it.
+fn read_payload(r: &mut impl Read, h: &Header, reserve_cap: u64) -> Result<PolicyFile, String> {
+    let len = read_varint(r)?;
+    let mut bytes = Vec::new();
+    read_bytes(r, len, &mut bytes)?;
     let (p, rest) =
-        postcard::take_from_bytes::<Payload>(raw).map_err(|e| format!("payload: {e}"))?;
+        postcard::take_from_bytes::<Prefix>(&bytes).map_err(|e| format!("payload: {e}"))?;
     if !rest.is_empty() {
         return Err(format!(
-            "{} stray bytes at the end of the payload",
+            "{} stray bytes in the payload's header",
             rest.len()
         ));
     }
+    drop(bytes);
     let vars = p
         .vars
         .into_iter()
@@ -403,17 +403,12 @@ pub fn decode(bytes: Vec<u8>) -> Result<PolicyFile, String> {
             })
         })
         .collect::<Result<Vec<_>, String>>()?;
-    let mut t = table::decode(
-        vars,
-        &table::TableSlices {
-            kinds: p.kinds,
-            kids: p.kids,
-            leaf_refs: p.leaf_refs,
-            leaf_diffs: p.leaf_diffs,
-            leaf_literals: p.leaf_literals,
-        },
-    )?;
-    let budget = body::expansion_budget(raw.len());
+    let mut t = table::read(vars, p.counts, r, reserve_cap)?;
+    let mut extra = [0u8];
+    if r.read(&mut extra).map_err(io_error)? != 0 {
+        return Err("stray bytes after the payload".into());
+    }
+    let budget = body::expansion_budget(h.payload_len.min(usize::MAX as u64) as usize);
     let body = body::decode(p.roots, p.body, &mut t, budget)?;
     Ok(PolicyFile {
         format: FORMAT.to_string(),
@@ -423,4 +418,65 @@ pub fn decode(bytes: Vec<u8>) -> Result<PolicyFile, String> {
         table: t,
         body,
     })
+}
+
+/// Decodes a binary policy file from `input`, whose length, when known, is
+/// `len` (it bounds what is reserved in advance). Every failure is a message
+/// (the caller adds the path); nothing here panics on any input.
+pub fn decode(mut input: impl BufRead, len: Option<u64>) -> Result<PolicyFile, String> {
+    let mut head = Vec::with_capacity(HEADER_LEN);
+    (&mut input)
+        .take(HEADER_LEN as u64)
+        .read_to_end(&mut head)
+        .map_err(io_error)?;
+    let h = header(&head)?;
+    // In memory, a table takes at most about 16 bytes per byte of its
+    // uncompressed payload; the compressed payload may be smaller than that
+    // by any factor, so what is reserved in advance is bounded by a generous
+    // ratio to the input (beyond it, vectors grow as the data arrive).
+    let reserve_cap = h.payload_len.min(
+        len.unwrap_or(u64::MAX)
+            .saturating_mul(64)
+            .saturating_add(1 << 20),
+    );
+    let p = match h.compression {
+        Compression::None => {
+            let mut r = Counting {
+                inner: input,
+                count: 0,
+            };
+            let p = read_payload(&mut r, &h, reserve_cap)?;
+            if r.count != h.payload_len {
+                return Err(format!(
+                    "the payload is {} bytes, the header says {}",
+                    r.count, h.payload_len
+                ));
+            }
+            p
+        }
+        Compression::Zstd => {
+            let zerr = |e: std::io::Error| format!("compressed payload: {e}");
+            let dec = zstd::stream::read::Decoder::with_buffer(input)
+                .map_err(zerr)?
+                .single_frame();
+            let mut r = Counting {
+                inner: dec,
+                count: 0,
+            };
+            // The frame's end (where zstd checks its checksum) is read too.
+            let p = read_payload(&mut r, &h, reserve_cap)?;
+            if r.count != h.payload_len {
+                return Err(format!(
+                    "the payload is {} bytes, the header says {}",
+                    r.count, h.payload_len
+                ));
+            }
+            let mut rest = r.inner.finish();
+            if !rest.fill_buf().map_err(io_error)?.is_empty() {
+                return Err("stray bytes after the compressed payload".into());
+            }
+            p
+        }
+    };
+    Ok(p)
 }
