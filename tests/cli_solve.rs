@@ -538,3 +538,106 @@ fn policy_show_bad_step_index_does_not_panic() {
     assert!(!out.status.success());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `solve -o x.policy` writes compressed binary, `.ron` or `--format ron`
+/// text; `policy convert` goes between them without loss (RON -> zst -> RON
+/// gives the same bytes); `policy show` and `simulate` read either; a
+/// truncated binary file is a clear error.
+#[test]
+fn policy_formats_and_convert() {
+    let dir = temp_dir("formats");
+    let model = common::project_model("tiger.sp");
+    let solve = |out: &Path, extra: &[&str]| {
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![
+            &"solve",
+            &model,
+            &"-o",
+            &out,
+            &"--quiet",
+            &"--iterations",
+            &"20",
+        ];
+        for a in extra {
+            args.push(a);
+        }
+        assert_success("solve", &sperseus(&args));
+    };
+    let zst = dir.join("t.policy");
+    let ron = dir.join("t.ron");
+    let forced = dir.join("forced.policy");
+    solve(&zst, &[]);
+    solve(&ron, &[]);
+    solve(&forced, &["--format", "ron"]);
+    let magic = sperseus::policy::binary::MAGIC;
+    assert!(
+        std::fs::read(&zst).unwrap().starts_with(magic),
+        "binary by default"
+    );
+    let text_ = std::fs::read_to_string(&ron).unwrap();
+    assert!(text_.starts_with("(\n format: \"sperseus-policy\""));
+    assert_eq!(std::fs::read_to_string(&forced).unwrap(), text_);
+    // The same solve, either encoding: the same policy.
+    assert_eq!(
+        PolicyFile::read(&zst).unwrap(),
+        PolicyFile::read(&ron).unwrap()
+    );
+    // RON -> bin -> zst -> RON.
+    let bin = dir.join("c.bin");
+    let zst2 = dir.join("c.zst");
+    let back = dir.join("back.ron");
+    assert_success("convert", &sperseus(&[&"policy", &"convert", &ron, &bin]));
+    assert_success("convert", &sperseus(&[&"policy", &"convert", &bin, &zst2]));
+    assert_success("convert", &sperseus(&[&"policy", &"convert", &zst2, &back]));
+    assert_eq!(std::fs::read_to_string(&back).unwrap(), text_);
+    assert_eq!(std::fs::read(&zst2).unwrap(), std::fs::read(&zst).unwrap());
+    let forced_ron = dir.join("forced-ron.zst");
+    assert_success(
+        "convert --format",
+        &sperseus(&[
+            &"policy",
+            &"convert",
+            &zst,
+            &forced_ron,
+            &"--format",
+            &"ron",
+        ]),
+    );
+    assert_eq!(std::fs::read_to_string(&forced_ron).unwrap(), text_);
+    let out = sperseus(&[&"policy", &"convert", &zst, &back, &"--format", &"xml"]);
+    assert_eq!(out.status.code(), Some(2), "unknown format");
+    assert!(
+        text(&out.stderr).contains("ron, bin or zst"),
+        "{}",
+        text(&out.stderr)
+    );
+    // show and simulate read both, with the same output.
+    let show = |p: &Path| text(&sperseus(&[&"policy", &"show", &p]).stdout);
+    assert_eq!(show(&zst), show(&ron));
+    assert!(show(&zst).contains("POMDP policy"));
+    let sim = |p: &Path| {
+        let out = sperseus(&[
+            &"simulate",
+            &model,
+            &p,
+            &"--episodes",
+            &"50",
+            &"--seed",
+            &"4",
+            &"--json",
+        ]);
+        assert_success("simulate", &out);
+        out.stdout
+    };
+    assert_eq!(sim(&zst), sim(&ron));
+    // Truncated binary.
+    let bytes = std::fs::read(&zst).unwrap();
+    let cut = dir.join("cut.policy");
+    std::fs::write(&cut, &bytes[..bytes.len() - 3]).unwrap();
+    let out = sperseus(&[&"policy", &"show", &cut]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = text(&out.stderr);
+    assert!(err.contains("not a valid sperseus policy file"), "{err}");
+    assert!(out.stdout.is_empty());
+    assert_no_temp_files(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
