@@ -451,3 +451,100 @@ fn formats_by_extension_and_content() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Fuzzing regression (the first find of the `policy` target): a binary file
+/// may hold a NaN of any bit pattern in the solver information, which it
+/// keeps exactly; RON writes every NaN alike, and RON -> binary -> RON stays
+/// exact.
+#[test]
+fn nan_in_the_solver_information() {
+    let (_, mut p) = mdp_policy(project("machine.spudd"), &MdpOptions::default());
+    p.solver.bellman_error = Some(f64::from_bits(0xffff_ffff_ffff_fffe));
+    p.solver.error_bound = Some(f64::NAN);
+    let bin = p.to_bytes(Format::Bin);
+    let back = PolicyFile::from_bytes("nan", bin.clone()).unwrap();
+    assert_eq!(
+        back.solver.bellman_error.map(f64::to_bits),
+        Some(0xffff_ffff_ffff_fffe)
+    );
+    assert_eq!(back.to_bytes(Format::Bin), bin);
+    let ron = p.to_ron();
+    let from_text = PolicyFile::from_ron("nan", &ron).unwrap();
+    for format in [Format::Bin, Format::Zst] {
+        let b = PolicyFile::from_bytes("nan", from_text.to_bytes(format)).unwrap();
+        assert_eq!(b.to_ron(), ron);
+    }
+}
+
+/// A NaN leaf is refused by both readers (no diagram can hold one).
+#[test]
+fn nan_leaves_are_refused() {
+    let (_, p) = mdp_policy(project("machine.spudd"), &MdpOptions::default());
+    let ron = p.to_ron();
+    let leaf = "Leaf(0.0)";
+    assert!(ron.contains(leaf), "{ron}");
+    let bad = ron.replacen(leaf, "Leaf(NaN)", 1);
+    match PolicyFile::from_ron("nan", &bad) {
+        Err(PolicyError::Parse { message, .. }) => assert!(message.contains("NaN"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// What the `policy` fuzz target checks of an input (see
+/// `fuzz/fuzz_targets/policy.rs`): no panic; an accepted file summarises,
+/// re-encodes to the same bytes, and its RON text goes through both binary
+/// forms unchanged. Returns whether the input was accepted.
+fn fuzz_property(data: &[u8]) -> bool {
+    let Ok(p) = PolicyFile::from_bytes("fuzz.policy", data.to_vec()) else {
+        return false;
+    };
+    let _ = sperseus::policy::show(&p);
+    let bin = p.to_bytes(Format::Bin);
+    let again = PolicyFile::from_bytes("again", bin.clone()).unwrap();
+    assert_eq!(again.to_bytes(Format::Bin), bin);
+    let ron = p.to_ron();
+    let back = PolicyFile::from_bytes("ron", ron.clone().into_bytes()).unwrap();
+    assert_eq!(back.to_ron(), ron);
+    for f in [Format::Bin, Format::Zst] {
+        let b = PolicyFile::from_bytes("via", back.to_bytes(f)).unwrap();
+        assert_eq!(b.to_ron(), ron);
+    }
+    true
+}
+
+/// The inputs the fuzz target found (`tests/fuzz_regressions/policy-*`):
+/// a NaN of another bit pattern in the solver information (accepted; RON
+/// writes every NaN alike, which the target first took for a difference), and
+/// a header claiming a payload of 2^64 - 1 bytes, whose repeated steps were
+/// then given a budget computed with an overflowing sum (a panic in debug
+/// builds; now the claim is checked against the bytes read first).
+#[test]
+fn fuzz_regressions() {
+    let dir = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fuzz_regressions"
+    ));
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("policy-")
+        })
+        .collect();
+    files.sort();
+    assert!(files.len() >= 2);
+    for f in files {
+        let data = std::fs::read(&f).unwrap();
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        let accepted = std::panic::catch_unwind(|| fuzz_property(&data))
+            .unwrap_or_else(|_| panic!("{name}: panicked"));
+        assert_eq!(accepted, name.contains("nan"), "{name}");
+        if !accepted {
+            let m = expect_parse_error(&name, data);
+            assert!(m.contains("header says"), "{name}: {m}");
+        }
+    }
+}

@@ -558,7 +558,7 @@ impl PolicyFile {
 }
 
 impl PolicyFile {
-    /// Checks the structure: roots and step references are in range, MDP
+    /// Checks the structure: no leaf is NaN, roots and step references are in range, MDP
     /// policy leaves are action indices, vectors name valid actions and IR
     /// values, and strategies point into the next step's set. (That table
     /// entries refer only to earlier entries and to recorded variables with
@@ -586,6 +586,10 @@ impl PolicyFile {
             });
             bad
         };
+        // No diagram can hold a NaN (the engine refuses them).
+        if let Some(i) = t.leaves().iter().position(|x| x.is_nan()) {
+            return Err(format!("leaf {i} of the table is NaN"));
+        }
         let is_index = |x: f64, n: usize| x >= 0.0 && x.fract() == 0.0 && (x as usize) < n;
         let na = self.model.actions.len();
         match &self.body {

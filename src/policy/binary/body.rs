@@ -180,7 +180,7 @@ fn expand<T: Clone>(
 /// expand to: repeated steps cost a few bytes each but are expanded in
 /// memory, so a small corrupt file could otherwise ask for any amount.
 pub fn expansion_budget(payload_len: usize) -> usize {
-    (1 << 22) + payload_len.saturating_mul(64)
+    payload_len.saturating_mul(64).saturating_add(1 << 22)
 }
 
 fn usize_of(x: u64, what: &str) -> Result<usize, String> {

@@ -378,8 +378,13 @@ fn read_bytes(r: &mut impl Read, len: u64, buf: &mut Vec<u8>) -> Result<(), Stri
     Ok(())
 }
 
-/// Reads the payload and checks that the stream ends with it.
-fn read_payload(r: &mut impl Read, h: &Header, reserve_cap: u64) -> Result<PolicyFile, String> {
+/// Reads the payload and checks that the stream ends with it, after as many
+/// bytes as the header says.
+fn read_payload<R: Read>(
+    r: &mut Counting<R>,
+    h: &Header,
+    reserve_cap: u64,
+) -> Result<PolicyFile, String> {
     let len = read_varint(r)?;
     let mut bytes = Vec::new();
     read_bytes(r, len, &mut bytes)?;
@@ -408,7 +413,14 @@ fn read_payload(r: &mut impl Read, h: &Header, reserve_cap: u64) -> Result<Polic
     if r.read(&mut extra).map_err(io_error)? != 0 {
         return Err("stray bytes after the payload".into());
     }
-    let budget = body::expansion_budget(h.payload_len.min(usize::MAX as u64) as usize);
+    if r.count != h.payload_len {
+        return Err(format!(
+            "the payload is {} bytes, the header says {}",
+            r.count, h.payload_len
+        ));
+    }
+    // (The bytes read, not what the header claims, bound the expansion.)
+    let budget = body::expansion_budget(usize::try_from(r.count).unwrap_or(usize::MAX));
     let body = body::decode(p.roots, p.body, &mut t, budget)?;
     Ok(PolicyFile {
         format: FORMAT.to_string(),
@@ -445,14 +457,7 @@ pub fn decode(mut input: impl BufRead, len: Option<u64>) -> Result<PolicyFile, S
                 inner: input,
                 count: 0,
             };
-            let p = read_payload(&mut r, &h, reserve_cap)?;
-            if r.count != h.payload_len {
-                return Err(format!(
-                    "the payload is {} bytes, the header says {}",
-                    r.count, h.payload_len
-                ));
-            }
-            p
+            read_payload(&mut r, &h, reserve_cap)?
         }
         Compression::Zstd => {
             let zerr = |e: std::io::Error| format!("compressed payload: {e}");
@@ -465,12 +470,6 @@ pub fn decode(mut input: impl BufRead, len: Option<u64>) -> Result<PolicyFile, S
             };
             // The frame's end (where zstd checks its checksum) is read too.
             let p = read_payload(&mut r, &h, reserve_cap)?;
-            if r.count != h.payload_len {
-                return Err(format!(
-                    "the payload is {} bytes, the header says {}",
-                    r.count, h.payload_len
-                ));
-            }
             let mut rest = r.inner.finish();
             if !rest.fill_buf().map_err(io_error)?.is_empty() {
                 return Err("stray bytes after the compressed payload".into());
