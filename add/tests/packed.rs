@@ -183,3 +183,27 @@ fn malformed_tables_are_refused() {
     .is_err());
     assert!(serde_json::from_str::<PackedTable>(r#"{"vars": 3}"#).is_err());
 }
+
+#[test]
+fn importing_some_roots() {
+    for seed in 0..10 {
+        let (m, s, fs) = random_set(seed);
+        let p = m.export_packed(&fs).unwrap();
+        // In a fresh manager: a subset first, then everything.
+        let mut m2 = Manager::new();
+        Space::declare(&mut m2, &s.arities);
+        let some: Vec<u32> = (0..fs.len() as u32).filter(|r| r % 3 != 1).rev().collect();
+        let part = m2.import_packed_roots(&p, &some).unwrap();
+        let nodes_part = m2.stats().nodes;
+        let all = m2.import_packed(&p).unwrap();
+        for (&r, h) in some.iter().zip(&part) {
+            assert_eq!(*h, all[r as usize], "seed {seed}: root {r}");
+        }
+        assert!(nodes_part <= m2.stats().nodes);
+        assert!(m2.import_packed_roots(&p, &[]).unwrap().is_empty());
+        assert!(matches!(
+            m2.import_packed_roots(&p, &[fs.len() as u32]),
+            Err(AddError::Invalid(_))
+        ));
+    }
+}

@@ -410,6 +410,15 @@ impl PolicyFile {
     pub fn diagrams(&self, model: &mut Model) -> Result<Vec<Add>, PolicyError> {
         Ok(model.mgr.import_packed(&self.table)?)
     }
+
+    /// Rebuilds only the diagrams of these roots (indices into the table's
+    /// roots, as the body holds them), importing only the nodes they reach:
+    /// the same handles as [`diagrams`](Self::diagrams) gives for them, at the
+    /// cost of what they need (one step of a large finite-horizon policy,
+    /// say, instead of every step).
+    pub fn diagrams_of(&self, model: &mut Model, roots: &[u32]) -> Result<Vec<Add>, PolicyError> {
+        Ok(model.mgr.import_packed_roots(&self.table, roots)?)
+    }
 }
 
 /// Writes `bytes` to `path` atomically (synced to disk before the rename).

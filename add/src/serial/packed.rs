@@ -382,6 +382,56 @@ impl Manager {
     /// Imports a [`PackedTable`]: variables are matched by name (and must have
     /// the recorded domain size). Returns one handle per root.
     pub fn import_packed(&mut self, table: &PackedTable) -> AddResult<Vec<Add>> {
+        let ids = self.import_entries(table, None)?;
+        Ok(table
+            .roots
+            .iter()
+            .map(|&r| self.wrap(ids[r as usize]))
+            .collect())
+    }
+
+    /// Imports only the diagrams of some roots of a [`PackedTable`] (`roots`
+    /// indexes [`PackedTable::roots`]), and only the entries they reach: a
+    /// reader that needs one step of a large policy now pays for that step.
+    /// Returns one handle per element of `roots`; the handles are the ones
+    /// [`import_packed`](Self::import_packed) gives for those roots.
+    pub fn import_packed_roots(
+        &mut self,
+        table: &PackedTable,
+        roots: &[u32],
+    ) -> AddResult<Vec<Add>> {
+        let entries = roots
+            .iter()
+            .map(|&r| {
+                table.roots.get(r as usize).copied().ok_or_else(|| {
+                    AddError::Invalid(format!(
+                        "root {r} out of range ({} roots)",
+                        table.roots.len()
+                    ))
+                })
+            })
+            .collect::<AddResult<Vec<u32>>>()?;
+        let mut wanted = vec![false; table.len()];
+        let mut stack = entries.clone();
+        while let Some(i) = stack.pop() {
+            if !std::mem::replace(&mut wanted[i as usize], true) {
+                stack.extend_from_slice(table.kids_of(i as usize));
+            }
+        }
+        let ids = self.import_entries(table, Some(&wanted))?;
+        Ok(entries
+            .iter()
+            .map(|&e| self.wrap(ids[e as usize]))
+            .collect())
+    }
+
+    /// The manager's id of every entry of `table` (of the `wanted` ones; the
+    /// others are left as 0).
+    fn import_entries(
+        &mut self,
+        table: &PackedTable,
+        wanted: Option<&[bool]>,
+    ) -> AddResult<Vec<u32>> {
         let mut vars = Vec::with_capacity(table.vars.len());
         for tv in &table.vars {
             let v = self.find_var(&tv.name).ok_or_else(|| {
@@ -399,23 +449,24 @@ impl Manager {
         }
         let mut ids: Vec<u32> = Vec::with_capacity(table.len());
         let mut ks: Vec<u32> = Vec::new();
-        for e in table.entries() {
+        for (i, e) in table.entries().enumerate() {
+            if wanted.is_some_and(|w| !w[i]) {
+                ids.push(0);
+                continue;
+            }
             let id = match e {
                 TableEntry::Leaf(x) => self.leaf(x)?,
                 TableEntry::Node(vi, kids) => {
                     ks.clear();
-                    // Children are earlier entries (a table invariant).
+                    // Children are earlier entries (a table invariant), and
+                    // wanted when their parent is.
                     ks.extend(kids.iter().map(|&k| ids[k as usize]));
                     self.mux_rec(vars[vi as usize], &ks)?
                 }
             };
             ids.push(id);
         }
-        Ok(table
-            .roots
-            .iter()
-            .map(|&r| self.wrap(ids[r as usize]))
-            .collect())
+        Ok(ids)
     }
 }
 
