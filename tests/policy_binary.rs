@@ -341,6 +341,13 @@ fn damaged_files_are_errors_or_valid() {
             }
         }
     }
+    // zstd's checksum (the frame's last 4 bytes) is checked.
+    for i in zst.len() - 4..zst.len() {
+        let mut b = zst.clone();
+        b[i] ^= 0x01;
+        let m = expect_parse_error(&format!("checksum byte {i}"), b);
+        assert!(m.contains("checksum"), "{m}");
+    }
     assert!(
         same * 20 < 3 * zst.len(),
         "{same} of {} changes left the policy as it was",

@@ -58,8 +58,9 @@ fn short_diff(earlier: f64, x: f64) -> Option<f32> {
 /// Encodes leaves block by block; a leaf may refer to any earlier leaf.
 #[derive(Default)]
 pub struct Encoder {
-    /// The latest leaf with each value of the low 32 bits.
-    latest: HashMap<u32, usize>,
+    /// The latest leaf with each value of the low 32 bits (tables have
+    /// fewer than 2^32 entries).
+    latest: HashMap<u32, u32>,
     /// The bits of the last leaf encoded.
     prev: u64,
     deltas: Vec<u64>,
@@ -78,8 +79,8 @@ impl Encoder {
             let bits = x.to_bits();
             let found = self
                 .latest
-                .insert(bits as u32, i)
-                .and_then(|j| short_diff(leaves[j], x).map(|d| (i - j, d)));
+                .insert(bits as u32, i as u32)
+                .and_then(|j| short_diff(leaves[j as usize], x).map(|d| (i - j as usize, d)));
             match found {
                 Some((k, d)) => {
                     varint::put(&mut out.refs, k as u64);
