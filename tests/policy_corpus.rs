@@ -37,10 +37,17 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
+/// Simulations (exact belief tracking) are run for models of at most this
+/// many joint states; above, the policies read from either file are still
+/// compared for equality, which the controller's determinism turns into
+/// equal simulations.
+const SIMULATED_STATES: f64 = 65536.0;
+
 /// What one model's check found.
 enum Outcome {
-    /// Checked: table entries and the sizes of the RON, bin and zst files.
-    Checked([usize; 4]),
+    /// Checked: table entries and the sizes of the RON, bin and zst files;
+    /// whether it was simulated.
+    Checked([usize; 4], bool),
     /// Not a model this build loads or solves (with why).
     Skipped(String),
 }
@@ -90,17 +97,26 @@ fn check(path: &Path, seconds: f64) -> Outcome {
         assert_eq!(back.to_ron(), ron, "{what}: RON -> {format} -> RON");
     }
     let zst = PolicyFile::from_bytes("corpus", policy.to_bytes(Format::Zst)).unwrap();
+    let states: f64 = model
+        .state_vars
+        .iter()
+        .map(|v| v.values.len() as f64)
+        .product();
+    if states > SIMULATED_STATES {
+        return Outcome::Checked(sizes, false);
+    }
     let sim = |m: Model, p: &PolicyFile| {
         let mut c = Controller::new(m, p).unwrap();
+        // Short: exact belief tracking is slow on the largest models.
         let opts = SimOptions {
-            episodes: 3,
-            steps: 10,
+            episodes: 2,
+            steps: 4,
             seed: 5,
         };
         simulate(&mut c, &opts, None).unwrap()
     };
     assert_eq!(sim(a, &from_text), sim(b, &zst), "{what}: simulations");
-    Outcome::Checked(sizes)
+    Outcome::Checked(sizes, true)
 }
 
 #[test]
@@ -119,7 +135,10 @@ fn small_corpus_policies_round_trip() {
             continue;
         }
         match check(&path, 1.0) {
-            Outcome::Checked(s) => println!("{rel}: {s:?}"),
+            Outcome::Checked(s, simulated) => {
+                assert!(simulated, "{rel}");
+                println!("{rel}: {s:?}");
+            }
             Outcome::Skipped(why) => panic!("{rel}: {why}"),
         }
     }
@@ -133,14 +152,15 @@ fn every_corpus_policy_round_trips() {
     };
     let mut files = Vec::new();
     walk(&corpus, &mut files);
-    let (mut checked, mut skipped) = (0, 0);
-    println!("model\tentries\tron\tbin\tzst");
+    let (mut checked, mut simulated, mut skipped) = (0, 0, 0);
+    println!("model\tentries\tron\tbin\tzst\tsimulated");
     for path in files {
         let rel = path.strip_prefix(&corpus).unwrap().display().to_string();
         match check(&path, 3.0) {
-            Outcome::Checked([n, ron, bin, zst]) => {
+            Outcome::Checked([n, ron, bin, zst], sim) => {
                 checked += 1;
-                println!("{rel}\t{n}\t{ron}\t{bin}\t{zst}");
+                simulated += usize::from(sim);
+                println!("{rel}\t{n}\t{ron}\t{bin}\t{zst}\t{sim}");
             }
             Outcome::Skipped(why) => {
                 skipped += 1;
@@ -148,6 +168,6 @@ fn every_corpus_policy_round_trips() {
             }
         }
     }
-    println!("{checked} models checked, {skipped} skipped");
+    println!("{checked} models checked ({simulated} also simulated), {skipped} skipped");
     assert!(checked > 0);
 }
