@@ -47,7 +47,7 @@ fn reward_policy(model: &Model) -> PolicyFile {
             upper_bound: None,
             upper_bound_kind: None,
         },
-        table: model.mgr.export(&roots).unwrap(),
+        table: model.mgr.export_packed(&roots).unwrap(),
         body: PolicyBody::Pomdp {
             steps: vec![(0..roots.len())
                 .map(|k| AlphaVector {

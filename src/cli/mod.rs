@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 pub mod convert;
 pub mod evaluate;
 pub mod plot;
+pub mod policy;
 pub mod run;
 pub mod simulate;
 pub mod solve;
@@ -46,7 +47,7 @@ pub enum Command {
     Policy {
         /// What to do with the policy.
         #[command(subcommand)]
-        action: PolicyCommand,
+        action: policy::PolicyCommand,
     },
     /// Simulate a policy on its model: returns with confidence intervals.
     Simulate(simulate::SimulateArgs),
@@ -61,19 +62,6 @@ pub enum Command {
         /// What to draw.
         #[command(subcommand)]
         what: plot::PlotCommand,
-    },
-}
-
-/// `sperseus policy ...`.
-#[derive(Debug, Subcommand)]
-pub enum PolicyCommand {
-    /// Print a readable summary of a policy file.
-    Show {
-        /// The policy file.
-        policy: PathBuf,
-        /// Also write Graphviz files (value, policy or vectors) into this folder.
-        #[arg(long)]
-        dot: Option<PathBuf>,
     },
 }
 
@@ -100,32 +88,7 @@ pub(crate) fn render(d: &Diagnostic) -> String {
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
         Command::Solve(args) => solve::run(*args),
-        Command::Policy {
-            action: PolicyCommand::Show { policy, dot },
-        } => {
-            let p = match crate::policy::PolicyFile::read(&policy) {
-                Ok(p) => p,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            print!("{}", crate::policy::show(&p));
-            if let Some(dir) = dot {
-                match crate::policy::write_dot(&p, &dir) {
-                    Ok(files) => {
-                        for f in files {
-                            println!("wrote {}", f.display());
-                        }
-                    }
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::FAILURE;
-                    }
-                }
-            }
-            ExitCode::SUCCESS
-        }
+        Command::Policy { action } => policy::run(action),
         Command::Info {
             model,
             json,

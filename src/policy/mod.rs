@@ -1,9 +1,14 @@
-//! The policy file: one versioned format (RON through serde) for MDP and POMDP
-//! policies.
+//! The policy file: one versioned data model for MDP and POMDP policies, in
+//! two encodings: RON text (through serde; readable, diffable) and a compact
+//! binary form ([`binary`]: postcard, optionally zstd-compressed) for large
+//! policies and for robots that load theirs at start-up. Which one is written
+//! is chosen by a [`Format`] (by default from the file's extension); the
+//! reader tells them apart by content, and converting between them loses
+//! nothing (RON -> binary -> RON gives the same text, byte for byte).
 //!
 //! A file holds the model's variable, value and action names, the fingerprint of
 //! the model it was solved for, how it was solved, one node table
-//! ([`add::AddTable`]) shared by every stored diagram, and the policy itself:
+//! ([`add::PackedTable`]) shared by every stored diagram, and the policy itself:
 //! - MDP: per decision step (one step for a stationary policy; `H` steps for a
 //!   finite horizon, `steps[0]` being the first decision, with `H` steps to go) a
 //!   value diagram and a policy diagram whose leaves are action indices (the
@@ -18,18 +23,21 @@
 //! written atomically (a temporary file in the same folder, then a rename), so a
 //! reader never sees a half-written policy.
 
+pub mod binary;
+mod format;
 mod show;
 mod writer;
 
 use std::io::Write;
 use std::path::Path;
 
-use add::{Add, AddTable};
+use add::{Add, Marks, PackedTable, TableEntry};
 use serde::{Deserialize, Serialize};
 
 use crate::model::Model;
 use crate::vectors::Vector;
 
+pub use format::Format;
 pub use show::{show, write_dot};
 pub use writer::CheckpointWriter;
 
@@ -197,7 +205,7 @@ pub struct PolicyFile {
     /// How it was solved.
     pub solver: SolverInfo,
     /// Every stored diagram, over one shared node table.
-    pub table: AddTable,
+    pub table: PackedTable,
     /// The policy.
     pub body: PolicyBody,
 }
@@ -245,6 +253,13 @@ pub enum PolicyError {
     Add(#[from] add::AddError),
 }
 
+/// The message for a version this build does not read.
+fn unsupported_version(v: u32) -> String {
+    format!(
+        "version {v} is not supported (this build reads versions {OLDEST_VERSION} to {VERSION})"
+    )
+}
+
 impl PolicyFile {
     /// Serialises to RON text (the node table one node per line).
     pub fn to_ron(&self) -> String {
@@ -254,59 +269,137 @@ impl PolicyFile {
         ron::ser::to_string_pretty(self, cfg).expect("policy files are serialisable")
     }
 
+    /// Serialises to the binary form ([`binary`]), compressed or not.
+    pub fn to_binary(&self, compression: binary::Compression) -> Vec<u8> {
+        binary::encode(self, compression)
+    }
+
+    /// The file's bytes in `format`.
+    pub fn to_bytes(&self, format: Format) -> Vec<u8> {
+        match format {
+            Format::Ron => self.to_ron().into_bytes(),
+            Format::Bin => self.to_binary(binary::Compression::None),
+            Format::Zst => self.to_binary(binary::Compression::Zstd),
+        }
+    }
+
     /// Parses RON text.
     pub fn from_ron(path: &str, text: &str) -> Result<PolicyFile, PolicyError> {
-        let p: PolicyFile = ron::from_str(text).map_err(|e| PolicyError::Parse {
-            path: path.to_string(),
-            message: e.to_string(),
-        })?;
-        if p.format != FORMAT {
-            return Err(PolicyError::Parse {
-                path: path.to_string(),
-                message: format!("format is `{}`, expected `{FORMAT}`", p.format),
-            });
-        }
-        if !(OLDEST_VERSION..=VERSION).contains(&p.version) {
-            return Err(PolicyError::Parse {
-                path: path.to_string(),
-                message: format!(
-                    "version {} is not supported (this build reads versions \
-                     {OLDEST_VERSION} to {VERSION})",
-                    p.version
-                ),
-            });
-        }
-        p.validate().map_err(|message| PolicyError::Parse {
+        let parse = |message: String| PolicyError::Parse {
             path: path.to_string(),
             message,
-        })?;
+        };
+        let p: PolicyFile = ron::from_str(text).map_err(|e| parse(e.to_string()))?;
+        if p.format != FORMAT {
+            return Err(parse(format!(
+                "format is `{}`, expected `{FORMAT}`",
+                p.format
+            )));
+        }
+        if !(OLDEST_VERSION..=VERSION).contains(&p.version) {
+            return Err(parse(unsupported_version(p.version)));
+        }
+        p.validate().map_err(parse)?;
         Ok(p)
     }
 
-    /// Reads a policy file.
+    /// Parses a binary file ([`binary`]), validating it as
+    /// [`from_ron`](Self::from_ron) does.
+    pub fn from_binary(path: &str, bytes: &[u8]) -> Result<PolicyFile, PolicyError> {
+        Self::binary_from(path, bytes, Some(bytes.len() as u64))
+    }
+
+    fn binary_from(
+        path: &str,
+        input: impl std::io::BufRead,
+        len: Option<u64>,
+    ) -> Result<PolicyFile, PolicyError> {
+        let parse = |message: String| PolicyError::Parse {
+            path: path.to_string(),
+            message,
+        };
+        let p = binary::decode(input, len).map_err(parse)?;
+        p.validate().map_err(parse)?;
+        Ok(p)
+    }
+
+    /// Parses a policy file in either encoding, told apart by its content: a
+    /// binary file starts with [`binary::MAGIC`], anything else must be RON
+    /// text.
+    pub fn from_bytes(path: &str, bytes: Vec<u8>) -> Result<PolicyFile, PolicyError> {
+        if binary::is_binary(&bytes) {
+            return Self::from_binary(path, &bytes);
+        }
+        Self::from_text_bytes(path, bytes)
+    }
+
+    fn from_text_bytes(path: &str, bytes: Vec<u8>) -> Result<PolicyFile, PolicyError> {
+        match String::from_utf8(bytes) {
+            Ok(text) => Self::from_ron(path, &text),
+            Err(e) => {
+                let what = if e.as_bytes().starts_with(&[0x28, 0xb5, 0x2f, 0xfd]) {
+                    "a bare zstd stream, not a policy file (policies are compressed inside \
+                     their binary form)"
+                } else {
+                    "neither a binary policy (no sperseus magic bytes) nor RON text (not UTF-8)"
+                };
+                Err(PolicyError::Parse {
+                    path: path.to_string(),
+                    message: what.to_string(),
+                })
+            }
+        }
+    }
+
+    /// Reads a policy file (RON or binary, by content). A binary file is
+    /// decoded as it is read, without a copy of the whole file in memory.
     pub fn read(path: &Path) -> Result<PolicyFile, PolicyError> {
-        let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Io {
-            path: path.display().to_string(),
+        use std::io::{BufRead, Read};
+        let shown = path.display().to_string();
+        let io = |source| PolicyError::Io {
+            path: shown.clone(),
             source,
-        })?;
-        Self::from_ron(&path.display().to_string(), &text)
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().ok().map(|m| m.len());
+        let mut r = std::io::BufReader::with_capacity(1 << 16, file);
+        if binary::is_binary(r.fill_buf().map_err(io)?) {
+            return Self::binary_from(&shown, r, len);
+        }
+        let mut bytes = Vec::with_capacity(len.unwrap_or(0).min(1 << 32) as usize);
+        r.read_to_end(&mut bytes).map_err(io)?;
+        Self::from_text_bytes(&shown, bytes)
     }
 
-    /// Writes the file atomically: to a temporary file in the same folder, synced,
-    /// then renamed over `path`. A policy that fails [`validate`](Self::validate)
-    /// is refused ([`PolicyError::Invalid`]) and `path` is left as it was: no
-    /// file sperseus writes fails its own reader.
+    /// Writes the file atomically, in the format its extension names
+    /// ([`Format::for_path`]: `.ron`, `.bin`, `.zst`, else compressed binary):
+    /// see [`write_as`](Self::write_as).
     pub fn write(&self, path: &Path) -> Result<(), PolicyError> {
-        self.refuse_invalid(path)?;
-        write_atomic(path, self.to_ron().as_bytes())
+        self.write_as(path, Format::for_path(path))
     }
 
-    /// Like [`write`](Self::write) but without syncing to disk: still atomic for
-    /// readers and against the process being stopped (used after every solver
-    /// iteration, where a sync per iteration would dominate small solves).
-    pub fn write_unsynced(&self, path: &Path) -> Result<(), PolicyError> {
+    /// Writes the file atomically in `format`: to a temporary file in the same
+    /// folder, synced, then renamed over `path`. A policy that fails
+    /// [`validate`](Self::validate) is refused ([`PolicyError::Invalid`]) and
+    /// `path` is left as it was: no file sperseus writes fails its own reader.
+    pub fn write_as(&self, path: &Path, format: Format) -> Result<(), PolicyError> {
         self.refuse_invalid(path)?;
-        write_atomic_with(path, self.to_ron().as_bytes(), false)
+        write_atomic(path, &self.to_bytes(format))
+    }
+
+    /// Like [`write_as`](Self::write_as) but without syncing to disk: still
+    /// atomic for readers and against the process being stopped (used after
+    /// every solver iteration, where a sync per iteration would dominate small
+    /// solves).
+    pub fn write_unsynced_as(&self, path: &Path, format: Format) -> Result<(), PolicyError> {
+        self.refuse_invalid(path)?;
+        write_atomic_with(path, &self.to_bytes(format), false)
+    }
+
+    /// [`write_unsynced_as`](Self::write_unsynced_as) in the format of the
+    /// path's extension.
+    pub fn write_unsynced(&self, path: &Path) -> Result<(), PolicyError> {
+        self.write_unsynced_as(path, Format::for_path(path))
     }
 
     fn refuse_invalid(&self, path: &Path) -> Result<(), PolicyError> {
@@ -330,7 +423,16 @@ impl PolicyFile {
 
     /// Rebuilds every stored diagram in `model`'s manager, in table-root order.
     pub fn diagrams(&self, model: &mut Model) -> Result<Vec<Add>, PolicyError> {
-        Ok(model.mgr.import(&self.table)?)
+        Ok(model.mgr.import_packed(&self.table)?)
+    }
+
+    /// Rebuilds only the diagrams of these roots (indices into the table's
+    /// roots, as the body holds them), importing only the nodes they reach:
+    /// the same handles as [`diagrams`](Self::diagrams) gives for them, at the
+    /// cost of what they need (one step of a large finite-horizon policy,
+    /// say, instead of every step).
+    pub fn diagrams_of(&self, model: &mut Model, roots: &[u32]) -> Result<Vec<Add>, PolicyError> {
+        Ok(model.mgr.import_packed_roots(&self.table, roots)?)
     }
 }
 
@@ -388,7 +490,7 @@ impl PolicyFile {
                 policy: (roots.len() - 1) as u32,
             });
         }
-        let table = model.mgr.export(&roots)?;
+        let table = model.mgr.export_packed(&roots)?;
         let all_values = steps.iter().all(|s| s.value.is_some());
         Ok(PolicyFile {
             format: FORMAT.to_string(),
@@ -428,7 +530,7 @@ impl PolicyFile {
             }
             steps.push(out);
         }
-        let table = model.mgr.export(&roots)?;
+        let table = model.mgr.export_packed(&roots)?;
         Ok(PolicyFile {
             format: FORMAT.to_string(),
             // Nothing of version 2 (MDP steps without values) is used.
@@ -480,61 +582,38 @@ impl PolicyFile {
 }
 
 impl PolicyFile {
-    /// Checks the structure: table entries refer only to earlier entries and to
-    /// recorded variables with the recorded number of children, roots and step
-    /// references are in range, MDP policy leaves are action indices, vectors name
-    /// valid actions and IR values, and strategies point into the next step's set.
+    /// Checks the structure: no leaf is NaN, roots and step references are in range, MDP
+    /// policy leaves are action indices, vectors name valid actions and IR
+    /// values, and strategies point into the next step's set. (That table
+    /// entries refer only to earlier entries and to recorded variables with
+    /// the recorded number of children is an invariant of [`PackedTable`].)
     pub fn validate(&self) -> Result<(), String> {
-        use add::TableNode;
         let t = &self.table;
-        for (i, n) in t.nodes.iter().enumerate() {
-            if let TableNode::Node(v, kids) = n {
-                let var = t
-                    .vars
-                    .get(*v as usize)
-                    .ok_or_else(|| format!("node {i}: variable {v} not recorded"))?;
-                if kids.len() != var.arity {
-                    return Err(format!(
-                        "node {i}: {} children for `{}` with {} values",
-                        kids.len(),
-                        var.name,
-                        var.arity
-                    ));
-                }
-                if let Some(k) = kids.iter().find(|&&k| k as usize >= i) {
-                    return Err(format!("node {i}: child {k} is not an earlier entry"));
-                }
-            }
-        }
-        if let Some(r) = t.roots.iter().find(|&&r| r as usize >= t.nodes.len()) {
-            return Err(format!(
-                "root entry {r} out of range ({} entries)",
-                t.nodes.len()
-            ));
-        }
         let root = |i: u32, what: &str| -> Result<u32, String> {
-            t.roots.get(i as usize).copied().ok_or_else(|| {
+            t.roots().get(i as usize).copied().ok_or_else(|| {
                 format!(
                     "{what} refers to diagram {i}, but the table holds {}",
-                    t.roots.len()
+                    t.roots().len()
                 )
             })
         };
-        let leaves_of = |entry: u32| -> Vec<f64> {
-            let mut seen = vec![false; t.nodes.len()];
-            let mut out = Vec::new();
-            let mut stack = vec![entry as usize];
-            while let Some(i) = stack.pop() {
-                if std::mem::replace(&mut seen[i], true) {
-                    continue;
+        // One scratch mark per entry, shared by every traversal.
+        let mut marks = Marks::default();
+        let mut bad_leaf = |entry: u32, ok: &dyn Fn(f64) -> bool| -> Option<f64> {
+            let mut bad = None;
+            t.visit(entry, &mut marks, |_, e| {
+                if let TableEntry::Leaf(x) = e {
+                    if bad.is_none() && !ok(x) {
+                        bad = Some(x);
+                    }
                 }
-                match &t.nodes[i] {
-                    TableNode::Leaf(x) => out.push(*x),
-                    TableNode::Node(_, kids) => stack.extend(kids.iter().map(|&k| k as usize)),
-                }
-            }
-            out
+            });
+            bad
         };
+        // No diagram can hold a NaN (the engine refuses them).
+        if let Some(i) = t.leaves().iter().position(|x| x.is_nan()) {
+            return Err(format!("leaf {i} of the table is NaN"));
+        }
         let is_index = |x: f64, n: usize| x >= 0.0 && x.fract() == 0.0 && (x as usize) < n;
         let na = self.model.actions.len();
         match &self.body {
@@ -551,7 +630,7 @@ impl PolicyFile {
                         None => {}
                     }
                     let p = root(st.policy, &format!("step {s} policy"))?;
-                    if let Some(x) = leaves_of(p).into_iter().find(|&x| !is_index(x, na)) {
+                    if let Some(x) = bad_leaf(p, &|x| is_index(x, na)) {
                         return Err(format!(
                             "step {s}: policy leaf {x} is not an action index (0..{na})"
                         ));
@@ -582,9 +661,7 @@ impl PolicyFile {
                         }
                         if let Some(st) = v.strategy {
                             let e = root(st, &format!("step {s} vector {k} strategy"))?;
-                            if let Some(x) =
-                                leaves_of(e).into_iter().find(|&x| !is_index(x, next_len))
-                            {
+                            if let Some(x) = bad_leaf(e, &|x| is_index(x, next_len)) {
                                 return Err(format!(
                                     "step {s} vector {k}: strategy leaf {x} is not a vector index"
                                 ));
