@@ -160,7 +160,9 @@ impl From<StrategyArg> for perseus::StrategySearch {
 }
 
 impl SolveArgs {
-    fn options_list(&self) -> Vec<(String, String)> {
+    /// The options as given, as `name=value` pairs: what the policy file
+    /// records (`solver.options`) for reproducibility.
+    pub fn options_list(&self) -> Vec<(String, String)> {
         let mut v = Vec::new();
         let mut put = |k: &str, x: Option<String>| {
             if let Some(x) = x {
@@ -205,6 +207,66 @@ impl SolveArgs {
             );
         }
         v
+    }
+
+    /// The limits of the solve: the time limit, the stop flag, and (MDPs) the
+    /// iteration limit; for POMDPs `--iterations` is Perseus' own budget
+    /// ([`PerseusOptions::iterations`]), not a limit.
+    pub fn limits(&self, stop: StopFlag, pomdp: bool) -> Limits {
+        Limits {
+            time_limit: self.time_limit.map(Duration::from_secs_f64),
+            max_iterations: if pomdp { None } else { self.iterations },
+            stop,
+        }
+    }
+
+    /// The options of an MDP solve.
+    pub fn mdp_options(&self) -> MdpOptions {
+        MdpOptions {
+            discount: self.discount,
+            horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),
+            tolerance: self.tolerance,
+            max_error: self.max_error,
+            merge_inside: self.merge_inside,
+            threads: self.threads,
+            backups: self.backups.into(),
+            kept_value_nodes: None,
+            reachable: self.reachable,
+        }
+    }
+
+    /// The first MDP-only flag given (an error for a POMDP).
+    pub fn mdp_only_flag(&self) -> Option<&'static str> {
+        [
+            ("--max-error", self.max_error.is_some()),
+            ("--merge-inside", self.merge_inside),
+            ("--reachable", self.reachable),
+            ("--backups", self.backups != BackupArg::Auto),
+        ]
+        .into_iter()
+        .find_map(|(flag, given)| given.then_some(flag))
+    }
+
+    /// The options of a POMDP solve, without `resume` (the caller reads
+    /// `--resume`'s file).
+    pub fn perseus_options(&self) -> PerseusOptions {
+        let d = PerseusOptions::default();
+        PerseusOptions {
+            seed: self.seed,
+            rounds: self.rounds.unwrap_or(d.rounds),
+            iterations: self.iterations.unwrap_or(d.iterations),
+            beliefs: self.beliefs.unwrap_or(d.beliefs),
+            max_vectors: self.max_vectors.unwrap_or(d.max_vectors),
+            episode_length: self.episode_length.unwrap_or(d.episode_length),
+            explore: self.explore.unwrap_or(d.explore),
+            tolerance: self.tolerance,
+            discount: self.discount,
+            horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),
+            strategy_search: self.strategy_search.into(),
+            threads: self.threads,
+            ignore_constraints: self.ignore_constraints,
+            ..d
+        }
     }
 }
 
@@ -263,25 +325,11 @@ pub fn run(args: SolveArgs) -> ExitCode {
     let stop = StopFlag::new();
     stop.install_ctrlc();
     model.mgr.set_node_limit(Some(args.max_nodes));
-    let limits = Limits {
-        time_limit: args.time_limit.map(Duration::from_secs_f64),
-        max_iterations: args.iterations,
-        stop,
-    };
+    let limits = args.limits(stop, model.is_pomdp());
     if model.is_pomdp() {
         return run_pomdp(args, model, limits);
     }
-    let opts = MdpOptions {
-        discount: args.discount,
-        horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
-        tolerance: args.tolerance,
-        max_error: args.max_error,
-        merge_inside: args.merge_inside,
-        threads: args.threads,
-        backups: args.backups.into(),
-        kept_value_nodes: None,
-        reachable: args.reachable,
-    };
+    let opts = args.mdp_options();
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
     let result = mdp::solve(&mut model, &opts, &limits, &mut |e| progress.show(e));
@@ -338,36 +386,14 @@ pub fn run(args: SolveArgs) -> ExitCode {
 }
 
 fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
-    let mdp_only = [
-        ("--max-error", args.max_error.is_some()),
-        ("--merge-inside", args.merge_inside),
-        ("--reachable", args.reachable),
-        ("--backups", args.backups != BackupArg::Auto),
-    ];
-    if let Some((flag, _)) = mdp_only.iter().find(|(_, given)| *given) {
+    if let Some(flag) = args.mdp_only_flag() {
         eprintln!(
             "error: {flag} applies to MDPs only, and {} is a POMDP",
             args.model.display()
         );
         return ExitCode::from(2);
     }
-    let d = PerseusOptions::default();
-    let mut opts = PerseusOptions {
-        seed: args.seed,
-        rounds: args.rounds.unwrap_or(d.rounds),
-        iterations: args.iterations.unwrap_or(d.iterations),
-        beliefs: args.beliefs.unwrap_or(d.beliefs),
-        max_vectors: args.max_vectors.unwrap_or(d.max_vectors),
-        episode_length: args.episode_length.unwrap_or(d.episode_length),
-        explore: args.explore.unwrap_or(d.explore),
-        tolerance: args.tolerance,
-        discount: args.discount,
-        horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
-        strategy_search: args.strategy_search.into(),
-        threads: args.threads,
-        ignore_constraints: args.ignore_constraints,
-        ..d
-    };
+    let mut opts = args.perseus_options();
     if let Some(path) = &args.resume {
         let start = PolicyFile::read(path).and_then(|p| p.check_model(&model).map(|()| p));
         match start {
@@ -378,11 +404,6 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
             }
         }
     }
-    // The iteration limit is the solver's own budget, not a clock limit.
-    let limits = Limits {
-        max_iterations: None,
-        ..limits
-    };
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
     let options = args.options_list();
