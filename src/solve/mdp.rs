@@ -214,6 +214,7 @@ pub fn solve(
                     value_nodes: 0,
                     policy_nodes: 0,
                     elapsed: clock.elapsed(),
+                    value: None,
                     note: format!(
                         "reachable states not computed (a limit, or more than {REACH_BUDGET} \
                          node constructions): solving for all states"
@@ -398,12 +399,20 @@ fn event(
     clock: &Clock,
     note: String,
 ) -> ProgressEvent {
+    // A traversal that builds no diagram (it leaves the manager as it was).
+    let cur = model.current_vars();
+    let value = model
+        .mgr
+        .sum_of_products(model.init, &[v], &cur)
+        .ok()
+        .map(|x| x[0]);
     ProgressEvent {
         iteration: it,
         bellman_error: err,
         value_nodes: model.mgr.node_count(v).unwrap_or(0),
         policy_nodes: model.mgr.node_count(p).unwrap_or(0),
         elapsed: clock.elapsed(),
+        value,
         note,
     }
 }

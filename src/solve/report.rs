@@ -17,6 +17,11 @@ pub struct ProgressEvent {
     pub policy_nodes: usize,
     /// Seconds since the start.
     pub elapsed: f64,
+    /// The value of the current iterate at the initial belief, when the
+    /// solver computed it: `V(b0)` of the vector set (POMDPs), `E_{b0}[V]` of
+    /// the value function (MDPs; with a finite horizon, that of the steps to
+    /// go solved so far).
+    pub value: Option<f64>,
     /// Free text (e.g. `round 2`, `V(b0) 12.3`).
     pub note: String,
 }

@@ -161,6 +161,7 @@ pub(super) fn finite(
                 value_nodes: 0,
                 policy_nodes: by_togo.last().map_or(0, Vec::len),
                 elapsed: clock.elapsed(),
+                value: Some(v0),
                 note: format!("round {}  {k} of {h} steps to go  V(b0) {v0:.6}", round + 1),
             });
             let mut roots = (&mut by_togo, &mut *qmdp, &mut best);

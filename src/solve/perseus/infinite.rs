@@ -150,6 +150,7 @@ pub(super) fn infinite(
                 value_nodes: nodes,
                 policy_nodes: set.len(),
                 elapsed: clock.elapsed(),
+                value: Some(sol.initial_value),
                 note: format!(
                     "round {}  vectors {}  V(b0) {:.6}",
                     round + 1,
