@@ -152,11 +152,14 @@ fn parse_options(
             "the solve command line parsed as another command",
         )),
         Err(e) => {
+            // clap's message, up to its usage lines, on one line.
             let text = e.to_string();
-            let first = text.lines().next().unwrap_or_default();
-            let first = first.strip_prefix("error: ").unwrap_or(first);
+            let head = text.split("\n\n").next().unwrap_or_default();
+            let head: Vec<&str> = head.split_whitespace().collect();
+            let head = head.join(" ");
+            let head = head.strip_prefix("error: ").unwrap_or(&head);
             Err(PyValueError::new_err(format!(
-                "solve(): invalid options (as the CLI's flags): {first}"
+                "solve(): invalid options (as the CLI's flags): {head}"
             )))
         }
     }
@@ -347,7 +350,8 @@ pub fn solve(
         ));
     }
     if let Some(g) = args.discount {
-        if g != model.meta.discount {
+        // (A discount outside (0, 1] is the solver's error, not a warning.)
+        if g != model.meta.discount && g > 0.0 && g <= 1.0 {
             let text = format!(
                 "solving with discount {g} instead of the file's {}",
                 model.meta.discount

@@ -30,7 +30,8 @@ pub(crate) struct Waited<T> {
 
 /// Runs `work` on a worker thread with the GIL released. Every message the
 /// work sends is handed to `on_message` on the calling thread, with the GIL,
-/// until the first error; signals are checked every [`POLL`]. The first error
+/// until `on_message` fails; signals are checked every [`POLL`] until the
+/// first error. The first error
 /// (of a signal handler or of `on_message`) sets `stop` and is returned in
 /// [`Waited::error`]; the work is always waited for. A panic of the work is a
 /// `SperseusError`.
@@ -57,14 +58,18 @@ where
                 })
                 .map_err(|e| internal_error(&format!("cannot start a worker thread: {e}")))?;
             let mut error: Option<PyErr> = None;
+            // Messages reach Python until `on_message` fails (after Ctrl-C
+            // too: the work's last messages tell where it stopped).
+            let mut delivering = true;
             loop {
                 let got = rx.recv_timeout(POLL);
                 let ended = matches!(got, Err(RecvTimeoutError::Disconnected));
                 Python::attach(|py| {
-                    if let (Ok(m), None) = (got, &error) {
+                    if let (Ok(m), true) = (got, delivering) {
                         if let Err(e) = on_message(py, m) {
                             stop.stop();
-                            error = Some(e);
+                            delivering = false;
+                            error.get_or_insert(e);
                         }
                     }
                     if error.is_none() {

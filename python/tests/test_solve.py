@@ -1,0 +1,223 @@
+"""Solving: equal to the CLI on the same options, progress, option errors,
+Ctrl-C (a real SIGINT) returning the best policy so far, the GIL released."""
+
+import json
+import re
+import math
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+import sperseus
+from conftest import project_models
+
+TIGER = "spudd_models/tiger.sp"
+
+
+def cli_solve(cli, tmp_path, model, *flags):
+    """The CLI's policy file (bytes) and report for `model` and `flags`."""
+    out, rep = tmp_path / "cli.policy", tmp_path / "cli.json"
+    cli("solve", model, "-o", out, "--report", rep, "--quiet", *flags)
+    return out.read_bytes(), json.loads(rep.read_text())
+
+
+def test_tiger_value_equals_the_cli_report(cli, tmp_path):
+    flags = ["--seed", "7", "--iterations", "60", "--beliefs", "40", "--rounds", "3"]
+    policy_bytes, report = cli_solve(cli, tmp_path, TIGER, *flags)
+    p = sperseus.solve(sperseus.load(TIGER), seed=7, iterations=60, beliefs=40, rounds=3)
+    assert abs(p.initial_value - report["initial_value"]) <= 1e-9
+    assert p.report["iterations"] == report["iterations"] and p.vectors == report["vectors"]
+    assert p.stop_reason == report["stop_reason"]
+    # The same solve: the policy file is byte for byte the CLI's.
+    p.save(tmp_path / "py.policy")
+    assert (tmp_path / "py.policy").read_bytes() == policy_bytes
+    assert p.options == {"seed": "7", "iterations": "60", "beliefs": "40", "rounds": "3"}
+
+
+@pytest.mark.parametrize("path", project_models(), ids=lambda p: p.name)
+def test_every_project_model_solves_as_the_cli_does(path, cli, tmp_path):
+    rel = str(path.relative_to(path.parents[1]))
+    policy_bytes, report = cli_solve(cli, tmp_path, rel, "--iterations", "40")
+    p = sperseus.solve(sperseus.load(rel), iterations=40)
+    assert abs(p.initial_value - report["initial_value"]) <= 1e-9
+    p.save(tmp_path / "py.policy")
+    assert (tmp_path / "py.policy").read_bytes() == policy_bytes
+    assert p.kind == ("POMDP" if report.get("vectors") is not None else "MDP")
+    assert p.report.keys() == report.keys()
+
+
+def test_mdp_options_and_horizon_match_the_cli(cli, tmp_path):
+    model = "spudd_models/machine.spudd"
+    _, report = cli_solve(cli, tmp_path, model, "--horizon", "7", "--discount", "0.8")
+    with pytest.warns(UserWarning, match="discount 0.8 instead"):
+        p = sperseus.solve(sperseus.load(model), horizon=7, discount=0.8)
+    assert abs(p.initial_value - report["initial_value"]) <= 1e-9
+    assert p.horizon == 7 and p.steps == 7 and p.discount == 0.8
+
+
+def test_progress_is_called_on_the_calling_thread_with_the_value():
+    calls = []
+    me = threading.get_ident()
+
+    def progress(iteration, value, seconds):
+        calls.append((iteration, value, seconds, threading.get_ident()))
+
+    p = sperseus.solve(sperseus.load(TIGER), iterations=30, progress=progress)
+    assert [c[0] for c in calls] == list(range(1, 31))
+    assert all(c[3] == me for c in calls)
+    assert all(b[2] >= a[2] >= 0 for a, b in zip(calls, calls[1:]))
+    # The last iteration's value is the V(b0) reported.
+    assert abs(calls[-1][1] - p.initial_value) <= 1e-9
+    # MDPs: E_b0[V] of each iterate, the last one the report's.
+    mdp = []
+    q = sperseus.solve(sperseus.load("spudd_models/machine.spudd"), progress=lambda i, v, s: mdp.append(v))
+    assert mdp and all(math.isfinite(v) for v in mdp)
+    assert abs(mdp[-1] - q.initial_value) <= 1e-9
+
+
+def test_progress_returning_false_stops_the_solve():
+    seen = []
+    p = sperseus.solve(sperseus.load(TIGER), progress=lambda i, v, s: (seen.append(i), i < 5)[1])
+    assert p.stop_reason == "interrupted" and not p.converged
+    assert 5 <= p.iterations <= 6 and seen[:5] == [1, 2, 3, 4, 5]
+
+
+def test_an_exception_in_progress_stops_the_solve_and_is_raised():
+    def progress(i, v, s):
+        if i == 3:
+            raise RuntimeError("enough")
+
+    t = time.monotonic()
+    with pytest.raises(RuntimeError, match="enough"):
+        sperseus.solve(sperseus.load(TIGER), iterations=100000, tolerance=0, progress=progress)
+    assert time.monotonic() - t < 30
+
+
+def test_option_errors():
+    m = sperseus.load(TIGER)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'iteration'"):
+        sperseus.solve(m, iteration=3)
+    with pytest.raises(TypeError, match="not True or False"):
+        sperseus.solve(m, seed=True)
+    with pytest.raises(TypeError, match="flag"):
+        sperseus.solve(m, ignore_constraints=1)
+    with pytest.raises(ValueError, match="strategy-search"):
+        sperseus.solve(m, strategy_search="bogus")
+    with pytest.raises(ValueError, match="seed"):
+        sperseus.solve(m, seed=-1)
+    with pytest.raises(ValueError, match="`max_error` applies to MDPs only"):
+        sperseus.solve(m, max_error=0.1)
+    with pytest.raises(ValueError, match="discount"):
+        sperseus.solve(m, discount=1.5)
+    mdp = sperseus.load("spudd_models/machine.spudd")
+    with pytest.raises(ValueError, match="max-error"):
+        sperseus.solve(mdp, merge_inside=True)
+    # None is the default; False leaves a flag off.
+    p = sperseus.solve(mdp, time_limit=None, reachable=False)
+    assert p.options == {"seed": "1"}
+
+
+def test_every_cli_option_is_a_keyword(cli):
+    names = {n for n, _, _ in sperseus.solve_options()}
+    help_text = cli("solve", "--help").stdout
+    flags = {m.replace("-", "_") for m in re.findall(r"(?m)^\s+(?:-\w, )?--([a-z-]+)", help_text)}
+    assert "time_limit" in flags and "strategy_search" in flags
+    assert names == flags - {"output", "report", "quiet", "help"}
+
+
+def test_resume_from_a_policy_or_its_file(tmp_path):
+    m = sperseus.load(TIGER)
+    first = sperseus.solve(m, iterations=20)
+    first.save(tmp_path / "a.policy")
+    again = sperseus.solve(m, iterations=20, resume=first)
+    from_file = sperseus.solve(m, iterations=20, resume=tmp_path / "a.policy")
+    assert again.initial_value == from_file.initial_value >= first.initial_value - 1e-9
+    with pytest.raises(sperseus.PolicyError):
+        sperseus.solve(m, resume=tmp_path / "missing.policy")
+
+
+def test_checkpoint_file_is_the_final_policy(tmp_path):
+    m = sperseus.load(TIGER)
+    p = sperseus.solve(m, iterations=25, checkpoint=tmp_path / "c.policy")
+    p.save(tmp_path / "p.policy")
+    assert (tmp_path / "c.policy").read_bytes() == (tmp_path / "p.policy").read_bytes()
+
+
+def interrupt_after(seconds):
+    """Sends SIGINT to this process from another thread after `seconds`."""
+    t = threading.Timer(seconds, lambda: os.kill(os.getpid(), signal.SIGINT))
+    t.start()
+    return t
+
+
+@pytest.mark.parametrize("model", [TIGER, "spudd_models/patrol-ir.sp"])
+def test_sigint_stops_a_long_solve_and_returns_the_best_policy(model, cli, tmp_path):
+    m = sperseus.load(model)
+    values = []
+    timer = interrupt_after(1.5)
+    start = time.monotonic()
+    try:
+        # Without the interrupt this runs for 120 s.
+        p = sperseus.solve(
+            m, iterations=10**9, rounds=10**6, tolerance=0, time_limit=120,
+            progress=lambda i, v, s: values.append(v),
+        )
+    finally:
+        timer.cancel()
+    took = time.monotonic() - start
+    assert 1.5 <= took < 20
+    assert p.stop_reason == "interrupted" and not p.converged and p.iterations > 0
+    # The best policy so far: its V(b0) is the last iteration's.
+    assert values and abs(p.initial_value - values[-1]) <= 1e-9
+    # A valid policy: the controller and the CLI use it.
+    sperseus.Controller(m, p).reset()
+    p.save(tmp_path / "i.policy")
+    assert "interrupted" in cli("policy", "show", tmp_path / "i.policy").stdout
+
+
+def test_sigint_during_an_mdp_solve():
+    # The courier has discount 1 and a short horizon: ask for a long one.
+    m = sperseus.load("spudd_models/courier.spudd")
+    timer = interrupt_after(1.0)
+    start = time.monotonic()
+    try:
+        p = sperseus.solve(m, horizon=100_000, time_limit=120)
+    finally:
+        timer.cancel()
+    assert time.monotonic() - start < 20
+    assert p.stop_reason == "interrupted" and 0 < p.iterations < 100_000
+    assert p.horizon == 100_000 and p.steps == 100_000
+
+
+def test_sigint_outside_a_solve_is_a_keyboard_interrupt():
+    # The solve's handling does not swallow a Ctrl-C that comes later.
+    p = sperseus.solve(sperseus.load(TIGER), iterations=5)
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5)
+    assert p.stop_reason == "iteration limit reached"
+
+
+def test_the_gil_is_released_while_solving():
+    ticks = []
+    stop = threading.Event()
+
+    def ticker():
+        while not stop.is_set():
+            ticks.append(time.monotonic())
+            time.sleep(0.01)
+
+    t = threading.Thread(target=ticker)
+    t.start()
+    try:
+        start = time.monotonic()
+        sperseus.solve(sperseus.load(TIGER), iterations=10**9, tolerance=0, time_limit=1.0)
+        end = time.monotonic()
+    finally:
+        stop.set()
+        t.join()
+    during = [x for x in ticks if start < x < end]
+    assert len(during) > 30
