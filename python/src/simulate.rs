@@ -1,7 +1,6 @@
 //! `sperseus.simulate`: the CLI's `simulate --json`.
 
 use std::path::PathBuf;
-use std::sync::mpsc::Sender;
 
 use pyo3::prelude::*;
 
@@ -10,9 +9,10 @@ use sperseus::run::trace::TraceWriter;
 use sperseus::run::Controller;
 
 use crate::errors::{control_error, SperseusError};
+use crate::json;
 use crate::model::PyModel;
 use crate::policy::PyPolicy;
-use crate::{json, worker};
+use crate::worker::{self, Reporter};
 
 /// Why a simulation failed.
 enum Failure {
@@ -53,7 +53,7 @@ pub fn simulate<'py>(
     let waited = worker::run(
         py,
         &stop,
-        move |_: &Sender<()>| -> Result<serde_json::Value, Failure> {
+        move |_: &Reporter<()>| -> Result<serde_json::Value, Failure> {
             let mut ctrl = Controller::new(replica, file).map_err(Failure::Control)?;
             ctrl.model_mut().mgr.set_interrupt(None, Some(flag));
             let mut writer = match trace {

@@ -13,7 +13,6 @@
 //! its `stop_reason` `"interrupted"`.
 
 use std::path::PathBuf;
-use std::sync::mpsc::Sender;
 use std::time::Instant;
 
 use clap::{CommandFactory, Parser};
@@ -32,7 +31,7 @@ use sperseus::Model;
 use crate::errors::{internal_error, policy_error, SolveError};
 use crate::model::PyModel;
 use crate::policy::PyPolicy;
-use crate::worker;
+use crate::worker::{self, Reporter};
 
 /// CLI options of `solve` that are not keyword arguments: where the CLI
 /// writes its results (a `Policy` has `save` and `report`), its display, and
@@ -230,14 +229,16 @@ fn solve_mdp(
     args: &SolveArgs,
     stop: StopFlag,
     checkpoint: Option<&PathBuf>,
-    tx: &Sender<Progress>,
+    tx: Option<&Reporter<Progress>>,
 ) -> Result<(PolicyFile, Report), Failure> {
     model.mgr.set_node_limit(Some(args.max_nodes));
     let limits = args.limits(stop, false);
     let opts = args.mdp_options();
     let start = Instant::now();
     let sol = mdp::solve(&mut model, &opts, &limits, &mut |e| {
-        let _ = tx.send(progress_of(e));
+        if let Some(tx) = tx {
+            tx.send(progress_of(e));
+        }
     })?;
     let seconds = start.elapsed().as_secs_f64();
     // The report may need a few new nodes even when the solve hit the limit.
@@ -261,7 +262,7 @@ fn solve_pomdp(
     resume: Option<PolicyFile>,
     stop: StopFlag,
     checkpoint: Option<&PathBuf>,
-    tx: &Sender<Progress>,
+    tx: Option<&Reporter<Progress>>,
 ) -> Result<(PolicyFile, Report), Failure> {
     model.mgr.set_node_limit(Some(args.max_nodes));
     let limits = args.limits(stop, true);
@@ -279,7 +280,9 @@ fn solve_pomdp(
         &opts,
         &limits,
         &mut |e| {
-            let _ = tx.send(progress_of(e));
+            if let Some(tx) = tx {
+                tx.send(progress_of(e));
+            }
         },
         &mut |model, sol| {
             if let Some(w) = &writer {
@@ -366,6 +369,7 @@ pub fn solve(
         }
     }
     let replica = py.detach(|| model.replica())?;
+    let has_progress = progress.is_some();
     let stop = StopFlag::new();
     let work_stop = stop.clone();
     let checkpoint = checkpoint.as_ref();
@@ -373,7 +377,9 @@ pub fn solve(
     let waited = worker::run(
         py,
         &stop,
-        move |tx: &Sender<Progress>| {
+        move |reporter: &Reporter<Progress>| {
+            // Without a callback the solver does not wait for Python.
+            let tx = has_progress.then_some(reporter);
             if pomdp {
                 solve_pomdp(replica, args, resume, work_stop, checkpoint, tx)
             } else {

@@ -1,8 +1,9 @@
 //! Long work (a solve, a simulation) on a worker thread while the calling
 //! thread, with the GIL released, waits for it: it hands the worker's messages
-//! to Python (progress callbacks run on the calling thread) and checks for
-//! signals every [`POLL`], so Ctrl-C (`KeyboardInterrupt`) reaches the work
-//! through a [`StopFlag`] within that time.
+//! to Python (progress callbacks run on the calling thread, one message at a
+//! time while the worker waits) and checks for signals every [`POLL`], so
+//! Ctrl-C (`KeyboardInterrupt`) reaches the work through a [`StopFlag`] within
+//! that time.
 
 use std::sync::mpsc::{self, RecvTimeoutError, Sender};
 use std::time::Duration;
@@ -18,6 +19,24 @@ pub(crate) const POLL: Duration = Duration::from_millis(50);
 /// Stack of the worker thread: as large as the one the library parses models
 /// on, since diagram operations recurse (only what is used is committed).
 pub(crate) const STACK_BYTES: usize = 256 << 20;
+
+/// The worker's end of the message channel.
+pub(crate) struct Reporter<M> {
+    tx: Sender<(M, Sender<()>)>,
+}
+
+impl<M> Reporter<M> {
+    /// Hands `m` to the calling thread and waits until Python has handled it
+    /// (so what the handler does, like setting the stop flag, happens before
+    /// the work goes on).
+    pub(crate) fn send(&self, m: M) {
+        let (ack, done) = mpsc::channel();
+        if self.tx.send((m, ack)).is_ok() {
+            // An error only means the message was dropped unhandled.
+            let _ = done.recv();
+        }
+    }
+}
 
 /// What came of the work, and the first Python error seen while waiting: a
 /// signal's (`KeyboardInterrupt`) or a message handler's. Either set `stop`.
@@ -38,7 +57,7 @@ pub(crate) struct Waited<T> {
 pub(crate) fn run<T, M>(
     py: Python<'_>,
     stop: &StopFlag,
-    work: impl FnOnce(&Sender<M>) -> T + Send,
+    work: impl FnOnce(&Reporter<M>) -> T + Send,
     mut on_message: impl FnMut(Python<'_>, M) -> PyResult<()> + Send,
 ) -> PyResult<Waited<T>>
 where
@@ -46,15 +65,15 @@ where
     M: Send,
 {
     py.detach(|| {
-        let (tx, rx) = mpsc::channel::<M>();
+        let (tx, rx) = mpsc::channel::<(M, Sender<()>)>();
         std::thread::scope(|s| {
             let worker = std::thread::Builder::new()
                 .name("sperseus".into())
                 .stack_size(STACK_BYTES)
                 .spawn_scoped(s, move || {
                     // `tx` is dropped when the work ends, which ends the wait.
-                    let tx = tx;
-                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&tx)))
+                    let reporter = Reporter { tx };
+                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&reporter)))
                 })
                 .map_err(|e| internal_error(&format!("cannot start a worker thread: {e}")))?;
             let mut error: Option<PyErr> = None;
@@ -65,12 +84,15 @@ where
                 let got = rx.recv_timeout(POLL);
                 let ended = matches!(got, Err(RecvTimeoutError::Disconnected));
                 Python::attach(|py| {
-                    if let (Ok(m), true) = (got, delivering) {
-                        if let Err(e) = on_message(py, m) {
-                            stop.stop();
-                            delivering = false;
-                            error.get_or_insert(e);
+                    if let Ok((m, ack)) = got {
+                        if delivering {
+                            if let Err(e) = on_message(py, m) {
+                                stop.stop();
+                                delivering = false;
+                                error.get_or_insert(e);
+                            }
                         }
+                        let _ = ack.send(());
                     }
                     if error.is_none() {
                         if let Err(e) = py.check_signals() {

@@ -23,8 +23,10 @@ def cli():
     if not exe.exists():
         pytest.fail(f"{exe} not found: build it with `cargo build --release` (or set SPERSEUS_BIN)")
 
-    def run(*args, check=True):
-        r = subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True, cwd=ROOT)
+    def run(*args, check=True, input=None):
+        r = subprocess.run(
+            [str(exe), *map(str, args)], capture_output=True, text=True, cwd=ROOT, input=input
+        )
         if check and r.returncode != 0:
             raise AssertionError(f"sperseus {' '.join(map(str, args))} failed:\n{r.stderr}")
         return r

@@ -82,7 +82,8 @@ def test_progress_returning_false_stops_the_solve():
     seen = []
     p = sperseus.solve(sperseus.load(TIGER), progress=lambda i, v, s: (seen.append(i), i < 5)[1])
     assert p.stop_reason == "interrupted" and not p.converged
-    assert 5 <= p.iterations <= 6 and seen[:5] == [1, 2, 3, 4, 5]
+    # The callback runs before the solver goes on: it stops right there.
+    assert p.iterations == 5 and seen == [1, 2, 3, 4, 5]
 
 
 def test_an_exception_in_progress_stops_the_solve_and_is_raised():
