@@ -171,8 +171,13 @@ def test_sigint_stops_a_long_solve_and_returns_the_best_policy(model, cli, tmp_p
     took = time.monotonic() - start
     assert 1.5 <= took < 20
     assert p.stop_reason == "interrupted" and not p.converged and p.iterations > 0
-    # The best policy so far: its V(b0) is the last iteration's.
-    assert values and abs(p.initial_value - values[-1]) <= 1e-9
+    # The best policy so far: that of the last iteration reported, or of one
+    # more that the interrupt cut before its report (Perseus never lowers
+    # V(b0) here: the initial belief, a product, is a belief point of every round).
+    assert values and len(values) <= p.iterations <= len(values) + 1
+    assert p.initial_value >= values[-1] - 1e-9
+    if p.iterations == len(values):
+        assert abs(p.initial_value - values[-1]) <= 1e-9
     # A valid policy: the controller and the CLI use it.
     sperseus.Controller(m, p).reset()
     p.save(tmp_path / "i.policy")
