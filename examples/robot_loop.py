@@ -77,9 +77,10 @@ def main() -> int:
         print(f"{step:>4}  {p_left:>13.3f}  {action:<10} {decision.value:>8.3f}  {heard:<10} {r:+.0f}")
         if action != "listen":
             tiger = rng.choice(["left", "right"])  # the tiger hides again
-        decision = robot.observe({"growl": heard})
-        if decision is None:                       # a finite horizon ended
+        following = robot.observe({"growl": heard})
+        if following is None:                      # a finite horizon ended
             break
+        decision = following
     print(f"total reward {total:+.0f} in {step + 1} steps")
     return 0
 

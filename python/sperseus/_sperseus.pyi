@@ -1,14 +1,38 @@
 """Typed interface of sperseus's native module (re-exported by ``sperseus``)."""
 
 import os
-from typing import Any, Callable, Dict, List, Literal, Optional, Tuple, Union
+from typing import Any, Callable, Dict, List, Literal, Optional, Tuple, Union, final
+
+__all__ = [
+    "ActionNotAllowed",
+    "ControlError",
+    "Controller",
+    "Decision",
+    "HorizonEnded",
+    "ImpossibleObservation",
+    "Model",
+    "ModelError",
+    "ModelWarning",
+    "Policy",
+    "PolicyError",
+    "SolveError",
+    "SperseusError",
+    "UnobservableObservation",
+    "__version__",
+    "load",
+    "load_policy",
+    "loads",
+    "simulate",
+    "solve",
+    "solve_options",
+]
 
 __version__: str
 
 _Path = Union[str, "os.PathLike[str]"]
 #: A marginal distribution: a numpy float64 array when numpy is installed,
 #: else a list of floats.
-Marginal = Any
+_Marginal = Any
 
 class SperseusError(Exception):
     """Base class of the errors sperseus raises."""
@@ -65,6 +89,7 @@ class HorizonEnded(ControlError):
 class ModelWarning(UserWarning):
     """A warning of loading a model (the message is the positioned diagnostic)."""
 
+@final
 class Model:
     """A compiled factored MDP or POMDP (any dialect the CLI reads).
 
@@ -110,6 +135,7 @@ class Model:
     def info(self, reachable: bool = False) -> Dict[str, Any]:
         """The summary of ``sperseus info --json`` (``--reachable`` with ``reachable=True``)."""
 
+@final
 class Policy:
     """A solved policy: a policy file's content, and the solve's report when it comes
     from :func:`solve`."""
@@ -155,6 +181,7 @@ class Policy:
     def initial_value(self) -> Optional[float]:
         """``report["initial_value"]``: V(b0); ``None`` for a loaded policy."""
 
+@final
 class Decision:
     """What to do now."""
 
@@ -172,6 +199,7 @@ class Decision:
     def held(self) -> bool:
         """The model's constraints allow only the previous action now."""
 
+@final
 class Controller:
     """A policy run step by step on its model, with exact belief tracking.
 
@@ -181,8 +209,8 @@ class Controller:
     command raises and leaves the controller unchanged.
     """
 
-    def __init__(self, model: Model, policy: Policy) -> None: ...
-    def reset(self, state: Optional[Dict[str, str]] = None) -> Optional[Decision]:
+    def __new__(cls, model: Model, policy: Policy) -> "Controller": ...
+    def reset(self, state: Optional[Dict[str, str]] = None) -> Decision:
         """Starts an episode (at ``state``, for every state variable, if given)."""
     def observe(self, observation: Dict[str, str]) -> Optional[Decision]:
         """Updates the belief; raises ImpossibleObservation (belief unchanged)."""
@@ -192,7 +220,7 @@ class Controller:
         """The current step's decision."""
     def value(self) -> float:
         """The policy's value of the current belief."""
-    def belief(self) -> Dict[str, Marginal]:
+    def belief(self) -> Dict[str, _Marginal]:
         """Every state variable's marginal, in the order of its values."""
     def allowed_actions(self) -> List[str]: ...
     @property

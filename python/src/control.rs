@@ -215,13 +215,9 @@ impl PyController {
 
     /// Starts an episode from the model's initial belief, or, with `state`
     /// (`{"var": "value"}` for every state variable), at that known state.
-    /// Returns the first decision (`None` for a policy of horizon 0).
+    /// Returns the first decision.
     #[pyo3(signature = (state = None))]
-    fn reset(
-        &self,
-        py: Python<'_>,
-        state: Option<&Bound<'_, PyDict>>,
-    ) -> PyResult<Option<PyDecision>> {
+    fn reset(&self, py: Python<'_>, state: Option<&Bound<'_, PyDict>>) -> PyResult<PyDecision> {
         let given = state.map(pairs).transpose()?;
         let vars = &self.state_vars;
         self.with(py, |c| {
@@ -232,7 +228,8 @@ impl PyController {
                     c.reset_to_state(&s)?
                 }
             }
-            Self::next(c)
+            let d = c.action()?;
+            Ok(PyDecision::of(c, &d))
         })
     }
 
