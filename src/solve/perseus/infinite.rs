@@ -7,6 +7,7 @@ use rand::rngs::StdRng;
 
 use super::compliance::uncovered;
 use super::context::Ctx;
+use super::exploration::{self, explore, Trials};
 use super::initial::{constant_bounds, pure_strategies};
 use super::iteration::perseus_iteration;
 use super::point_backup::{predictive_tree, value_span};
@@ -76,6 +77,7 @@ pub(super) fn infinite(
     let mut reason = StopReason::Converged;
     let mut points = Vec::new();
     let mut proj = Projections::new(model, ctx.state_table);
+    let explorable = exploration::applicable(model, ctx.sawtooth.as_ref());
     'rounds: for round in 0..opts.rounds.max(1) {
         if let Some(r) = clock.interrupted() {
             reason = r;
@@ -102,6 +104,19 @@ pub(super) fn infinite(
         )?;
         if let Some(st) = ctx.sawtooth.as_mut() {
             timed(|t| &mut t.upper, || st.add_points(&points));
+        }
+        if explorable {
+            let st = ctx.sawtooth.as_mut().expect("explorable");
+            let trials = Trials {
+                points: opts.beliefs,
+                depth: opts.episode_length,
+                epsilon: tol,
+            };
+            let extra = timed(
+                |t| &mut t.sampling,
+                || explore(model, st, ctx.gamma, &set, b0, &points, &trials, clock),
+            )?;
+            points.extend(extra);
         }
         // Values at the points of this round.
         let mut pv = PointValues::new(model, &points, ctx.state_table);

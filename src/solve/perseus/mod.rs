@@ -44,6 +44,7 @@
 mod compliance;
 mod context;
 mod driver;
+mod exploration;
 mod finite;
 mod flat_tables;
 mod infinite;

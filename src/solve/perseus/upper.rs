@@ -192,11 +192,7 @@ impl Sawtooth {
     /// Adds belief points (their joint distributions) not held yet.
     pub(super) fn add_points(&mut self, points: &[FactoredBelief]) {
         for b in points {
-            let sb: Sparse = b
-                .joint_support()
-                .into_iter()
-                .map(|(s, p)| (s as u32, p))
-                .collect();
+            let sb = joint(b);
             if self.points.iter().any(|(x, _)| *x == sb) {
                 continue;
             }
@@ -234,8 +230,43 @@ impl Sawtooth {
         }
     }
 
+    /// `U(b)` at a factored belief (its joint distribution).
+    pub(super) fn value_at(&self, b: &FactoredBelief) -> f64 {
+        self.value(&joint(b))
+    }
+
+    /// The upper-bound Q-values `Q_U(b, a)` of every action at a factored belief.
+    pub(super) fn q_values_at(&self, b: &FactoredBelief) -> Vec<f64> {
+        self.q_values(&joint(b)).0
+    }
+
+    /// Backs up the points from index `from` on, last first (as HSVI updates
+    /// the beliefs of a trial), and returns how many there are.
+    pub(super) fn refine_from(&mut self, from: usize) -> usize {
+        let n = self.points.len();
+        for i in (from.min(n)..n).rev() {
+            let (v, _) = self.backup(&self.points[i].0);
+            if v < self.points[i].1 {
+                self.points[i].1 = v;
+                self.refined = true;
+            }
+        }
+        n.saturating_sub(from)
+    }
+
+    /// How many points the bound holds.
+    pub(super) fn len(&self) -> usize {
+        self.points.len()
+    }
+
     /// `H U (b)` and the table entries visited.
     fn backup(&self, b: &Sparse) -> (f64, u64) {
+        let (q, work) = self.q_values(b);
+        (q.into_iter().fold(f64::NEG_INFINITY, f64::max), work)
+    }
+
+    /// `Q_U(b, a)` of every action and the table entries visited.
+    fn q_values(&self, b: &Sparse) -> (Vec<f64>, u64) {
         let t = &self.tables;
         let (ns, no) = (t.states, t.observations);
         let mut work = 0u64;
@@ -247,7 +278,7 @@ impl Sawtooth {
                 .map(|r| dot(b, r))
                 .fold(f64::NEG_INFINITY, f64::max);
         }
-        let mut best = f64::NEG_INFINITY;
+        let mut qs = Vec::with_capacity(t.actions.len());
         let mut nb = vec![0.0f64; no * ns];
         for act in &t.actions {
             nb.iter_mut().for_each(|x| *x = 0.0);
@@ -281,10 +312,9 @@ impl Sawtooth {
                 future += u;
                 work += w;
             }
-            let q = dot(b, &act.reward) + ir + self.gamma * future;
-            best = best.max(q);
+            qs.push(dot(b, &act.reward) + ir + self.gamma * future);
         }
-        (best, work)
+        (qs, work)
     }
 
     /// `U(b)` (for an unnormalised `b` too: the bound is homogeneous).
@@ -346,4 +376,12 @@ fn sparse(d: &[f64]) -> Sparse {
 
 fn dot(b: &Sparse, v: &[f64]) -> f64 {
     b.iter().map(|&(s, p)| p * v[s as usize]).sum()
+}
+
+/// A factored belief's joint distribution, sparse.
+fn joint(b: &FactoredBelief) -> Sparse {
+    b.joint_support()
+        .into_iter()
+        .map(|(s, p)| (s as u32, p))
+        .collect()
 }
