@@ -12,15 +12,24 @@
 
 use add::AddResult;
 
-use super::sampling::best_at;
 use super::upper::Sawtooth;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
-use crate::solve::{unless_interrupted, Clock};
+use crate::solve::Clock;
 use crate::vectors::Vector;
 
 /// Most joint observations for which trials enumerate them at every step.
 pub(super) const MAX_JOINT_OBSERVATIONS: u128 = 64;
+
+/// Most joint states for trials: each step computes the upper bound's
+/// Q-values (all actions, all successors), too slow above this for the gain
+/// (measured, default options: cycle4 (16 states) V(b0) 43.6214 without, 43.6231
+/// with a quarter of the points from trials; cycle7 (128 states) 61.297 in 3.8 s
+/// without, 61.395 in 6.0 s with).
+pub(super) const MAX_STATES: u128 = 64;
+
+/// A round's trials add at most its belief count divided by this.
+pub(super) const SHARE: usize = 4;
 
 /// Trials in a row that add no point end an exploration.
 const BARREN_TRIALS: usize = 4;
@@ -39,78 +48,122 @@ pub(super) struct Trials {
 pub(super) fn applicable(model: &Model, sawtooth: Option<&Sawtooth>) -> bool {
     sawtooth.is_some()
         && model.constraints.is_none()
+        && model.state_count() <= MAX_STATES
         && model.joint_observation_count() <= MAX_JOINT_OBSERVATIONS
 }
 
 /// Runs trials from `b0` and returns the new points (each farther than `1e-3`
-/// from `known` and from each other), adding them to the sawtooth bound.
+/// from `known` and from each other). The trials follow exact joint
+/// posteriors (on the model's flat tables); a point is the product of the
+/// marginals of one, and the posterior itself becomes a point of the sawtooth
+/// bound.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn explore(
     model: &mut Model,
     sawtooth: &mut Sawtooth,
     gamma: f64,
     set: &[Vector],
-    b0: &FactoredBelief,
     known: &[FactoredBelief],
     limits: &Trials,
     clock: &Clock,
 ) -> AddResult<Vec<FactoredBelief>> {
-    let observations = joint_observations(model);
-    let far = |points: &[FactoredBelief], b: &FactoredBelief| {
-        points.iter().all(|p| p.distance(b) > 1e-3)
+    let cur = model.current_vars();
+    let mut alphas = Vec::with_capacity(set.len());
+    for v in set {
+        alphas.push(model.mgr.to_dense(v.alpha, &cur)?);
+    }
+    let radix: Vec<usize> = model.state_vars.iter().map(|v| v.values.len()).collect();
+    let lower = |b: &[(u32, f64)]| -> (usize, f64) {
+        let mut best = (0, f64::NEG_INFINITY);
+        for (k, al) in alphas.iter().enumerate() {
+            let x: f64 = b.iter().map(|&(s, p)| p * al[s as usize]).sum();
+            if x > best.1 {
+                best = (k, x);
+            }
+        }
+        best
     };
+    let far =
+        |points: &[FactoredBelief], b: &FactoredBelief| points.iter().all(|p| p.distance(b) > 1e-3);
+    let b0: Vec<(u32, f64)> = model
+        .mgr
+        .to_dense(model.init, &cur)?
+        .into_iter()
+        .enumerate()
+        .filter(|&(_, p)| p > 0.0)
+        .map(|(s, p)| (s as u32, p))
+        .collect();
+    let (ns, no) = (sawtooth.tables().states, sawtooth.tables().observations);
     let mut added: Vec<FactoredBelief> = Vec::new();
     let mut barren = 0;
     let mut trial = 0usize;
-    while added.len() < limits.points && barren < BARREN_TRIALS && clock.interrupted().is_none()
-    {
-        let by_upper = trial % 2 == 0;
+    while added.len() < limits.points && barren < BARREN_TRIALS && clock.interrupted().is_none() {
+        let by_upper = trial % 2 == 0 || set.is_empty();
         trial += 1;
         let before = added.len();
-        let from = sawtooth.len();
+        let mut path: Vec<Vec<(u32, f64)>> = Vec::new();
         let mut b = b0.clone();
         let mut discount = 1.0;
         for _ in 0..limits.depth {
-            let Some((_, low)) = unless_interrupted(best_at(model, &b, set))? else {
-                return Ok(added);
+            let low = if set.is_empty() {
+                f64::NEG_INFINITY
+            } else {
+                lower(&b).1
             };
-            if discount * (sawtooth.value_at(&b) - low) <= limits.epsilon {
+            if discount * (sawtooth.value_of(&b) - low) <= limits.epsilon {
                 break;
             }
-            let q = sawtooth.q_values_at(&b);
-            let action = if by_upper || set.is_empty() {
-                argmax(&q)
+            let action = if by_upper {
+                argmax(&sawtooth.q_values_of(&b))
             } else {
-                let Some((k, _)) = unless_interrupted(best_at(model, &b, set))? else {
-                    return Ok(added);
-                };
-                set[k].action
+                set[lower(&b).0].action
             };
-            let mut next: Option<(FactoredBelief, f64)> = None;
-            for o in &observations {
-                let Some(u) = unless_interrupted(b.update(model, action, o))? else {
-                    return Ok(added);
-                };
-                let Some((b2, p)) = u else {
-                    continue;
-                };
-                let Some((_, l2)) = unless_interrupted(best_at(model, &b2, set))? else {
-                    return Ok(added);
-                };
-                let score = p * (sawtooth.value_at(&b2) - l2);
-                if next.as_ref().is_none_or(|(_, s)| score > *s) {
-                    next = Some((b2, score));
+            // Unnormalised posteriors per observation.
+            let act = &sawtooth.tables().actions[action];
+            let mut nb = vec![0.0f64; no * ns];
+            for &(s, p) in &b {
+                let s = s as usize;
+                for (j, &(s2, q)) in act.next[s].iter().enumerate() {
+                    let row = &act.obs[s][j * no..(j + 1) * no];
+                    for (o, &x) in row.iter().enumerate() {
+                        nb[o * ns + s2 as usize] += p * q * x;
+                    }
                 }
             }
-            let Some((b2, _)) = next else {
+            let mut next: Option<(Vec<(u32, f64)>, f64)> = None;
+            for o in 0..no {
+                let un: Vec<(u32, f64)> = nb[o * ns..(o + 1) * ns]
+                    .iter()
+                    .enumerate()
+                    .filter(|&(_, &x)| x > 0.0)
+                    .map(|(s, &x)| (s as u32, x))
+                    .collect();
+                if un.is_empty() {
+                    continue;
+                }
+                // Homogeneous bounds: P(o) (U - L)(b^{a,o}) at the unnormalised posterior.
+                let l = if set.is_empty() { 0.0 } else { lower(&un).1 };
+                let score = sawtooth.value_of(&un) - l;
+                if next.as_ref().is_none_or(|(_, sc)| score > *sc) {
+                    next = Some((un, score));
+                }
+            }
+            let Some((un, _)) = next else {
                 break;
             };
-            if far(known, &b2) && far(&added, &b2) && added.len() < limits.points {
-                sawtooth.add_points(std::slice::from_ref(&b2));
-                added.push(b2.clone());
+            let total: f64 = un.iter().map(|x| x.1).sum();
+            let b2: Vec<(u32, f64)> = un.into_iter().map(|(s, p)| (s, p / total)).collect();
+            let point = FactoredBelief::new(model, marginals(&b2, &radix));
+            if far(known, &point) && far(&added, &point) && added.len() < limits.points {
+                added.push(point);
+                path.push(b2.clone());
             }
             b = b2;
             discount *= gamma;
+        }
+        let from = sawtooth.len();
+        for p in path {
+            sawtooth.add_joint(p);
         }
         sawtooth.refine_from(from);
         if added.len() == before {
@@ -122,22 +175,16 @@ pub(super) fn explore(
     Ok(added)
 }
 
-/// Every joint observation (a value per observation variable), the last
-/// variable fastest.
-fn joint_observations(model: &Model) -> Vec<Vec<usize>> {
-    let mut out = vec![Vec::new()];
-    for v in &model.obs_vars {
-        let n = v.values.len();
-        out = out
-            .into_iter()
-            .flat_map(|o| {
-                (0..n).map(move |j| {
-                    let mut o = o.clone();
-                    o.push(j);
-                    o
-                })
-            })
-            .collect();
+/// The marginals of a sparse joint belief (row-major over the state
+/// variables, the first most significant).
+fn marginals(b: &[(u32, f64)], radix: &[usize]) -> Vec<Vec<f64>> {
+    let mut out: Vec<Vec<f64>> = radix.iter().map(|&n| vec![0.0; n]).collect();
+    for &(s, p) in b {
+        let mut rest = s as usize;
+        for (i, &n) in radix.iter().enumerate().rev() {
+            out[i][rest % n] += p;
+            rest /= n;
+        }
     }
     out
 }

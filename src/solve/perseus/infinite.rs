@@ -10,6 +10,7 @@ use super::context::Ctx;
 use super::exploration::{self, explore, Trials};
 use super::initial::{constant_bounds, pure_strategies};
 use super::iteration::perseus_iteration;
+use super::joint_phase;
 use super::point_backup::{predictive_tree, value_span};
 use super::point_values::PointValues;
 use super::profile::timed;
@@ -108,13 +109,13 @@ pub(super) fn infinite(
         if explorable {
             let st = ctx.sawtooth.as_mut().expect("explorable");
             let trials = Trials {
-                points: opts.beliefs,
+                points: opts.beliefs.div_ceil(exploration::SHARE),
                 depth: opts.episode_length,
                 epsilon: tol,
             };
             let extra = timed(
                 |t| &mut t.sampling,
-                || explore(model, st, ctx.gamma, &set, b0, &points, &trials, clock),
+                || explore(model, st, ctx.gamma, &set, &points, &trials, clock),
             )?;
             points.extend(extra);
         }
@@ -219,6 +220,16 @@ pub(super) fn infinite(
     model.mgr.set_interrupt(None, None);
     model.gc(&mut (&mut set, &mut *qmdp, &mut proj))?;
     proj.retain(&set);
+    if !matches!(reason, StopReason::Converged | StopReason::IterationLimit) {
+        // Stopped from outside (time limit, interrupt, node limit): no more work.
+    } else if let Some(st) = ctx.sawtooth.as_ref() {
+        if joint_phase::applicable(model, st.tables()) {
+            set = timed(
+                |t| &mut t.upper,
+                || joint_phase::joint_phase(model, st.tables(), ctx.gamma, set, tol),
+            )?;
+        }
+    }
     clock.arm(model);
     let set = with_strategies(model, ctx, set, &points, &mut proj)?;
     model.mgr.set_interrupt(None, None);

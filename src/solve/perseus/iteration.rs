@@ -259,29 +259,6 @@ impl Pass<'_, '_> {
                 todo.retain(|&j| j != i);
             }
         }
-        // The initial belief (the first point) gets a full backup every
-        // iteration, even when another point's vector already improved it: a
-        // better vector there is kept (the set is not full).
-        if only.is_none() && !points.is_empty() && self.new_set.len() < ctx.opts.max_vectors {
-            let wanted = cur[0] + ctx.min_gain;
-            let (v, _q) =
-                backup_among(model, ctx, &points[0], self.set, self.proj, Some(wanted), only)?;
-            if let Some(v) = v {
-                let x = points[0].expect(model, v.alpha)?;
-                if x > wanted
-                    && !self
-                        .new_set
-                        .iter()
-                        .any(|y| y.alpha == v.alpha && y.action == v.action)
-                {
-                    let values = self.pv.of(model, points, v.alpha)?;
-                    for (c, &y) in cur.iter_mut().zip(values) {
-                        *c = c.max(y);
-                    }
-                    self.new_set.push(v);
-                }
-            }
-        }
         let imp = (0..points.len())
             .filter(|&i| old[i].1 > f64::NEG_INFINITY)
             .map(|i| cur[i] - old[i].1)

@@ -51,6 +51,7 @@ mod infinite;
 mod initial;
 pub mod ir;
 mod iteration;
+mod joint_phase;
 mod options;
 mod point_backup;
 mod point_values;

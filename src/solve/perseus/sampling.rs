@@ -14,6 +14,9 @@ use crate::solve::factored::{sample_state, sample_step, sampling_order, Factored
 use crate::solve::{unless_interrupted, Clock};
 use crate::vectors::Vector;
 
+/// Sampling episodes in a row without a new point that end the sampling.
+const BARREN_EPISODES: usize = 200;
+
 /// Best vector index at a belief and its value.
 pub(super) fn best_at(
     model: &mut Model,
@@ -96,11 +99,17 @@ pub(super) fn sample_beliefs(
         starts.push(b0.clone());
     }
     let mut episodes = 0;
+    // Episodes in a row that found no new point (a model with few reachable
+    // beliefs, like Tiger's, stops early).
+    let mut barren = 0;
     while points.len() < opts.beliefs
         && episodes < 20 * opts.beliefs.max(1)
+        && barren < BARREN_EPISODES
         && clock.interrupted().is_none()
     {
         episodes += 1;
+        barren += 1;
+        let found = points.len();
         let follow_qmdp = set.is_none() || rng.gen::<f64>() < opts.qmdp_episodes;
         let start = &starts[(episodes - 1) % starts.len()];
         let mut s = sample_state(rng, start);
@@ -164,6 +173,9 @@ pub(super) fn sample_beliefs(
             }
             s = s2;
             b = b2;
+        }
+        if points.len() > found {
+            barren = 0;
         }
     }
     Ok(points)

@@ -230,14 +230,26 @@ impl Sawtooth {
         }
     }
 
-    /// `U(b)` at a factored belief (its joint distribution).
-    pub(super) fn value_at(&self, b: &FactoredBelief) -> f64 {
-        self.value(&joint(b))
+    /// `U(b)` at a sparse joint belief `(state, probability)` (unnormalised
+    /// too: the bound is homogeneous).
+    pub(super) fn value_of(&self, b: &[(u32, f64)]) -> f64 {
+        self.value_counted(b).0
     }
 
-    /// The upper-bound Q-values `Q_U(b, a)` of every action at a factored belief.
-    pub(super) fn q_values_at(&self, b: &FactoredBelief) -> Vec<f64> {
-        self.q_values(&joint(b)).0
+    /// The upper-bound Q-values `Q_U(b, a)` of every action at a sparse joint
+    /// belief.
+    pub(super) fn q_values_of(&self, b: &[(u32, f64)]) -> Vec<f64> {
+        self.q_values(b).0
+    }
+
+    /// Adds a sparse joint belief as a point (unless held already).
+    pub(super) fn add_joint(&mut self, b: Vec<(u32, f64)>) {
+        if self.points.iter().any(|(x, _)| *x == b) {
+            return;
+        }
+        let v = self.value(&b);
+        self.corner_values.push(dot(&b, &self.corners));
+        self.points.push((b, v));
     }
 
     /// Backs up the points from index `from` on, last first (as HSVI updates
@@ -254,19 +266,24 @@ impl Sawtooth {
         n.saturating_sub(from)
     }
 
+    /// The model's flat tables.
+    pub(super) fn tables(&self) -> &FlatTables {
+        &self.tables
+    }
+
     /// How many points the bound holds.
     pub(super) fn len(&self) -> usize {
         self.points.len()
     }
 
     /// `H U (b)` and the table entries visited.
-    fn backup(&self, b: &Sparse) -> (f64, u64) {
+    fn backup(&self, b: &[(u32, f64)]) -> (f64, u64) {
         let (q, work) = self.q_values(b);
         (q.into_iter().fold(f64::NEG_INFINITY, f64::max), work)
     }
 
     /// `Q_U(b, a)` of every action and the table entries visited.
-    fn q_values(&self, b: &Sparse) -> (Vec<f64>, u64) {
+    fn q_values(&self, b: &[(u32, f64)]) -> (Vec<f64>, u64) {
         let t = &self.tables;
         let (ns, no) = (t.states, t.observations);
         let mut work = 0u64;
@@ -318,12 +335,12 @@ impl Sawtooth {
     }
 
     /// `U(b)` (for an unnormalised `b` too: the bound is homogeneous).
-    fn value(&self, b: &Sparse) -> f64 {
+    fn value(&self, b: &[(u32, f64)]) -> f64 {
         self.value_counted(b).0
     }
 
     /// [`value`](Self::value) and the entries it visited.
-    fn value_counted(&self, b: &Sparse) -> (f64, u64) {
+    fn value_counted(&self, b: &[(u32, f64)]) -> (f64, u64) {
         let mut work = b.len() as u64;
         let cb = dot(b, &self.corners);
         let mut u = cb;
@@ -374,7 +391,7 @@ fn sparse(d: &[f64]) -> Sparse {
         .collect()
 }
 
-fn dot(b: &Sparse, v: &[f64]) -> f64 {
+fn dot(b: &[(u32, f64)], v: &[f64]) -> f64 {
     b.iter().map(|&(s, p)| p * v[s as usize]).sum()
 }
 
