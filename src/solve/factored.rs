@@ -131,9 +131,16 @@ impl FactoredBelief {
     ) -> AddResult<Option<(Self, f64)>> {
         let mut factors = self.factors(model)?;
         factors.extend_from_slice(&model.actions[action].cpts);
-        for (j, &f) in model.actions[action].obs.clone().iter().enumerate() {
-            let ov = model.obs_vars[j].var;
-            factors.push(model.mgr.restrict(f, &[(ov, obs[j])])?);
+        // Every observation variable is fixed in every function: an observation
+        // function may mention other observation variables.
+        let fixed: Vec<(Var, usize)> = model
+            .obs_vars
+            .iter()
+            .zip(obs)
+            .map(|(ov, &x)| (ov.var, x))
+            .collect();
+        for &f in model.actions[action].obs.clone().iter() {
+            factors.push(model.mgr.restrict(f, &fixed)?);
         }
         let cur = model.current_vars();
         let joint = model.mgr.multiply_sum_out(&factors, &cur)?;
@@ -220,8 +227,21 @@ pub fn sample_step(
         assign[v.index()] = j;
         next[i] = j;
     }
-    let mut obs = vec![0usize; model.obs_vars.len()];
-    for (j, slot) in obs.iter_mut().enumerate() {
+    // An observation function may mention other observation variables: draw
+    // them in dependency order (index order when none does).
+    let m = model.obs_vars.len();
+    let mut deps = Vec::with_capacity(m);
+    for j in 0..m {
+        let sup = model.mgr.support_mask(model.actions[action].obs[j])?;
+        deps.push(
+            (0..m)
+                .filter(|&k| k != j && sup[model.obs_vars[k].var.index()])
+                .collect::<Vec<_>>(),
+        );
+    }
+    let obs_order = crate::model::dependency_order(&deps).unwrap_or_else(|_| (0..m).collect());
+    let mut obs = vec![0usize; m];
+    for j in obs_order {
         let v = model.obs_vars[j].var;
         let f = model.actions[action].obs[j];
         let n = model.obs_vars[j].values.len();
@@ -232,7 +252,7 @@ pub fn sample_step(
         }
         let x = draw(rng, &w);
         assign[v.index()] = x;
-        *slot = x;
+        obs[j] = x;
     }
     Ok((next, obs))
 }
@@ -240,4 +260,50 @@ pub fn sample_step(
 /// Samples a state from a factored belief.
 pub fn sample_state(rng: &mut impl Rng, b: &FactoredBelief) -> Vec<usize> {
     b.marginals.iter().map(|m| draw(rng, m)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// `o2` is a function of `o1` (and declared first): `o2 = p` exactly when
+    /// `o1 = u`.
+    const MODEL: &str = "\
+(variables (x a b))
+(observations (o2 p q) (o1 u v))
+action go
+  x (SAMEx)
+  observe
+    o2 (o1' (u (o2' (p (1)))) (v (o2' (q (1)))))
+    o1 (x' (a (o1' (u (0.8)) (v (0.2)))) (b (o1' (u (0.3)) (v (0.7)))))
+  endobserve
+endaction
+reward (0)
+discount 0.9
+";
+
+    #[test]
+    fn observation_functions_over_other_observation_variables() {
+        let mut m = Model::from_bytes("dep.sp", MODEL.as_bytes()).unwrap();
+        let b = FactoredBelief::new(&m, vec![vec![0.5, 0.5]]);
+        // (o2 p, o1 u): P = 0.5 * 0.8 + 0.5 * 0.3; posterior of a 0.4 / 0.55.
+        let (post, p) = b.update(&mut m, 0, &[0, 0]).unwrap().unwrap();
+        assert!((p - 0.55).abs() < 1e-12, "{p}");
+        assert!((post.marginals[0][0] - 0.4 / 0.55).abs() < 1e-12);
+        assert!(
+            b.update(&mut m, 0, &[1, 0]).unwrap().is_none(),
+            "(q, u) is impossible"
+        );
+        // Sampling draws o1 before the o2 that depends on it.
+        let order = sampling_order(&mut m, 0).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut seen = [0usize; 2];
+        for _ in 0..200 {
+            let (_, o) = sample_step(&mut m, &mut rng, &[0], 0, &order).unwrap();
+            assert_eq!(o[0], o[1], "o2 = p exactly when o1 = u: {o:?}");
+            seen[o[1]] += 1;
+        }
+        assert!(seen[0] > 0 && seen[1] > 0, "{seen:?}");
+    }
 }
