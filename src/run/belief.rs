@@ -592,8 +592,10 @@ pub fn unperceived_mixture(
     let mut base = act.cpts.clone();
     base.extend_from_slice(&act.obs);
     base.push(un);
-    let mut order = model.current_vars();
-    order.extend(model.observation_vars());
+    // M_f(s, s') once (a function of the state and its next copy), then one
+    // small product per term.
+    let obs = model.observation_vars();
+    let mf = model.mgr.multiply_sum_out(&base, &obs)?;
     let unprime = model.unprime_map();
     let cur = model.current_vars();
     let one = model.mgr.one();
@@ -601,9 +603,7 @@ pub fn unperceived_mixture(
     let mut term = belief.dd;
     let mut total = sum_product(&model.mgr, acc, one, &cur)?;
     for _ in 0..MAX_UNPERCEIVED_EVENTS {
-        let mut factors = vec![term];
-        factors.extend_from_slice(&base);
-        let next = model.mgr.multiply_sum_out(&factors, &order)?;
+        let next = model.mgr.multiply_sum_out(&[term, mf], &cur)?;
         term = model.mgr.rename(next, &unprime)?;
         let m = sum_product(&model.mgr, term, one, &cur)?;
         if m.is_nan() || m <= 1e-12 * total {
