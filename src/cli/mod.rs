@@ -7,6 +7,8 @@ use clap::{Parser, Subcommand};
 
 pub mod convert;
 pub mod evaluate;
+pub mod plot;
+pub mod policy;
 pub mod run;
 pub mod simulate;
 pub mod solve;
@@ -40,12 +42,12 @@ pub enum Command {
         reachable: bool,
     },
     /// Solve a model: SPUDD value iteration for MDPs.
-    Solve(solve::SolveArgs),
+    Solve(Box<solve::SolveArgs>),
     /// Inspect a policy file.
     Policy {
         /// What to do with the policy.
         #[command(subcommand)]
-        action: PolicyCommand,
+        action: policy::PolicyCommand,
     },
     /// Simulate a policy on its model: returns with confidence intervals.
     Simulate(simulate::SimulateArgs),
@@ -55,18 +57,11 @@ pub enum Command {
     Evaluate(evaluate::EvaluateArgs),
     /// Convert a model to the Symbolic Perseus dialect or to a `.pomdp` file.
     Convert(convert::ConvertArgs),
-}
-
-/// `sperseus policy ...`.
-#[derive(Debug, Subcommand)]
-pub enum PolicyCommand {
-    /// Print a readable summary of a policy file.
-    Show {
-        /// The policy file.
-        policy: PathBuf,
-        /// Also write Graphviz files (value, policy or vectors) into this folder.
-        #[arg(long)]
-        dot: Option<PathBuf>,
+    /// Draw SVG pictures: a simulation trace, a solve's convergence.
+    Plot {
+        /// What to draw.
+        #[command(subcommand)]
+        what: plot::PlotCommand,
     },
 }
 
@@ -81,7 +76,7 @@ pub fn load_model(path: &std::path::Path) -> Result<Model, ExitCode> {
     }
 }
 
-fn render(d: &Diagnostic) -> String {
+pub(crate) fn render(d: &Diagnostic) -> String {
     let mut s = d.render();
     if !s.ends_with('\n') {
         s.push('\n');
@@ -92,33 +87,8 @@ fn render(d: &Diagnostic) -> String {
 /// Runs a parsed command line; returns the process exit code.
 pub fn run(cli: Cli) -> ExitCode {
     match cli.command {
-        Command::Solve(args) => solve::run(args),
-        Command::Policy {
-            action: PolicyCommand::Show { policy, dot },
-        } => {
-            let p = match crate::policy::PolicyFile::read(&policy) {
-                Ok(p) => p,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            print!("{}", crate::policy::show(&p));
-            if let Some(dir) = dot {
-                match crate::policy::write_dot(&p, &dir) {
-                    Ok(files) => {
-                        for f in files {
-                            println!("wrote {}", f.display());
-                        }
-                    }
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::FAILURE;
-                    }
-                }
-            }
-            ExitCode::SUCCESS
-        }
+        Command::Solve(args) => solve::run(*args),
+        Command::Policy { action } => policy::run(action),
         Command::Info {
             model,
             json,
@@ -159,5 +129,6 @@ pub fn run(cli: Cli) -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Evaluate(args) => evaluate::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Plot { what } => plot::run(what),
     }
 }

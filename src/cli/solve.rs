@@ -8,11 +8,11 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::model::Model;
-use crate::policy::{CheckpointWriter, PolicyFile};
+use crate::policy::{CheckpointWriter, Format, PolicyFile};
 use crate::solve::dense_backup::BackupMode;
 use crate::solve::mdp::{self, MdpOptions};
 use crate::solve::perseus::{self, PerseusOptions, PerseusSolution};
-use crate::solve::{Limits, ProgressEvent, StopFlag};
+use crate::solve::{Limits, ProgressEvent, Report, SeriesPoint, StopFlag};
 
 /// Options of `sperseus solve`.
 #[derive(Debug, Args)]
@@ -22,6 +22,11 @@ pub struct SolveArgs {
     /// Where to write the policy (written atomically).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// Encoding of the policy file: `ron` (text), `bin` (binary) or `zst`
+    /// (zstd-compressed binary). Default: by the output's extension (`.ron`,
+    /// `.bin`, `.zst`), else `zst`.
+    #[arg(long)]
+    pub format: Option<Format>,
     /// Write a JSON summary of the solve to this file.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -114,6 +119,30 @@ pub struct SolveArgs {
     /// `simulate` still enforce the model's constraints.
     #[arg(long)]
     pub ignore_constraints: bool,
+    /// POMDPs: stop once the upper bound at the initial belief is this close
+    /// to the lower bound: an absolute gap (`0.5`) or a relative one (`1%`).
+    #[arg(long, value_parser = parse_gap)]
+    pub target_gap: Option<perseus::TargetGap>,
+}
+
+/// `G` (absolute) or `G%` (relative), G >= 0.
+fn parse_gap(s: &str) -> Result<perseus::TargetGap, String> {
+    let (num, rel) = match s.strip_suffix('%') {
+        Some(n) => (n, true),
+        None => (s, false),
+    };
+    let g: f64 = num
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a gap: expected a number like `0.5` or `1%`"))?;
+    if !(g >= 0.0 && g.is_finite()) {
+        return Err(format!("`{s}`: the gap must be a finite number >= 0"));
+    }
+    Ok(if rel {
+        perseus::TargetGap::Relative(g / 100.0)
+    } else {
+        perseus::TargetGap::Absolute(g)
+    })
 }
 
 /// Values of `--backups`.
@@ -160,7 +189,15 @@ impl From<StrategyArg> for perseus::StrategySearch {
 }
 
 impl SolveArgs {
-    fn options_list(&self) -> Vec<(String, String)> {
+    /// The encoding of the policy file.
+    fn output_format(&self) -> Format {
+        self.format
+            .unwrap_or_else(|| Format::for_path(&self.output))
+    }
+
+    /// The options as given, as `name=value` pairs: what the policy file
+    /// records (`solver.options`) for reproducibility.
+    pub fn options_list(&self) -> Vec<(String, String)> {
         let mut v = Vec::new();
         let mut put = |k: &str, x: Option<String>| {
             if let Some(x) = x {
@@ -195,6 +232,13 @@ impl SolveArgs {
             );
         }
         put(
+            "target_gap",
+            self.target_gap.map(|g| match g {
+                perseus::TargetGap::Absolute(x) => x.to_string(),
+                perseus::TargetGap::Relative(x) => format!("{}%", x * 100.0),
+            }),
+        );
+        put(
             "ignore_constraints",
             self.ignore_constraints.then(|| "true".to_string()),
         );
@@ -205,6 +249,67 @@ impl SolveArgs {
             );
         }
         v
+    }
+
+    /// The limits of the solve: the time limit, the stop flag, and (MDPs) the
+    /// iteration limit; for POMDPs `--iterations` is Perseus' own budget
+    /// ([`PerseusOptions::iterations`]), not a limit.
+    pub fn limits(&self, stop: StopFlag, pomdp: bool) -> Limits {
+        Limits {
+            time_limit: self.time_limit.map(Duration::from_secs_f64),
+            max_iterations: if pomdp { None } else { self.iterations },
+            stop,
+        }
+    }
+
+    /// The options of an MDP solve.
+    pub fn mdp_options(&self) -> MdpOptions {
+        MdpOptions {
+            discount: self.discount,
+            horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),
+            tolerance: self.tolerance,
+            max_error: self.max_error,
+            merge_inside: self.merge_inside,
+            threads: self.threads,
+            backups: self.backups.into(),
+            kept_value_nodes: None,
+            reachable: self.reachable,
+        }
+    }
+
+    /// The first MDP-only flag given (an error for a POMDP).
+    pub fn mdp_only_flag(&self) -> Option<&'static str> {
+        [
+            ("--max-error", self.max_error.is_some()),
+            ("--merge-inside", self.merge_inside),
+            ("--reachable", self.reachable),
+            ("--backups", self.backups != BackupArg::Auto),
+        ]
+        .into_iter()
+        .find_map(|(flag, given)| given.then_some(flag))
+    }
+
+    /// The options of a POMDP solve, without `resume` (the caller reads
+    /// `--resume`'s file).
+    pub fn perseus_options(&self) -> PerseusOptions {
+        let d = PerseusOptions::default();
+        PerseusOptions {
+            seed: self.seed,
+            rounds: self.rounds.unwrap_or(d.rounds),
+            iterations: self.iterations.unwrap_or(d.iterations),
+            beliefs: self.beliefs.unwrap_or(d.beliefs),
+            max_vectors: self.max_vectors.unwrap_or(d.max_vectors),
+            episode_length: self.episode_length.unwrap_or(d.episode_length),
+            explore: self.explore.unwrap_or(d.explore),
+            tolerance: self.tolerance,
+            discount: self.discount,
+            horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),
+            strategy_search: self.strategy_search.into(),
+            threads: self.threads,
+            ignore_constraints: self.ignore_constraints,
+            target_gap: self.target_gap,
+            ..d
+        }
     }
 }
 
@@ -263,28 +368,18 @@ pub fn run(args: SolveArgs) -> ExitCode {
     let stop = StopFlag::new();
     stop.install_ctrlc();
     model.mgr.set_node_limit(Some(args.max_nodes));
-    let limits = Limits {
-        time_limit: args.time_limit.map(Duration::from_secs_f64),
-        max_iterations: args.iterations,
-        stop,
-    };
+    let limits = args.limits(stop, model.is_pomdp());
     if model.is_pomdp() {
         return run_pomdp(args, model, limits);
     }
-    let opts = MdpOptions {
-        discount: args.discount,
-        horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
-        tolerance: args.tolerance,
-        max_error: args.max_error,
-        merge_inside: args.merge_inside,
-        threads: args.threads,
-        backups: args.backups.into(),
-        kept_value_nodes: None,
-        reachable: args.reachable,
-    };
+    let opts = args.mdp_options();
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
-    let result = mdp::solve(&mut model, &opts, &limits, &mut |e| progress.show(e));
+    let mut series = Vec::new();
+    let result = mdp::solve(&mut model, &opts, &limits, &mut |e| {
+        series.push(SeriesPoint::of(e));
+        progress.show(e)
+    });
     progress.finish();
     let sol = match result {
         Ok(s) => s,
@@ -303,12 +398,12 @@ pub fn run(args: SolveArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    if let Err(e) = file.write(&args.output) {
+    if let Err(e) = file.write_as(&args.output, args.output_format()) {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
     let report = match sol.report(&mut model, seconds) {
-        Ok(r) => r,
+        Ok(r) => Report { series, ..r },
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::FAILURE;
@@ -338,36 +433,14 @@ pub fn run(args: SolveArgs) -> ExitCode {
 }
 
 fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
-    let mdp_only = [
-        ("--max-error", args.max_error.is_some()),
-        ("--merge-inside", args.merge_inside),
-        ("--reachable", args.reachable),
-        ("--backups", args.backups != BackupArg::Auto),
-    ];
-    if let Some((flag, _)) = mdp_only.iter().find(|(_, given)| *given) {
+    if let Some(flag) = args.mdp_only_flag() {
         eprintln!(
             "error: {flag} applies to MDPs only, and {} is a POMDP",
             args.model.display()
         );
         return ExitCode::from(2);
     }
-    let d = PerseusOptions::default();
-    let mut opts = PerseusOptions {
-        seed: args.seed,
-        rounds: args.rounds.unwrap_or(d.rounds),
-        iterations: args.iterations.unwrap_or(d.iterations),
-        beliefs: args.beliefs.unwrap_or(d.beliefs),
-        max_vectors: args.max_vectors.unwrap_or(d.max_vectors),
-        episode_length: args.episode_length.unwrap_or(d.episode_length),
-        explore: args.explore.unwrap_or(d.explore),
-        tolerance: args.tolerance,
-        discount: args.discount,
-        horizon: args.horizon.map(|h| if h == 0 { None } else { Some(h) }),
-        strategy_search: args.strategy_search.into(),
-        threads: args.threads,
-        ignore_constraints: args.ignore_constraints,
-        ..d
-    };
+    let mut opts = args.perseus_options();
     if let Some(path) = &args.resume {
         let start = PolicyFile::read(path).and_then(|p| p.check_model(&model).map(|()| p));
         match start {
@@ -378,24 +451,23 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
             }
         }
     }
-    // The iteration limit is the solver's own budget, not a clock limit.
-    let limits = Limits {
-        max_iterations: None,
-        ..limits
-    };
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
     let options = args.options_list();
     // Written after every iteration, so an interrupted solve keeps its policy;
     // the solver hands each file to a writer thread and goes on (writing is
     // serialisation and I/O, several percent of a short solve).
-    let writer = CheckpointWriter::start(args.output.clone());
+    let writer = CheckpointWriter::start_as(args.output.clone(), args.output_format());
     let mut build_error = None;
+    let mut series = Vec::new();
     let result = perseus::solve(
         &mut model,
         &opts,
         &limits,
-        &mut |e| progress.show(e),
+        &mut |e| {
+            series.push(SeriesPoint::of(e));
+            progress.show(e)
+        },
         &mut |model, sol| match sol.to_policy(model, options.clone()) {
             Ok(f) => writer.send(f),
             Err(e) => build_error = Some(e.to_string()),
@@ -419,7 +491,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
     model.mgr.set_node_limit(None);
     match sol
         .to_policy(&model, args.options_list())
-        .and_then(|f| f.write(&args.output))
+        .and_then(|f| f.write_as(&args.output, args.output_format()))
     {
         Ok(()) => {}
         Err(e) => {
@@ -428,7 +500,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         }
     }
     let report = match sol.report(&mut model, seconds) {
-        Ok(r) => r,
+        Ok(r) => Report { series, ..r },
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::FAILURE;
@@ -442,8 +514,16 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         }
     }
     if !args.quiet {
+        let bounds = match (report.upper_bound, report.relative_gap) {
+            (Some(u), Some(g)) => format!(
+                ", upper bound {u:.6} ({}), gap {:.3}%",
+                report.upper_bound_kind.as_deref().unwrap_or("?"),
+                100.0 * g
+            ),
+            _ => String::new(),
+        };
         eprintln!(
-            "{}: {} iterations, {} vectors ({} nodes), {} belief points, V(b0) {:.6}, {:.2}s; policy written to {}",
+            "{}: {} iterations, {} vectors ({} nodes), {} belief points, V(b0) {:.6}{bounds}, {:.2}s; policy written to {}",
             report.stop_reason,
             report.iterations,
             set_len(&sol),

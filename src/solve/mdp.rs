@@ -112,6 +112,9 @@ impl MdpSolution {
             stop_reason: self.stop_reason.describe().to_string(),
             error_bound: self.error_bound,
             options,
+            initial_value: None,
+            upper_bound: None,
+            upper_bound_kind: None,
         };
         PolicyFile::for_mdp(model, &self.steps, (self.discount, self.horizon), solver)
     }
@@ -214,10 +217,12 @@ pub fn solve(
                     value_nodes: 0,
                     policy_nodes: 0,
                     elapsed: clock.elapsed(),
+                    value: None,
                     note: format!(
                         "reachable states not computed (a limit, or more than {REACH_BUDGET} \
                          node constructions): solving for all states"
                     ),
+                    initial_value: None,
                 });
             }
             r
@@ -398,14 +403,30 @@ fn event(
     clock: &Clock,
     note: String,
 ) -> ProgressEvent {
+    // A traversal that builds no diagram (it leaves the manager as it was).
+    let cur = model.current_vars();
+    let value = model
+        .mgr
+        .sum_of_products(model.init, &[v], &cur)
+        .ok()
+        .map(|x| x[0]);
     ProgressEvent {
         iteration: it,
         bellman_error: err,
         value_nodes: model.mgr.node_count(v).unwrap_or(0),
         policy_nodes: model.mgr.node_count(p).unwrap_or(0),
         elapsed: clock.elapsed(),
+        value,
         note,
+        initial_value: initial_value(model, v),
     }
+}
+
+/// `E_init[V]`, computed without building diagrams (`None` if it fails).
+fn initial_value(model: &Model, v: Add) -> Option<f64> {
+    let cur = model.current_vars();
+    let e = model.mgr.sum_of_products(model.init, &[v], &cur).ok()?;
+    e.first().copied()
 }
 
 fn infinite(
@@ -644,6 +665,12 @@ impl MdpSolution {
             steps_solved: None,
             dense_backups: Some(sol.dense_backups),
             reachable_states: sol.reachable.map(|(_, n)| n),
+            initial_value_meaning: None,
+            upper_bound: None,
+            upper_bound_kind: None,
+            gap: None,
+            relative_gap: None,
+            series: Vec::new(),
         })
     }
 }

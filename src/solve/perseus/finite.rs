@@ -10,6 +10,7 @@ use super::point_backup::{backup, backup_among, prepare_backups};
 use super::projections::Projections;
 use super::sampling::{best_at, sample_beliefs};
 use super::solution::{without_strategies, PerseusSolution};
+use super::upper::UpperKind;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
 use crate::solve::{unless_interrupted, Clock, ProgressEvent, SolveError, StopReason};
@@ -161,7 +162,9 @@ pub(super) fn finite(
                 value_nodes: 0,
                 policy_nodes: by_togo.last().map_or(0, Vec::len),
                 elapsed: clock.elapsed(),
+                value: Some(v0),
                 note: format!("round {}  {k} of {h} steps to go  V(b0) {v0:.6}", round + 1),
+                initial_value: Some(v0),
             });
             let mut roots = (&mut by_togo, &mut *qmdp, &mut best);
             model.gc(&mut roots)?;
@@ -188,6 +191,7 @@ pub(super) fn finite(
             steps_solved: Some(done as u32),
             discount: ctx.gamma,
             horizon: Some(h),
+            upper_bound: ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
         };
         if let Some(r) = interrupted {
             reason = r;
@@ -223,6 +227,7 @@ pub(super) fn finite(
                 steps_solved: Some(1),
                 discount: ctx.gamma,
                 horizon: Some(h),
+                upper_bound: ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
             };
             on_iteration(model, &sol.as_checkpoint());
             sol
