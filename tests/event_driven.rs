@@ -9,7 +9,7 @@ use std::io::Write;
 use std::process::{Command, Stdio};
 
 use sperseus::policy::PolicyFile;
-use sperseus::run::simulate::{simulate, SimOptions};
+use sperseus::run::simulate::SimOptions;
 use sperseus::run::Controller;
 use sperseus::solve::perseus::{self, PerseusOptions, PerseusSolution, StrategySearch};
 use sperseus::solve::Limits;
@@ -490,31 +490,12 @@ fn simulation_holds_the_action_after_every_unperceived_event() {
         .to_policy(&m, vec![])
         .unwrap();
     let mut ctrl = Controller::new(m, &f).unwrap();
-    let mut steps: Vec<(u64, usize, bool, bool)> = Vec::new();
     let opts = SimOptions {
         episodes: 40,
         steps: 60,
         seed: 5,
     };
-    simulate(
-        &mut ctrl,
-        &opts,
-        Some(&mut |_, st: &sperseus::run::simulate::TraceStep| {
-            steps.push((st.episode, st.action, st.perceived, st.held));
-            Ok(())
-        }),
-    )
-    .unwrap();
-    let mut unperceived = 0;
-    for w in steps.windows(2) {
-        let (e0, a0, p0, _) = w[0];
-        let (e1, a1, _, h1) = w[1];
-        if e0 == e1 && !p0 {
-            unperceived += 1;
-            assert_eq!(a0, a1, "the action changed after an unperceived event");
-            assert!(h1, "a step after an unperceived event is held");
-        }
-    }
+    let unperceived = common::assert_held_after_unperceived(&mut ctrl, &opts);
     assert!(unperceived > 50, "only {unperceived} unperceived events");
 }
 

@@ -10,9 +10,11 @@ use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 
 use sperseus::policy::PolicyFile;
-use sperseus::run::simulate::{mean_ci, simulate, SimOptions, TraceStep};
+use sperseus::run::simulate::{mean_ci, SimOptions};
 use sperseus::run::Controller;
 use sperseus::Model;
+
+mod common;
 
 #[path = "../examples/teresa.rs"]
 #[allow(dead_code)]
@@ -75,26 +77,7 @@ fn the_action_is_held_after_every_unperceived_event() {
         steps: 100,
         seed: 7,
     };
-    let mut steps: Vec<(u64, usize, bool, bool)> = Vec::new();
-    simulate(
-        &mut c,
-        &opts,
-        Some(&mut |_, st: &TraceStep| {
-            steps.push((st.episode, st.action, st.perceived, st.held));
-            Ok(())
-        }),
-    )
-    .unwrap();
-    let mut unperceived = 0;
-    for w in steps.windows(2) {
-        let (e0, a0, p0, _) = w[0];
-        let (e1, a1, _, h1) = w[1];
-        if e0 == e1 && !p0 {
-            unperceived += 1;
-            assert_eq!(a0, a1, "episode {e1}: the action changed after o_f");
-            assert!(h1, "episode {e1}: a step after o_f is held");
-        }
-    }
+    let unperceived = common::assert_held_after_unperceived(&mut c, &opts);
     assert!(unperceived > 200, "only {unperceived} unperceived events");
 }
 

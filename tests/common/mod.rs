@@ -118,3 +118,39 @@ pub fn flat_models() -> Option<PathBuf> {
         None
     }
 }
+
+/// Simulates `ctrl` and checks that every action after an unperceived event
+/// is the previous action and is reported held; returns how many such
+/// events the runs had (for the caller to require enough of them).
+pub fn assert_held_after_unperceived(
+    ctrl: &mut sperseus::run::Controller,
+    opts: &sperseus::run::simulate::SimOptions,
+) -> usize {
+    let mut steps: Vec<(u64, usize, bool, bool)> = Vec::new();
+    sperseus::run::simulate::simulate(
+        ctrl,
+        opts,
+        Some(&mut |_, st: &sperseus::run::simulate::TraceStep| {
+            steps.push((st.episode, st.action, st.perceived, st.held));
+            Ok(())
+        }),
+    )
+    .unwrap();
+    let mut unperceived = 0;
+    for w in steps.windows(2) {
+        let (e0, a0, p0, _) = w[0];
+        let (e1, a1, _, h1) = w[1];
+        if e0 == e1 && !p0 {
+            unperceived += 1;
+            assert_eq!(
+                a0, a1,
+                "episode {e1}: the action changed after an unperceived event"
+            );
+            assert!(
+                h1,
+                "episode {e1}: a step after an unperceived event is held"
+            );
+        }
+    }
+    unperceived
+}
