@@ -604,3 +604,33 @@ fn convert_writes_the_constraints_and_refuses_pomdp() {
         .to_string();
     assert!(e.contains("action constraints"), "{e}");
 }
+
+/// A new episode starts without the constraint of the last one, whichever
+/// reset starts it (`reset_to_belief` is what scenario runs use).
+#[test]
+fn every_reset_forgets_the_last_episodes_constraint() {
+    let mut m = model("guard.sp", &format!("{TRACKER}{GUARD}"));
+    let f = solve(&mut m, &PerseusOptions::default())
+        .to_policy(&m, vec![])
+        .unwrap();
+    let mut ctrl = Controller::new(m, &f).unwrap();
+    let all = ctrl.allowed_actions();
+    assert_eq!(all.len(), 3);
+    for reset in 0..3 {
+        ctrl.reset().unwrap();
+        ctrl.act(0).unwrap(); // lookLeft
+        ctrl.observe(&[0]).unwrap(); // seenLeft: only lookLeft is allowed
+        assert!(ctrl.action().unwrap().held);
+        assert_eq!(ctrl.allowed_actions(), vec![0]);
+        match reset {
+            0 => ctrl.reset().unwrap(),
+            1 => {
+                let b = sperseus::run::belief::Belief::initial(ctrl.model());
+                ctrl.reset_to_belief(b).unwrap()
+            }
+            _ => ctrl.reset_to_state(&[1]).unwrap(),
+        }
+        assert_eq!(ctrl.allowed_actions(), all, "reset {reset}");
+        assert!(!ctrl.action().unwrap().held, "reset {reset}");
+    }
+}

@@ -334,16 +334,7 @@ impl Controller {
     /// policy, the state is known if the initial belief is a point mass.
     pub fn reset(&mut self) -> Result<(), ControlError> {
         let b = Belief::initial(&self.model);
-        self.state = if self.is_mdp() {
-            b.as_point(&mut self.model)?
-        } else {
-            None
-        };
-        self.belief = Some(b);
-        self.t = 0;
-        self.pending = None;
-        self.allowed = None;
-        Ok(())
+        self.reset_to_belief(b)
     }
 
     /// Starts an episode from the belief `b` (a distribution over the model's
@@ -355,9 +346,7 @@ impl Controller {
         } else {
             None
         };
-        self.belief = Some(b);
-        self.t = 0;
-        self.pending = None;
+        self.start(b);
         Ok(())
     }
 
@@ -365,12 +354,18 @@ impl Controller {
     /// variable `i`): a point-mass belief.
     pub fn reset_to_state(&mut self, state: &[usize]) -> Result<(), ControlError> {
         let b = Belief::point(&mut self.model, state)?;
-        self.belief = Some(b);
         self.state = Some(state.to_vec());
+        self.start(b);
+        Ok(())
+    }
+
+    /// What every reset does: the belief, step 0, no pending decision and no
+    /// constraint carried over from an earlier episode.
+    fn start(&mut self, b: Belief) {
+        self.belief = Some(b);
         self.t = 0;
         self.pending = None;
         self.allowed = None;
-        Ok(())
     }
 
     /// The decision for the current step: the policy's choice, or the action set
