@@ -168,12 +168,18 @@ fn expand<T: Clone>(
         total = total.saturating_add(size(&content).max(1));
         if total > budget {
             return Err(format!(
-                "its repeated steps expand to more than {budget} vectors or steps"
+                "its repeated steps expand to more than {budget} vectors, IR choices or steps"
             ));
         }
         out.push(content);
     }
     Ok(out)
+}
+
+/// What expanding a vector set costs: its vectors and their IR choices (a
+/// repeated step copies both, and the choices' number comes from the file).
+fn set_cost(set: &[VectorBin]) -> usize {
+    set.iter().map(|v| v.ir.len().saturating_add(1)).sum()
 }
 
 /// How many vectors (or MDP steps) a body read from `payload_len` bytes may
@@ -226,7 +232,7 @@ pub fn decode(
                 .collect::<Result<_, String>>()?,
         },
         BodyBin::Pomdp(steps) => PolicyBody::Pomdp {
-            steps: expand(steps, Vec::len, budget)?
+            steps: expand(steps, |set| set_cost(set), budget)?
                 .into_iter()
                 .map(|set| {
                     set.into_iter()
@@ -247,4 +253,31 @@ pub fn decode(
                 .collect::<Result<_, String>>()?,
         },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn vector(ir: usize) -> VectorBin {
+        VectorBin {
+            root: 0,
+            action: 0,
+            ir: vec![0; ir],
+            strategy: None,
+        }
+    }
+
+    /// A step with long IR lists repeated many times is refused before it is
+    /// copied, although it holds one vector.
+    #[test]
+    fn repeated_ir_choices_count_against_the_budget() {
+        let mut steps = vec![Step::New(vec![vector(1000)])];
+        steps.extend((0..100).map(|_| Step::Same(0)));
+        let e = expand(steps.clone(), |s| set_cost(s), 50_000).unwrap_err();
+        assert!(e.contains("expand to more than 50000"), "{e}");
+        let ok = expand(steps, |s| set_cost(s), 200_000).unwrap();
+        assert_eq!(ok.len(), 101);
+        assert_eq!(ok[100][0].ir.len(), 1000);
+    }
 }

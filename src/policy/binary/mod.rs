@@ -458,14 +458,20 @@ pub fn decode(mut input: impl BufRead, len: Option<u64>) -> Result<PolicyFile, S
         .read_to_end(&mut head)
         .map_err(io_error)?;
     let h = header(&head)?;
-    // In memory, a table takes at most about 16 bytes per byte of its
-    // uncompressed payload; the compressed payload may be smaller than that
-    // by any factor, so what is reserved in advance is bounded by a generous
-    // ratio to the input (beyond it, vectors grow as the data arrive).
+    // Entries reserved in advance (about 20 bytes each). Every entry takes
+    // at least a byte of the uncompressed payload, and the compressed one may
+    // be smaller than that by any factor, so the reservation is bounded by the
+    // claim and by a small multiple of the input's real size (beyond it, the
+    // tables grow as the data arrive): a short file claiming a huge table
+    // reserves little.
+    let per_input_byte = match h.compression {
+        Compression::None => 1,
+        Compression::Zstd => 4,
+    };
     let reserve_cap = h.payload_len.min(
-        len.unwrap_or(u64::MAX)
-            .saturating_mul(64)
-            .saturating_add(1 << 20),
+        len.unwrap_or(1 << 20)
+            .saturating_mul(per_input_byte)
+            .saturating_add(1 << 16),
     );
     let p = match h.compression {
         Compression::None => {
@@ -480,13 +486,25 @@ pub fn decode(mut input: impl BufRead, len: Option<u64>) -> Result<PolicyFile, S
             let dec = zstd::stream::read::Decoder::with_buffer(input)
                 .map_err(zerr)?
                 .single_frame();
+            // Decompression stops one byte past the length the header
+            // claims (which read_payload then refuses), so a stream that
+            // inflates beyond its claim is not inflated further.
             let mut r = Counting {
-                inner: dec,
+                inner: dec.take(h.payload_len.saturating_add(1)),
                 count: 0,
             };
             // The frame's end (where zstd checks its checksum) is read too.
-            let p = read_payload(&mut r, &h, reserve_cap)?;
-            let mut rest = r.inner.finish();
+            let p = read_payload(&mut r, &h, reserve_cap).map_err(|e| {
+                if r.count > h.payload_len {
+                    format!(
+                        "the payload is more than {} bytes, the header says {}",
+                        h.payload_len, h.payload_len
+                    )
+                } else {
+                    e
+                }
+            })?;
+            let mut rest = r.inner.into_inner().finish();
             if !rest.fill_buf().map_err(io_error)?.is_empty() {
                 return Err("stray bytes after the compressed payload".into());
             }
