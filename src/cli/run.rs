@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::Args;
 
-use crate::run::session::{serve, Protocol};
+use crate::run::session::{serve_until, Interrupt, Protocol};
 
 /// Options of `sperseus run`.
 #[derive(Debug, Args)]
@@ -40,13 +40,29 @@ pub fn run(args: RunArgs) -> ExitCode {
         if ctrl.is_mdp() { "MDP" } else { "POMDP" },
         args.model.display()
     );
-    match serve(
+    // Ctrl-C ends the loop: at once while it waits for a line (every reply
+    // is flushed), else after the command under way (cut short, with an
+    // error reply). Exit code 130, as for `simulate`.
+    let interrupt = Interrupt::new();
+    let handler = interrupt.clone();
+    let _ = ctrlc::set_handler(move || {
+        if handler.request() {
+            eprintln!("interrupted");
+            std::process::exit(i32::from(super::simulate::INTERRUPTED));
+        }
+    });
+    match serve_until(
         ctrl,
         stdin.lock(),
         std::io::stdout().lock(),
         protocol,
         &greeting,
+        &interrupt,
     ) {
+        Ok((_, true)) => {
+            eprintln!("interrupted");
+            ExitCode::from(super::simulate::INTERRUPTED)
+        }
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: reading input: {e}");

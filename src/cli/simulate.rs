@@ -4,12 +4,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::policy::PolicyFile;
 use crate::run::controller::Controller;
 use crate::run::scenario::{self, RunStats, Scenario, Scripted};
-use crate::run::simulate::{self, SimError, SimOptions};
+use crate::run::simulate::{self, SimError, SimHooks, SimOptions};
 use crate::run::trace::TraceWriter;
+use crate::solve::StopFlag;
 
 /// Options of `sperseus simulate`.
 #[derive(Debug, Args)]
@@ -47,6 +49,40 @@ pub struct SimulateArgs {
     /// scenario's `end`).
     #[arg(long)]
     pub end: Vec<String>,
+    /// No progress display (it is shown on a terminal only, never with `--json`).
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+/// The exit code of a simulation stopped by Ctrl-C (128 + SIGINT, as a shell
+/// reports a command ended by it); the statistics of the episodes completed
+/// are printed first.
+pub const INTERRUPTED: u8 = 130;
+
+/// Ctrl-C: the first sets `stop` (the simulation ends after the current
+/// episode), a second ends the process at once.
+fn install_ctrlc(stop: &StopFlag) {
+    let stop = stop.clone();
+    let _ = ctrlc::set_handler(move || {
+        if stop.is_set() {
+            eprintln!("interrupted twice: quitting without statistics");
+            std::process::exit(i32::from(INTERRUPTED));
+        }
+        stop.stop();
+    });
+}
+
+/// A bar of episodes on a terminal (hidden elsewhere), with the mean
+/// discounted return so far.
+fn episode_bar(episodes: u64) -> ProgressBar {
+    let bar = ProgressBar::new(episodes);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} episodes [{elapsed_precise}, eta {eta}] {msg}",
+        )
+        .expect("valid template"),
+    );
+    bar
 }
 
 /// Loads a model and a policy into a [`Controller`], printing errors.
@@ -155,6 +191,9 @@ pub fn run(args: SimulateArgs) -> ExitCode {
             .with_step_seconds(script.as_ref().and_then(|s| s.step_seconds))
     });
     let traced = writer.is_some() || stats.is_some();
+    let stop = StopFlag::new();
+    install_ctrlc(&stop);
+    let bar = (!args.quiet && !args.json).then(|| episode_bar(opts.episodes));
     let result = {
         let mut sink = |m: &crate::model::Model, st: &simulate::TraceStep| {
             if let Some(s) = stats.as_mut() {
@@ -166,8 +205,28 @@ pub fn run(args: SimulateArgs) -> ExitCode {
             }
         };
         let script = script.as_mut().map(|s| s as &mut dyn simulate::Script);
-        simulate::simulate_with(&mut ctrl, &opts, script, traced.then_some(&mut sink))
+        let mut sum = 0.0;
+        let mut on_episode = |done: u64, ret: f64| {
+            if let Some(b) = &bar {
+                sum += ret;
+                b.set_position(done);
+                b.set_message(format!("mean return {:.4}", sum / done as f64));
+            }
+        };
+        simulate::simulate_hooked(
+            &mut ctrl,
+            &opts,
+            script,
+            traced.then_some(&mut sink),
+            SimHooks {
+                stop: Some(&stop),
+                on_episode: Some(&mut on_episode),
+            },
+        )
     };
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
     let result = result.and_then(|r| {
         if let Some(w) = writer.as_mut() {
             w.finish()?;
@@ -195,7 +254,15 @@ pub fn run(args: SimulateArgs) -> ExitCode {
                     print!("{}", s.to_text(ctrl.model()));
                 }
             }
-            ExitCode::SUCCESS
+            if r.interrupted {
+                eprintln!(
+                    "interrupted: the statistics are those of the {} episodes completed (of {})",
+                    r.episodes, r.requested
+                );
+                ExitCode::from(INTERRUPTED)
+            } else {
+                ExitCode::SUCCESS
+            }
         }
         Err(e) => {
             eprintln!("error: {e}");

@@ -36,6 +36,12 @@ pub struct SolveArgs {
     /// Stop after this many seconds (the best policy so far is written).
     #[arg(long)]
     pub time_limit: Option<f64>,
+    /// Stop (writing the best policy so far) once the process's resident
+    /// memory exceeds this many bytes: plain bytes or with a binary suffix
+    /// (`4G`, `512M`, `100K`; K = 1024). Linux only (it reads
+    /// `/proc/self/status`).
+    #[arg(long, value_parser = crate::solve::parse_bytes)]
+    pub max_memory: Option<u64>,
     /// Stop after this many iterations.
     #[arg(long)]
     pub iterations: Option<u64>,
@@ -205,6 +211,7 @@ impl SolveArgs {
             }
         };
         put("time_limit", self.time_limit.map(|x| x.to_string()));
+        put("max_memory", self.max_memory.map(|x| x.to_string()));
         put("iterations", self.iterations.map(|x| x.to_string()));
         put("tolerance", self.tolerance.map(|x| x.to_string()));
         put("discount", self.discount.map(|x| x.to_string()));
@@ -259,6 +266,7 @@ impl SolveArgs {
             time_limit: self.time_limit.map(Duration::from_secs_f64),
             max_iterations: if pomdp { None } else { self.iterations },
             stop,
+            max_memory: self.max_memory,
         }
     }
 
@@ -364,6 +372,10 @@ pub fn run(args: SolveArgs) -> ExitCode {
                 model.discount
             );
         }
+    }
+    if args.max_memory.is_some() && crate::solve::resident_memory().is_none() {
+        eprintln!("error: --max-memory needs the resident memory of /proc/self/status (Linux)");
+        return ExitCode::from(2);
     }
     let stop = StopFlag::new();
     stop.install_ctrlc();

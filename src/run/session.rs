@@ -29,8 +29,16 @@
 //!
 //! Without `--json`, a readable prompt with the commands `reset [var=value ...]`,
 //! `observe var=value ...`, `act NAME`, `belief`, `help` and `quit`.
+//!
+//! [`serve_until`] also ends on an [`Interrupt`] from another thread (Ctrl-C):
+//! a command under way is cut (its diagram operations fail, and it gets an
+//! error reply), and the loop reads no further line.
 
 use std::io::{BufRead, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use crate::solve::StopFlag;
 
 use serde_json::{json, Map, Value};
 
@@ -399,11 +407,57 @@ pub enum Protocol {
 /// controller (with its belief where the loop left it), or the read error.
 pub fn serve(
     ctrl: Controller,
+    input: impl BufRead,
+    out: impl Write,
+    protocol: Protocol,
+    greeting: &str,
+) -> std::io::Result<Controller> {
+    serve_until(ctrl, input, out, protocol, greeting, &Interrupt::new()).map(|(c, _)| c)
+}
+
+/// A request, from another thread, that [`serve_until`] end.
+#[derive(Clone, Debug, Default)]
+pub struct Interrupt {
+    stop: StopFlag,
+    /// Whether the loop is waiting for its next line.
+    reading: Arc<AtomicBool>,
+}
+
+impl Interrupt {
+    /// No request yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Asks the loop to end. Returns whether it is waiting for input, where it
+    /// cannot see the request before a line arrives: a Ctrl-C handler should
+    /// then end the process itself (every reply has been written and flushed).
+    pub fn request(&self) -> bool {
+        self.stop.stop();
+        self.reading.load(Ordering::SeqCst)
+    }
+
+    /// Whether the loop was asked to end.
+    pub fn is_requested(&self) -> bool {
+        self.stop.is_set()
+    }
+}
+
+/// [`serve`] that also ends when `interrupt` is requested: before reading a
+/// line, and after a line arrives (which is then not answered); a command
+/// under way fails with an error reply. Returns the controller and whether
+/// the interrupt ended the loop.
+pub fn serve_until(
+    mut ctrl: Controller,
     mut input: impl BufRead,
     mut out: impl Write,
     protocol: Protocol,
     greeting: &str,
-) -> std::io::Result<Controller> {
+    interrupt: &Interrupt,
+) -> std::io::Result<(Controller, bool)> {
+    ctrl.model_mut()
+        .mgr
+        .set_interrupt(None, Some(interrupt.stop.flag()));
     let mut session = Session { ctrl };
     let prompt = protocol == Protocol::Text { prompt: true };
     if prompt {
@@ -416,7 +470,20 @@ pub fn serve(
             let _ = out.flush();
         }
         line.clear();
-        if input.read_line(&mut line)? == 0 {
+        interrupt.reading.store(true, Ordering::SeqCst);
+        if interrupt.is_requested() {
+            break;
+        }
+        let n = input.read_line(&mut line);
+        interrupt.reading.store(false, Ordering::SeqCst);
+        let n = match n {
+            Ok(n) => n,
+            Err(e) => {
+                session.ctrl.model_mut().mgr.set_interrupt(None, None);
+                return Err(e);
+            }
+        };
+        if n == 0 || interrupt.is_requested() {
             break;
         }
         let text = line.trim();
@@ -446,5 +513,8 @@ pub fn serve(
             break;
         }
     }
-    Ok(session.ctrl)
+    let mut ctrl = session.ctrl;
+    ctrl.model_mut().mgr.set_interrupt(None, None);
+    let stopped = interrupt.is_requested();
+    Ok((ctrl, stopped))
 }

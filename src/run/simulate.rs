@@ -21,6 +21,7 @@ use rand::{Rng, SeedableRng};
 use crate::model::Model;
 use crate::run::belief::Belief;
 use crate::run::controller::{ControlError, Controller};
+use crate::solve::StopFlag;
 
 /// Errors of a simulation.
 #[derive(Debug, thiserror::Error)]
@@ -365,8 +366,13 @@ pub struct TraceStep {
 /// What a simulation measured.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimResult {
-    /// Episodes run.
+    /// Episodes run (all of them, unless [`interrupted`](Self::interrupted)).
     pub episodes: u64,
+    /// Episodes asked for ([`SimOptions::episodes`]).
+    pub requested: u64,
+    /// Whether a stop request ended the simulation before `requested`
+    /// episodes (the statistics are those of the `episodes` completed).
+    pub interrupted: bool,
     /// Steps per episode (after the horizon cut).
     pub steps: u64,
     /// Discount of the returns (the model's).
@@ -414,7 +420,8 @@ impl SimResult {
 
     /// The summary as JSON: `episodes`, `steps`, `discount`, `mean_discounted`,
     /// `sd_discounted`, `ci95_low`, `ci95_high`, `mean_undiscounted`,
-    /// `action_counts` (action name -> count).
+    /// `action_counts` (action name -> count); after a stop request also
+    /// `interrupted: true` and `episodes_requested`.
     pub fn to_json(&self, model: &Model) -> serde_json::Value {
         let (m, sd, h) = mean_ci(&self.discounted);
         let counts: serde_json::Map<String, serde_json::Value> = model
@@ -423,7 +430,7 @@ impl SimResult {
             .zip(&self.action_counts)
             .map(|(a, &c)| (a.name.clone(), c.into()))
             .collect();
-        serde_json::json!({
+        let mut j = serde_json::json!({
             "episodes": self.episodes,
             "steps": self.steps,
             "discount": self.discount,
@@ -433,15 +440,25 @@ impl SimResult {
             "ci95_high": num(m + h),
             "mean_undiscounted": num(self.mean_undiscounted()),
             "action_counts": counts,
-        })
+        });
+        if self.interrupted {
+            j["interrupted"] = true.into();
+            j["episodes_requested"] = self.requested.into();
+        }
+        j
     }
 
     /// A readable summary.
     pub fn to_text(&self, model: &Model) -> String {
         let (m, _, h) = mean_ci(&self.discounted);
+        let done = if self.interrupted {
+            format!("interrupted: {} of {}", self.episodes, self.requested)
+        } else {
+            self.episodes.to_string()
+        };
         let mut s = format!(
             "{} episodes of {} steps, discount {}\nmean discounted return   {:.4} ± {:.4} (95% CI [{:.4}, {:.4}])\nmean undiscounted return {:.4}\nactions:\n",
-            self.episodes,
+            done,
             self.steps,
             self.discount,
             m,
@@ -512,8 +529,31 @@ pub fn simulate(
 pub fn simulate_with(
     ctrl: &mut Controller,
     opts: &SimOptions,
+    script: Option<&mut dyn Script>,
+    trace: Option<TraceSink<'_>>,
+) -> Result<SimResult, SimError> {
+    simulate_hooked(ctrl, opts, script, trace, SimHooks::default())
+}
+
+/// How a caller follows and stops a simulation ([`simulate_hooked`]).
+#[derive(Default)]
+pub struct SimHooks<'a> {
+    /// Checked after every episode: once it is set, the simulation ends with
+    /// the episodes completed ([`SimResult::interrupted`]); an episode under
+    /// way is finished first, so every statistic is over whole episodes.
+    pub stop: Option<&'a StopFlag>,
+    /// Called after every episode with the number of episodes completed and
+    /// that episode's discounted return (for a progress display).
+    pub on_episode: Option<&'a mut dyn FnMut(u64, f64)>,
+}
+
+/// [`simulate_with`] with [`SimHooks`]: a progress callback and a stop flag.
+pub fn simulate_hooked(
+    ctrl: &mut Controller,
+    opts: &SimOptions,
     mut script: Option<&mut dyn Script>,
     mut trace: Option<TraceSink<'_>>,
+    mut hooks: SimHooks<'_>,
 ) -> Result<SimResult, SimError> {
     let world = World::new(ctrl.model_mut())?;
     let steps = match ctrl.horizon() {
@@ -523,13 +563,22 @@ pub fn simulate_with(
     let gamma = ctrl.model().discount;
     let mut res = SimResult {
         episodes: opts.episodes,
+        requested: opts.episodes,
+        interrupted: false,
         steps,
         discount: gamma,
-        discounted: Vec::with_capacity(opts.episodes as usize),
-        undiscounted: Vec::with_capacity(opts.episodes as usize),
+        // (not more than a million ahead: a huge count, stopped by Ctrl-C,
+        // should not reserve memory for episodes it never runs)
+        discounted: Vec::with_capacity(opts.episodes.min(1 << 20) as usize),
+        undiscounted: Vec::with_capacity(opts.episodes.min(1 << 20) as usize),
         action_counts: vec![0; ctrl.model().actions.len()],
     };
     for e in 0..opts.episodes {
+        if hooks.stop.is_some_and(StopFlag::is_set) {
+            res.episodes = e;
+            res.interrupted = true;
+            break;
+        }
         let mut rng = episode_rng(opts.seed, e);
         let mut s = match script.as_mut() {
             Some(sc) => sc.initial_state(ctrl.model_mut(), &world, &mut rng)?,
@@ -611,6 +660,9 @@ pub fn simulate_with(
         }
         res.discounted.push(disc);
         res.undiscounted.push(total);
+        if let Some(f) = hooks.on_episode.as_mut() {
+            f(e + 1, disc);
+        }
     }
     Ok(res)
 }

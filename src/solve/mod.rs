@@ -17,7 +17,7 @@ pub mod reach;
 mod report;
 mod workers;
 
-pub use limits::{Clock, Limits, StopFlag, StopReason};
+pub use limits::{parse_bytes, resident_memory, Clock, Limits, StopFlag, StopReason, MEMORY_POLL};
 pub use report::{peak_memory_bytes, ProgressEvent, Report, SeriesPoint};
 
 /// The discount and horizon of a solve: the options' overrides, else the

@@ -71,7 +71,7 @@ fn solve_model(
         upper_at_b0,
     } = timed(
         |t| &mut t.qmdp,
-        || qmdp_bound(model, gamma, horizon, tol, opts.threads, limits.time_limit),
+        || qmdp_bound(model, gamma, horizon, tol, opts.threads, limits),
     )?;
     let merge_eps = opts.merge * (hi - lo).abs().max(1e-12);
     let mut ctx = Ctx {

@@ -5,8 +5,6 @@
 //! rewards, the fully informed agent collects the best of each IR factor at
 //! every state (`IRmax(s) = sum_f max_v r_fv(s)`), added to every reward.
 
-use std::time::Duration;
-
 use add::{Add, AddError, AddResult};
 
 use crate::model::Model;
@@ -34,15 +32,21 @@ pub(super) struct Qmdp {
     pub(super) upper_at_b0: Option<f64>,
 }
 
-/// Solves the model's MDP for [`Qmdp`] (within `time_limit`).
+/// Solves the model's MDP for [`Qmdp`] (within the solve's time limit and
+/// memory cap; a stop request stops it too).
 pub(super) fn qmdp_bound(
     model: &mut Model,
     gamma: f64,
     horizon: Option<u32>,
     tol: f64,
     threads: usize,
-    time_limit: Option<Duration>,
+    limits: &Limits,
 ) -> Result<Qmdp, SolveError> {
+    // The iteration limit is Perseus's, not the MDP's.
+    let limits = &Limits {
+        max_iterations: None,
+        ..limits.clone()
+    };
     // QMDP (the MDP solution) guides the sampling.
     // QMDP only guides the sampling and bounds the Q-values for pruning (its
     // error bound is added to the bound), so it needs less precision than the
@@ -65,7 +69,7 @@ pub(super) fn qmdp_bound(
     // The fully informed agent's IR rewards, added to every action's reward
     // for the MDP solve (and put back after the Q-functions).
     let Some(m) = ir_max(model)? else {
-        return with_rewards(model, &mdp_opts, time_limit, horizon, gamma);
+        return with_rewards(model, &mdp_opts, limits, horizon, gamma);
     };
     // The MDP solve collects garbage with the model's diagrams as roots: the
     // original rewards wait among the adjuncts (renumbered with them).
@@ -75,7 +79,7 @@ pub(super) fn qmdp_bound(
         model.adjuncts.push((String::new(), r));
         model.actions[a].reward = model.mgr.plus(r, m)?;
     }
-    let r = with_rewards(model, &mdp_opts, time_limit, horizon, gamma);
+    let r = with_rewards(model, &mdp_opts, limits, horizon, gamma);
     for (a, (_, r)) in model.adjuncts.split_off(n).into_iter().enumerate() {
         model.actions[a].reward = r;
     }
@@ -102,19 +106,11 @@ fn ir_max(model: &mut Model) -> AddResult<Option<Add>> {
 fn with_rewards(
     model: &mut Model,
     mdp_opts: &MdpOptions,
-    time_limit: Option<Duration>,
+    limits: &Limits,
     horizon: Option<u32>,
     gamma: f64,
 ) -> Result<Qmdp, SolveError> {
-    let mdp_sol = mdp::solve(
-        model,
-        mdp_opts,
-        &Limits {
-            time_limit,
-            ..Default::default()
-        },
-        &mut |_| {},
-    )?;
+    let mdp_sol = mdp::solve(model, mdp_opts, limits, &mut |_| {})?;
     let policies: Vec<Add> = mdp_sol.steps.iter().map(|s| s.1).collect();
     // Value range for the merge tolerance.
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
