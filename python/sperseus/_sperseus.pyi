@@ -248,6 +248,7 @@ def solve(
     progress: Optional[Callable[[int, float, float], Optional[bool]]] = None,
     checkpoint: Optional[_Path] = None,
     time_limit: Optional[float] = None,
+    max_memory: Optional[Union[int, str]] = None,
     iterations: Optional[int] = None,
     tolerance: Optional[float] = None,
     discount: Optional[float] = None,
@@ -274,7 +275,9 @@ def solve(
     ``progress(iteration, value, seconds)`` runs on the calling thread after each
     iteration (``value``: V(b0) of the current iterate, NaN when unknown) and may
     return False to stop. Ctrl-C stops the solve and returns the best policy so far
-    (``stop_reason == "interrupted"``).
+    (``stop_reason == "interrupted"``); so does ``max_memory`` (bytes, or ``"4G"``,
+    ``"512M"``) once the process's resident memory exceeds it
+    (``stop_reason == "memory limit reached"``).
     """
 
 def solve_options() -> List[Tuple[str, bool, str]]:

@@ -119,6 +119,13 @@ def test_option_errors():
     # None is the default; False leaves a flag off.
     p = sperseus.solve(mdp, time_limit=None, reachable=False)
     assert p.options == {"seed": "1"}
+    with pytest.raises(ValueError, match="not a byte count"):
+        sperseus.solve(mdp, max_memory="lots")
+    # A cap below any process's size stops at the first check, with a policy.
+    p = sperseus.solve(m, max_memory="100K")
+    assert p.stop_reason == "memory limit reached" and not p.converged
+    assert p.options["max_memory"] == str(100 * 1024)
+    assert sperseus.solve(mdp, max_memory=4 << 30).options["max_memory"] == str(4 << 30)
 
 
 def test_every_cli_option_is_a_keyword(cli):
