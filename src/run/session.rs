@@ -463,18 +463,18 @@ pub fn serve_until(
     if prompt {
         let _ = writeln!(out, "{greeting}");
     }
-    let mut line = String::new();
+    let mut bytes = Vec::new();
     loop {
         if prompt {
             let _ = write!(out, "> ");
             let _ = out.flush();
         }
-        line.clear();
+        bytes.clear();
         interrupt.reading.store(true, Ordering::SeqCst);
         if interrupt.is_requested() {
             break;
         }
-        let n = input.read_line(&mut line);
+        let n = input.read_until(b'\n', &mut bytes);
         interrupt.reading.store(false, Ordering::SeqCst);
         let n = match n {
             Ok(n) => n,
@@ -486,15 +486,13 @@ pub fn serve_until(
         if n == 0 || interrupt.is_requested() {
             break;
         }
-        let text = line.trim();
-        if text.is_empty() {
-            continue;
-        }
         let json = protocol == Protocol::Json;
-        let parsed = if json {
-            parse_json(text).map(Some)
-        } else {
-            parse_text(text, session.ctrl.is_mdp())
+        // A line that is not UTF-8 is a bad command like any other.
+        let parsed = match std::str::from_utf8(&bytes).map(str::trim) {
+            Ok("") => continue,
+            Ok(text) if json => parse_json(text).map(Some),
+            Ok(text) => parse_text(text, session.ctrl.is_mdp()),
+            Err(e) => Err(format!("the line is not UTF-8 text ({e})")),
         };
         let reply = match parsed {
             Ok(None) => continue,

@@ -1,0 +1,19 @@
+//! Fuzz target: the model loader for SARSOP's POMDPX (XML), parsing and compiling (`Model::from_bytes` as every command
+//! calls it), must never panic on arbitrary bytes, and its errors must render.
+//! Seeds: `fuzz/seeds.sh`. Run with `fuzz/run.sh model_pomdpx SECONDS`.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    match sperseus::Model::from_bytes("fuzz.pomdpx", data) {
+        Ok(m) => {
+            for w in &m.warnings {
+                let _ = w.render();
+            }
+        }
+        Err(e) => {
+            let _ = e.render();
+        }
+    }
+});
