@@ -78,7 +78,7 @@ fn episode_bar(episodes: u64) -> ProgressBar {
     let bar = ProgressBar::new(episodes);
     bar.set_style(
         ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} episodes [{elapsed_precise}, eta {eta}] {msg}",
+            "{bar:24} {pos}/{len} episodes [{elapsed_precise}<{eta}] {msg}",
         )
         .expect("valid template"),
     );
@@ -210,7 +210,7 @@ pub fn run(args: SimulateArgs) -> ExitCode {
             if let Some(b) = &bar {
                 sum += ret;
                 b.set_position(done);
-                b.set_message(format!("mean return {:.4}", sum / done as f64));
+                b.set_message(format!("mean {:.3}", sum / done as f64));
             }
         };
         simulate::simulate_hooked(
