@@ -236,6 +236,27 @@ fn discount_one_infinite_horizon_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A time limit that no duration holds is refused by the option parser
+/// (exit 2, the value named), not a panic.
+#[test]
+fn bad_time_limits_are_refused() {
+    let dir = temp_dir("bad-time");
+    let m = dir.join("tiny.spudd");
+    std::fs::write(&m, TINY_FINITE).unwrap();
+    let p = dir.join("never.policy");
+    for bad in ["-1", "nan", "inf", "1e300", "soon"] {
+        let arg = format!("--time-limit={bad}");
+        let out = sperseus(&[&"solve", &m, &"-o", &p, &arg, &"--quiet"]);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {:?}", out.status);
+        let err = text(&out.stderr);
+        assert!(err.contains(bad), "{bad}: {err}");
+        assert!(!p.exists(), "{bad}: no policy written");
+    }
+    let out = sperseus(&[&"solve", &m, &"-o", &p, &"--time-limit", &"0", &"--quiet"]);
+    assert_success("a zero time limit", &out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `solve MODEL -o DIR/NAME.policy --report DIR/NAME.json --quiet EXTRA...`,
 /// which must succeed: the report, and the policy file's path.
 fn solve_quietly(

@@ -34,7 +34,7 @@ pub struct SolveArgs {
     #[arg(short, long)]
     pub quiet: bool,
     /// Stop after this many seconds (the best policy so far is written).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_seconds)]
     pub time_limit: Option<f64>,
     /// Stop (writing the best policy so far) once the process's resident
     /// memory exceeds this many bytes: plain bytes or with a binary suffix
@@ -132,6 +132,20 @@ pub struct SolveArgs {
 }
 
 /// `G` (absolute) or `G%` (relative), G >= 0.
+/// Parses `--time-limit`: a finite number of seconds, at least 0, that a
+/// duration can hold.
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let t: f64 = s.trim().parse().map_err(|_| {
+        format!("`{s}` is not a number of seconds: expected a number like `60` or `2.5`")
+    })?;
+    if !(t >= 0.0 && t.is_finite()) || Duration::try_from_secs_f64(t).is_err() {
+        return Err(format!(
+            "`{s}`: the time limit must be a finite number of seconds >= 0"
+        ));
+    }
+    Ok(t)
+}
+
 fn parse_gap(s: &str) -> Result<perseus::TargetGap, String> {
     let (num, rel) = match s.strip_suffix('%') {
         Some(n) => (n, true),

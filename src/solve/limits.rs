@@ -245,7 +245,9 @@ impl Clock {
 
     /// The instant the time limit expires, if any.
     pub fn deadline(&self) -> Option<Instant> {
-        self.limits.time_limit.map(|t| self.start + t)
+        self.limits
+            .time_limit
+            .and_then(|t| self.start.checked_add(t))
     }
 
     /// Makes `model`'s diagram operations fail with `AddError::Interrupted` once
