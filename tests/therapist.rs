@@ -401,6 +401,30 @@ fn bad_scenario_files_are_positioned_errors() {
     }
 }
 
+/// A step limit of 0 given with a scenario (as `--steps 0` would) is an
+/// error, not an underflow, whether or not the scenario scripts a step range;
+/// the command line refuses `--steps 0` itself.
+#[test]
+fn a_zero_step_limit_is_refused() {
+    let m = Model::load(&common::project_model("robot-therapist.sp")).unwrap();
+    for text in [
+        "()",
+        "(script: [(var: \"Fat\", hold: \"Tired\", from: 0, until: 3)])",
+    ] {
+        let s = src("zero.ron", text);
+        let d = Scripted::new(&s.parse().unwrap(), &s, &m, Some(0))
+            .map(|_| ())
+            .expect_err(text);
+        assert!(d.render().contains("0 steps"), "{}", d.render());
+    }
+    let o = Command::new(BIN)
+        .args(["simulate", "x.sp", "x.policy", "--steps", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--steps"));
+}
+
 /// A scenario on a model without information rewards (tiger) and on an MDP.
 #[test]
 fn scenarios_work_on_plain_pomdps_and_mdps() {

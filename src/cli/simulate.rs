@@ -24,8 +24,8 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,
     /// Steps per episode (finite-horizon policies stop at their horizon; default
-    /// the scenario's `steps`, else 100).
-    #[arg(long)]
+    /// the scenario's `steps`, else 100). At least 1.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: Option<u64>,
     /// Seed of every random draw (same seed, same output).
     #[arg(long, default_value_t = 1)]

@@ -450,6 +450,14 @@ impl Scripted {
     ) -> Result<Scripted, Diagnostic> {
         let r = Resolver { src, model };
         let steps = match (steps, scenario.steps) {
+            (Some(0), _) => {
+                return Err(src.error_at(
+                    &[],
+                    ErrorKind::Semantic,
+                    "an episode of 0 steps (the step limit given with the scenario)",
+                    "a step limit of at least 1",
+                ))
+            }
             (Some(s), _) => s,
             (None, Some(0)) => {
                 return Err(src.error_at(
