@@ -266,6 +266,7 @@ def solve(
     resume: Optional[Union[Policy, _Path]] = None,
     strategy_search: Literal["exact", "predictive", "auto"] = "auto",
     max_nodes: int = 60_000_000,
+    target_gap: Optional[Union[float, str]] = None,
     backups: Literal["auto", "diagrams", "dense"] = "auto",
     ignore_constraints: bool = False,
     **options: Any,
@@ -277,7 +278,9 @@ def solve(
     return False to stop. Ctrl-C stops the solve and returns the best policy so far
     (``stop_reason == "interrupted"``); so does ``max_memory`` (bytes, or ``"4G"``,
     ``"512M"``) once the process's resident memory exceeds it
-    (``stop_reason == "memory limit reached"``).
+    (``stop_reason == "memory limit reached"``). POMDPs: ``target_gap`` (``0.5``, or
+    ``"1%"`` relative) stops once the upper bound at the initial belief is that close to
+    the lower bound.
     """
 
 def solve_options() -> List[Tuple[str, bool, str]]:

@@ -33,10 +33,11 @@ use crate::model::PyModel;
 use crate::policy::PyPolicy;
 use crate::worker::{self, Reporter};
 
-/// CLI options of `solve` that are not keyword arguments: where the CLI
-/// writes its results (a `Policy` has `save` and `report`), its display, and
-/// `resume`, which takes a `Policy` too.
-const NOT_KEYWORDS: [&str; 4] = ["output", "report", "quiet", "resume"];
+/// CLI options of `solve` that are not keyword arguments: where and how the
+/// CLI writes its results (a `Policy` has `save`, which picks the encoding by
+/// the file's extension, and `report`), its display, and `resume`, which takes
+/// a `Policy` too.
+const NOT_KEYWORDS: [&str; 5] = ["output", "format", "report", "quiet", "resume"];
 
 /// One keyword argument: a long option of `sperseus solve`.
 struct Keyword {

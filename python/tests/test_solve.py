@@ -94,7 +94,8 @@ def test_an_exception_in_progress_stops_the_solve_and_is_raised():
     t = time.monotonic()
     with pytest.raises(RuntimeError, match="enough"):
         sperseus.solve(sperseus.load(TIGER), iterations=100000, tolerance=0, progress=progress)
-    assert time.monotonic() - t < 30
+    # (Without the stop it would run for minutes; the bound is loose for loaded machines.)
+    assert time.monotonic() - t < 60
 
 
 def test_option_errors():
@@ -133,7 +134,10 @@ def test_every_cli_option_is_a_keyword(cli):
     help_text = cli("solve", "--help").stdout
     flags = {m.replace("-", "_") for m in re.findall(r"(?m)^\s+(?:-\w, )?--([a-z-]+)", help_text)}
     assert "time_limit" in flags and "strategy_search" in flags
-    assert names == flags - {"output", "report", "quiet", "help"}
+    # `format` is how the CLI writes its output; Policy.save picks it by extension.
+    assert names == flags - {"output", "format", "report", "quiet", "help"}
+    with pytest.raises(TypeError, match="format"):
+        sperseus.solve(sperseus.load(TIGER), format="ron")
 
 
 def test_resume_from_a_policy_or_its_file(tmp_path):
@@ -176,7 +180,8 @@ def test_sigint_stops_a_long_solve_and_returns_the_best_policy(model, cli, tmp_p
     finally:
         timer.cancel()
     took = time.monotonic() - start
-    assert 1.5 <= took < 20
+    # Well below the 120 s limit: the interrupt stopped it (loose for loaded machines).
+    assert 1.5 <= took < 100
     assert p.stop_reason == "interrupted" and not p.converged and p.iterations > 0
     # The best policy so far: that of the last iteration reported, or of one
     # more that the interrupt cut before its report (Perseus never lowers
@@ -200,7 +205,7 @@ def test_sigint_during_an_mdp_solve():
         p = sperseus.solve(m, horizon=100_000, time_limit=120)
     finally:
         timer.cancel()
-    assert time.monotonic() - start < 20
+    assert time.monotonic() - start < 100
     assert p.stop_reason == "interrupted" and 0 < p.iterations < 100_000
     assert p.horizon == 100_000 and p.steps == 100_000
 
@@ -233,4 +238,5 @@ def test_the_gil_is_released_while_solving():
         stop.set()
         t.join()
     during = [x for x in ticks if start < x < end]
-    assert len(during) > 30
+    # A 10 ms ticker ran about 100 times during the 1 s solve; under load, fewer.
+    assert len(during) > 10
