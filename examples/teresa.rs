@@ -82,6 +82,11 @@ pub struct Names {
     /// Observation variables.
     pub ob: usize,
     pub od: usize,
+    /// The value of `od` that reads each value of `dist` (by name), and
+    /// those that read `personal` and `public`.
+    pub od_of_dist: Vec<usize>,
+    pub od_personal: usize,
+    pub od_public: usize,
 }
 
 impl Names {
@@ -112,11 +117,16 @@ impl Names {
                 .ok_or(format!("no action `{n}`"))
         };
         let (dist, bearing, ob, od) = (sv("dist")?, sv("bearing")?, ov("ob")?, ov("od")?);
-        let (dv, bv, obv) = (
+        let (dv, bv, obv, odv) = (
             &m.state_vars[dist].values,
             &m.state_vars[bearing].values,
             &m.obs_vars[ob].values,
+            &m.obs_vars[od].values,
         );
+        let od_of_dist = dv
+            .iter()
+            .map(|d| find(odv, d))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Names {
             dist,
             bearing,
@@ -133,6 +143,9 @@ impl Names {
             backward: act("backward")?,
             ob,
             od,
+            od_of_dist,
+            od_personal: find(odv, "personal")?,
+            od_public: find(odv, "public")?,
         })
     }
 
@@ -207,8 +220,8 @@ impl Agent {
                 None => n.stay,
                 Some((ob, od)) => match n.toward(ob) {
                     Some(turn) => turn,
-                    None if od == n.public => n.forward,
-                    None if od == n.personal => n.backward,
+                    None if od == n.od_public => n.forward,
+                    None if od == n.od_personal => n.backward,
                     None => n.stay,
                 },
             },
@@ -314,7 +327,7 @@ pub fn run_agent(model: &mut Model, agent: &mut Agent, n: &Names, r: Run) -> Res
                 } else {
                     n.behind.1
                 };
-                o[n.od] = s[n.dist];
+                o[n.od] = n.od_of_dist[s[n.dist]];
                 (s.clone(), o)
             } else {
                 let next = world.next_state(model, &s, a, &mut rng)?;

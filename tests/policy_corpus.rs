@@ -124,6 +124,7 @@ fn small_corpus_policies_round_trip() {
     let Some(corpus) = common::corpus() else {
         return;
     };
+    let mut checked = 0;
     for rel in [
         "spudd/mv/coffee/coffee.cost.dat",
         "symbolic-perseus/coffee/coffee3po.txt",
@@ -138,10 +139,17 @@ fn small_corpus_policies_round_trip() {
             Outcome::Checked(s, simulated) => {
                 assert!(simulated, "{rel}");
                 println!("{rel}: {s:?}");
+                checked += 1;
             }
             Outcome::Skipped(why) => panic!("{rel}: {why}"),
         }
     }
+    // A corpus without any of them is not a pass.
+    assert!(
+        checked > 0,
+        "none of the three models is in {}",
+        corpus.display()
+    );
 }
 
 #[test]

@@ -605,15 +605,19 @@ fn ir_commits_only_above_the_threshold() {
     let model = common::project_model("patrol-ir.sp");
     let s = solve(&model, &dir, "patrol", &[]);
     let m = sperseus::Model::load(&model).unwrap();
-    let none = m.ir_factors[0].values.iter().position(|v| v == "none");
+    let none = m.ir_factors[0]
+        .values
+        .iter()
+        .position(|v| v == "none")
+        .unwrap();
     let mut c = Controller::new(m, &s.file()).unwrap();
     c.reset().unwrap();
-    assert_eq!(c.action().unwrap().ir, vec![none.unwrap()]);
+    assert_eq!(c.action().unwrap().ir, vec![none]);
     let (mut commits, mut nulls) = (0u64, 0u64);
     let mut sink = |_: &sperseus::Model, st: &TraceStep| {
         let b = &st.marginals[1]; // person
         match st.ir[0] {
-            3 => {
+            k if k == none => {
                 nulls += 1;
                 assert!(b.iter().all(|&p| p <= 1.0 / 3.0 + 1e-9), "{st:?}");
             }
