@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use pyo3::prelude::*;
 
+use sperseus::run::scenario::RunStats;
 use sperseus::run::simulate::{self as sim, SimError, SimOptions};
 use sperseus::run::trace::TraceWriter;
 use sperseus::run::Controller;
@@ -24,7 +25,8 @@ enum Failure {
 /// with the random seed `seed`, as `sperseus simulate --json` does, and
 /// returns the same summary as a dict (`episodes`, `steps`, `discount`,
 /// `mean_discounted`, `sd_discounted`, `ci95_low`, `ci95_high`,
-/// `mean_undiscounted`, `action_counts`, `seed`). With `trace`, every step is
+/// `mean_undiscounted`, `action_counts`, `seed`, and for POMDP-IR models
+/// `per_episode`, the per-episode counts of actions and IR choices). With `trace`, every step is
 /// written to that file (CSV if it ends in `.csv`, else JSON lines).
 ///
 /// The GIL is released; Ctrl-C stops the simulation (at its next diagram
@@ -63,13 +65,20 @@ pub fn simulate<'py>(
                 ),
                 None => None,
             };
-            let result = match writer.as_mut() {
-                Some(w) => {
-                    let mut sink = |m: &sperseus::Model, st: &sim::TraceStep| w.write(m, st);
-                    sim::simulate(&mut ctrl, &opts, Some(&mut sink))
+            // Per-episode counts for POMDP-IR models, as the CLI gives them.
+            let mut stats = (!ctrl.model().ir_factors.is_empty())
+                .then(|| RunStats::new(ctrl.model(), Vec::new(), Vec::new(), Vec::new()));
+            let traced = writer.is_some() || stats.is_some();
+            let mut sink = |m: &sperseus::Model, st: &sim::TraceStep| {
+                if let Some(s) = stats.as_mut() {
+                    s.record(st);
                 }
-                None => sim::simulate(&mut ctrl, &opts, None),
+                match writer.as_mut() {
+                    Some(w) => w.write(m, st),
+                    None => Ok(()),
+                }
             };
+            let result = sim::simulate(&mut ctrl, &opts, traced.then_some(&mut sink));
             let result = result.and_then(|r| {
                 if let Some(w) = writer.as_mut() {
                     w.finish()?;
@@ -80,6 +89,10 @@ pub fn simulate<'py>(
                 Ok(r) => {
                     let mut j = r.to_json(ctrl.model());
                     j["seed"] = seed.into();
+                    if let Some(s) = stats.as_mut() {
+                        s.finish();
+                        j["per_episode"] = s.to_json(ctrl.model());
+                    }
                     Ok(j)
                 }
                 Err(e) => Err(Failure::Sim(e.to_string())),

@@ -67,6 +67,18 @@ def test_mdp_policies_and_simulate(cli_json, tmp_path):
     assert len(rows) == 1 + 100 * 30
 
 
+def test_simulate_an_ir_model_like_the_cli(cli_json, tmp_path):
+    # POMDP-IR: the CLI adds per-episode counts of actions and IR choices; so does Python.
+    model = "spudd_models/patrol-ir.sp"
+    m = sperseus.load(model)
+    p = sperseus.solve(m, iterations=20)
+    p.save(tmp_path / "ir.policy")
+    ours = sperseus.simulate(m, p, episodes=20, steps=10, seed=3)
+    assert "per_episode" in ours
+    assert ours == cli_json("simulate", model, tmp_path / "ir.policy",
+                            "--episodes", "20", "--steps", "10", "--seed", "3", "--json")
+
+
 def test_bad_policy_files_raise_policy_error(tmp_path):
     with pytest.raises(sperseus.PolicyError, match="missing.policy"):
         sperseus.load_policy(tmp_path / "missing.policy")
