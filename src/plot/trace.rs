@@ -132,7 +132,9 @@ pub struct TraceOptions {
 
 /// The series drawn for `steps` under `opts`: `(var, value)` pairs.
 pub fn series_of(steps: &[Step], opts: &TraceOptions) -> Result<Vec<(String, String)>, PlotError> {
-    let first = &steps[0];
+    let Some(first) = steps.first() else {
+        return Err(PlotError::Input("an empty episode".into()));
+    };
     if opts.series.is_empty() {
         let mut out = Vec::new();
         for (var, d) in &first.belief {
@@ -176,10 +178,16 @@ pub fn series_of(steps: &[Step], opts: &TraceOptions) -> Result<Vec<(String, Str
 const BELIEF_HEIGHT: u32 = 420;
 const ROW_HEIGHT: u32 = 34;
 
-/// Draws the episode `steps` as SVG text.
+/// The longest episode [`render`] draws (a column of about 95 pixels per step).
+pub const MAX_STEPS: usize = 20_000;
+
+/// Draws the episode `steps` (1 to [`MAX_STEPS`] steps) as SVG text.
 pub fn render(steps: &[Step], opts: &TraceOptions) -> Result<String, PlotError> {
-    if steps.is_empty() {
-        return Err(PlotError::Input("an empty episode".into()));
+    if steps.len() > MAX_STEPS {
+        return Err(PlotError::Input(format!(
+            "an episode of {} steps is too long to draw (at most {MAX_STEPS}): pick a shorter one",
+            steps.len()
+        )));
     }
     let series = series_of(steps, opts)?;
     let mut rows: Vec<(String, Vec<(String, bool)>)> = Vec::new();
@@ -407,4 +415,33 @@ fn draw_events(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(k: u64) -> Step {
+        Step {
+            step: k,
+            state: vec![("x".into(), "a".into())],
+            action: "go".into(),
+            ir: Vec::new(),
+            observation: Vec::new(),
+            belief: vec![("x".into(), vec![("a".into(), 0.5), ("b".into(), 0.5)])],
+        }
+    }
+
+    #[test]
+    fn empty_and_overlong_episodes_are_errors() {
+        let opts = TraceOptions::default();
+        assert!(matches!(series_of(&[], &opts), Err(PlotError::Input(_))));
+        assert!(matches!(render(&[], &opts), Err(PlotError::Input(_))));
+        let long: Vec<Step> = (0..MAX_STEPS as u64 + 1).map(step).collect();
+        match render(&long, &opts) {
+            Err(PlotError::Input(m)) => assert!(m.contains("too long"), "{m}"),
+            other => panic!("{:?}", other.map(|s| s.len())),
+        }
+        assert!(render(&long[..3], &opts).unwrap().starts_with("<svg"));
+    }
 }
