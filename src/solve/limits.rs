@@ -139,8 +139,15 @@ fn bad_bytes(s: &str) -> String {
 }
 
 /// Starts the thread that stops `stop` for memory once the resident memory
-/// exceeds `cap`; it ends when `alive` is dropped (or after stopping).
+/// exceeds `cap` (checked once before the solve, then every [`MEMORY_POLL`]); it ends
+/// when `alive` is dropped (or after stopping).
 fn watch_memory(cap: u64, stop: StopFlag, alive: Weak<()>) {
+    // The first reading is taken before the solve starts, so a cap the
+    // process already exceeds stops even a solve shorter than one poll.
+    if resident_memory().is_some_and(|m| m > cap) {
+        stop.stop_for_memory();
+        return;
+    }
     let spawned = std::thread::Builder::new()
         .name("sperseus-memory".into())
         .spawn(move || {
