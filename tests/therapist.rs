@@ -90,7 +90,7 @@ fn index(names: &[String], x: &str) -> usize {
 }
 
 #[test]
-fn the_model_loads_and_solves_with_default_options_in_under_a_second() {
+fn the_model_loads_and_solves_with_default_options() {
     let mut m = Model::load(&model_path()).unwrap_or_else(|d| panic!("{}", d.render()));
     let info = sperseus::info::Info::of(&mut m).unwrap();
     assert_eq!(info.kind, "POMDP-IR");
@@ -146,8 +146,9 @@ fn the_model_loads_and_solves_with_default_options_in_under_a_second() {
     let rep: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
     let secs = rep["seconds"].as_f64().unwrap();
+    // Measured, not asserted (a shared machine's wall time is noise): about
+    // 0.2 s on a quiet one.
     println!("default solve: {secs:.2}s, V(b0) {}", rep["initial_value"]);
-    assert!(secs < 1.0, "the default solve took {secs}s");
     // The report's series ends at the reported value.
     let series = rep["series"].as_array().unwrap();
     assert_eq!(series.len() as u64, rep["iterations"].as_u64().unwrap());
@@ -398,6 +399,30 @@ fn bad_scenario_files_are_positioned_errors() {
         assert!(r.contains('^'), "{name}: {r}");
         insta::assert_snapshot!(format!("scenario_error_{name}"), r);
     }
+}
+
+/// A step limit of 0 given with a scenario (as `--steps 0` would) is an
+/// error, not an underflow, whether or not the scenario scripts a step range;
+/// the command line refuses `--steps 0` itself.
+#[test]
+fn a_zero_step_limit_is_refused() {
+    let m = Model::load(&common::project_model("robot-therapist.sp")).unwrap();
+    for text in [
+        "()",
+        "(script: [(var: \"Fat\", hold: \"Tired\", from: 0, until: 3)])",
+    ] {
+        let s = src("zero.ron", text);
+        let d = Scripted::new(&s.parse().unwrap(), &s, &m, Some(0))
+            .map(|_| ())
+            .expect_err(text);
+        assert!(d.render().contains("0 steps"), "{}", d.render());
+    }
+    let o = Command::new(BIN)
+        .args(["simulate", "x.sp", "x.policy", "--steps", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--steps"));
 }
 
 /// A scenario on a model without information rewards (tiger) and on an MDP.

@@ -248,6 +248,7 @@ def solve(
     progress: Optional[Callable[[int, float, float], Optional[bool]]] = None,
     checkpoint: Optional[_Path] = None,
     time_limit: Optional[float] = None,
+    max_memory: Optional[Union[int, str]] = None,
     iterations: Optional[int] = None,
     tolerance: Optional[float] = None,
     discount: Optional[float] = None,
@@ -265,6 +266,7 @@ def solve(
     resume: Optional[Union[Policy, _Path]] = None,
     strategy_search: Literal["exact", "predictive", "auto"] = "auto",
     max_nodes: int = 60_000_000,
+    target_gap: Optional[Union[float, str]] = None,
     backups: Literal["auto", "diagrams", "dense"] = "auto",
     ignore_constraints: bool = False,
     **options: Any,
@@ -274,7 +276,11 @@ def solve(
     ``progress(iteration, value, seconds)`` runs on the calling thread after each
     iteration (``value``: V(b0) of the current iterate, NaN when unknown) and may
     return False to stop. Ctrl-C stops the solve and returns the best policy so far
-    (``stop_reason == "interrupted"``).
+    (``stop_reason == "interrupted"``); so does ``max_memory`` (bytes, or ``"4G"``,
+    ``"512M"``) once the process's resident memory exceeds it
+    (``stop_reason == "memory limit reached"``). POMDPs: ``target_gap`` (``0.5``, or
+    ``"1%"`` relative) stops once the upper bound at the initial belief is that close to
+    the lower bound.
     """
 
 def solve_options() -> List[Tuple[str, bool, str]]:

@@ -34,8 +34,14 @@ pub struct SolveArgs {
     #[arg(short, long)]
     pub quiet: bool,
     /// Stop after this many seconds (the best policy so far is written).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_seconds)]
     pub time_limit: Option<f64>,
+    /// Stop (writing the best policy so far) once the process's resident
+    /// memory exceeds this many bytes: plain bytes or with a binary suffix
+    /// (`4G`, `512M`, `100K`; K = 1024). Linux only (it reads
+    /// `/proc/self/status`).
+    #[arg(long, value_parser = crate::solve::parse_bytes)]
+    pub max_memory: Option<u64>,
     /// Stop after this many iterations.
     #[arg(long)]
     pub iterations: Option<u64>,
@@ -126,6 +132,20 @@ pub struct SolveArgs {
 }
 
 /// `G` (absolute) or `G%` (relative), G >= 0.
+/// Parses `--time-limit`: a finite number of seconds, at least 0, that a
+/// duration can hold.
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    let t: f64 = s.trim().parse().map_err(|_| {
+        format!("`{s}` is not a number of seconds: expected a number like `60` or `2.5`")
+    })?;
+    if !(t >= 0.0 && t.is_finite()) || Duration::try_from_secs_f64(t).is_err() {
+        return Err(format!(
+            "`{s}`: the time limit must be a finite number of seconds >= 0"
+        ));
+    }
+    Ok(t)
+}
+
 fn parse_gap(s: &str) -> Result<perseus::TargetGap, String> {
     let (num, rel) = match s.strip_suffix('%') {
         Some(n) => (n, true),
@@ -205,6 +225,7 @@ impl SolveArgs {
             }
         };
         put("time_limit", self.time_limit.map(|x| x.to_string()));
+        put("max_memory", self.max_memory.map(|x| x.to_string()));
         put("iterations", self.iterations.map(|x| x.to_string()));
         put("tolerance", self.tolerance.map(|x| x.to_string()));
         put("discount", self.discount.map(|x| x.to_string()));
@@ -259,6 +280,7 @@ impl SolveArgs {
             time_limit: self.time_limit.map(Duration::from_secs_f64),
             max_iterations: if pomdp { None } else { self.iterations },
             stop,
+            max_memory: self.max_memory,
         }
     }
 
@@ -364,6 +386,10 @@ pub fn run(args: SolveArgs) -> ExitCode {
                 model.discount
             );
         }
+    }
+    if args.max_memory.is_some() && crate::solve::resident_memory().is_none() {
+        eprintln!("error: --max-memory needs the resident memory of /proc/self/status (Linux)");
+        return ExitCode::from(2);
     }
     let stop = StopFlag::new();
     stop.install_ctrlc();
