@@ -7,8 +7,9 @@
 //!
 //! Deterministic (no random choice; ties go to the first action and
 //! observation). Only models with an upper bound over belief points (flat
-//! tables), at most [`MAX_JOINT_OBSERVATIONS`] joint observations and no action
-//! constraints explore.
+//! tables), at most [`MAX_JOINT_OBSERVATIONS`] joint observations, no action
+//! constraints and no information rewards explore (on patrol-ir, trials lowered
+//! V(b0) of the snapshot solve from 4.453 to 4.132).
 
 use add::AddResult;
 
@@ -48,6 +49,7 @@ pub(super) struct Trials {
 pub(super) fn applicable(model: &Model, sawtooth: Option<&Sawtooth>) -> bool {
     sawtooth.is_some()
         && model.constraints.is_none()
+        && model.ir_factors.is_empty()
         && model.state_count() <= MAX_STATES
         && model.joint_observation_count() <= MAX_JOINT_OBSERVATIONS
 }

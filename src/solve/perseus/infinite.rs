@@ -284,9 +284,26 @@ pub(super) fn with_strategies(
         return Ok(set);
     }
     let mut witness: Vec<Option<usize>> = vec![None; set.len()];
+    let mut best_value = Vec::with_capacity(points.len());
     for (i, b) in points.iter().enumerate() {
-        let (k, _) = best_at(model, b, &set)?;
+        let (k, x) = best_at(model, b, &set)?;
         witness[k].get_or_insert(i);
+        best_value.push(x);
+    }
+    // A vector best at no point (one of the joint phase's, best at an exact
+    // joint belief only) is witnessed where it is closest to the best.
+    for (k, w) in witness.iter_mut().enumerate() {
+        if w.is_some() || points.is_empty() {
+            continue;
+        }
+        let mut nearest = (0, f64::NEG_INFINITY);
+        for (i, b) in points.iter().enumerate() {
+            let (_, x) = best_at(model, b, std::slice::from_ref(&set[k]))?;
+            if x - best_value[i] > nearest.1 {
+                nearest = (i, x - best_value[i]);
+            }
+        }
+        *w = Some(nearest.0);
     }
     // Strategies from the backups index the previous set: none survives, so a
     // vector this loop does not reach (interrupted) has no strategy.

@@ -159,12 +159,12 @@ impl Phase<'_> {
         let (ns, no) = (t.states, t.observations);
         let reward = &t.actions[a].reward;
         let mut out = Vec::with_capacity(ns);
-        for s in 0..ns {
+        for (s, &r) in reward.iter().enumerate().take(ns) {
             let mut x = 0.0;
             for (o, &k) in choice.iter().enumerate() {
                 x += self.g[k][a][o * ns + s];
             }
-            out.push(reward[s] + self.gamma * x);
+            out.push(r + self.gamma * x);
         }
         self.work += (ns * no) as u64;
         out
@@ -269,7 +269,7 @@ pub(super) fn joint_phase(
     // Sweeps, the farthest beliefs first (so that a sweep carries values back
     // to b0), until no belief improves by more than the margin; after each,
     // only the vectors best at some belief stay.
-    let margin = tol * 1e-3;
+    let margin = tol * 1e-6;
     let mut fresh = vec![false; old];
     for _ in 0..MAX_SWEEPS {
         if ph.work > WORK {
@@ -307,16 +307,20 @@ pub(super) fn joint_phase(
     }
     let mut out = set;
     let ir = out[0].ir.clone();
-    for k in 0..ph.alphas.len() {
-        if fresh[k] {
-            let alpha = model.mgr.from_dense(&cur, &ph.alphas[k])?;
-            out.push(Vector {
-                alpha,
-                action: ph.actions[k],
-                ir: ir.clone(),
-                strategy: None,
-            });
-        }
+    for ((dense, &action), _) in ph
+        .alphas
+        .iter()
+        .zip(&ph.actions)
+        .zip(&fresh)
+        .filter(|(_, &new)| new)
+    {
+        let alpha = model.mgr.from_dense(&cur, dense)?;
+        out.push(Vector {
+            alpha,
+            action,
+            ir: ir.clone(),
+            strategy: None,
+        });
     }
     Ok(out)
 }
