@@ -7,8 +7,10 @@ use rand::rngs::StdRng;
 
 use super::compliance::uncovered;
 use super::context::Ctx;
+use super::exploration::{self, explore, Trials};
 use super::initial::{constant_bounds, pure_strategies};
 use super::iteration::perseus_iteration;
+use super::joint_phase;
 use super::point_backup::{predictive_tree, value_span};
 use super::point_values::PointValues;
 use super::profile::timed;
@@ -76,6 +78,7 @@ pub(super) fn infinite(
     let mut reason = StopReason::Converged;
     let mut points = Vec::new();
     let mut proj = Projections::new(model, ctx.state_table);
+    let explorable = exploration::applicable(model, ctx.sawtooth.as_ref());
     'rounds: for round in 0..opts.rounds.max(1) {
         if let Some(r) = clock.interrupted() {
             reason = r;
@@ -102,6 +105,19 @@ pub(super) fn infinite(
         )?;
         if let Some(st) = ctx.sawtooth.as_mut() {
             timed(|t| &mut t.upper, || st.add_points(&points));
+        }
+        if explorable {
+            let st = ctx.sawtooth.as_mut().expect("explorable");
+            let trials = Trials {
+                points: opts.beliefs.div_ceil(exploration::SHARE),
+                depth: opts.episode_length,
+                epsilon: tol,
+            };
+            let extra = timed(
+                |t| &mut t.sampling,
+                || explore(model, st, ctx.gamma, &set, &points, &trials, clock),
+            )?;
+            points.extend(extra);
         }
         // Values at the points of this round.
         let mut pv = PointValues::new(model, &points, ctx.state_table);
@@ -204,6 +220,16 @@ pub(super) fn infinite(
     model.mgr.set_interrupt(None, None);
     model.gc(&mut (&mut set, &mut *qmdp, &mut proj))?;
     proj.retain(&set);
+    if !matches!(reason, StopReason::Converged | StopReason::IterationLimit) {
+        // Stopped from outside (time limit, interrupt, node limit): no more work.
+    } else if let Some(st) = ctx.sawtooth.as_ref() {
+        if joint_phase::applicable(model, st.tables()) {
+            set = timed(
+                |t| &mut t.upper,
+                || joint_phase::joint_phase(model, st.tables(), ctx.gamma, set, tol),
+            )?;
+        }
+    }
     clock.arm(model);
     let set = with_strategies(model, ctx, set, &points, &mut proj)?;
     model.mgr.set_interrupt(None, None);
@@ -258,9 +284,26 @@ pub(super) fn with_strategies(
         return Ok(set);
     }
     let mut witness: Vec<Option<usize>> = vec![None; set.len()];
+    let mut best_value = Vec::with_capacity(points.len());
     for (i, b) in points.iter().enumerate() {
-        let (k, _) = best_at(model, b, &set)?;
+        let (k, x) = best_at(model, b, &set)?;
         witness[k].get_or_insert(i);
+        best_value.push(x);
+    }
+    // A vector best at no point (one of the joint phase's, best at an exact
+    // joint belief only) is witnessed where it is closest to the best.
+    for (k, w) in witness.iter_mut().enumerate() {
+        if w.is_some() || points.is_empty() {
+            continue;
+        }
+        let mut nearest = (0, f64::NEG_INFINITY);
+        for (i, b) in points.iter().enumerate() {
+            let (_, x) = best_at(model, b, std::slice::from_ref(&set[k]))?;
+            if x - best_value[i] > nearest.1 {
+                nearest = (i, x - best_value[i]);
+            }
+        }
+        *w = Some(nearest.0);
     }
     // Strategies from the backups index the previous set: none survives, so a
     // vector this loop does not reach (interrupted) has no strategy.

@@ -44,12 +44,14 @@
 mod compliance;
 mod context;
 mod driver;
+mod exploration;
 mod finite;
 mod flat_tables;
 mod infinite;
 mod initial;
 pub mod ir;
 mod iteration;
+mod joint_phase;
 mod options;
 mod point_backup;
 mod point_values;

@@ -192,11 +192,7 @@ impl Sawtooth {
     /// Adds belief points (their joint distributions) not held yet.
     pub(super) fn add_points(&mut self, points: &[FactoredBelief]) {
         for b in points {
-            let sb: Sparse = b
-                .joint_support()
-                .into_iter()
-                .map(|(s, p)| (s as u32, p))
-                .collect();
+            let sb = joint(b);
             if self.points.iter().any(|(x, _)| *x == sb) {
                 continue;
             }
@@ -234,8 +230,60 @@ impl Sawtooth {
         }
     }
 
+    /// `U(b)` at a sparse joint belief `(state, probability)` (unnormalised
+    /// too: the bound is homogeneous).
+    pub(super) fn value_of(&self, b: &[(u32, f64)]) -> f64 {
+        self.value_counted(b).0
+    }
+
+    /// The upper-bound Q-values `Q_U(b, a)` of every action at a sparse joint
+    /// belief.
+    pub(super) fn q_values_of(&self, b: &[(u32, f64)]) -> Vec<f64> {
+        self.q_values(b).0
+    }
+
+    /// Adds a sparse joint belief as a point (unless held already).
+    pub(super) fn add_joint(&mut self, b: Vec<(u32, f64)>) {
+        if self.points.iter().any(|(x, _)| *x == b) {
+            return;
+        }
+        let v = self.value(&b);
+        self.corner_values.push(dot(&b, &self.corners));
+        self.points.push((b, v));
+    }
+
+    /// Backs up the points from index `from` on, last first (as HSVI updates
+    /// the beliefs of a trial), and returns how many there are.
+    pub(super) fn refine_from(&mut self, from: usize) -> usize {
+        let n = self.points.len();
+        for i in (from.min(n)..n).rev() {
+            let (v, _) = self.backup(&self.points[i].0);
+            if v < self.points[i].1 {
+                self.points[i].1 = v;
+                self.refined = true;
+            }
+        }
+        n.saturating_sub(from)
+    }
+
+    /// The model's flat tables.
+    pub(super) fn tables(&self) -> &FlatTables {
+        &self.tables
+    }
+
+    /// How many points the bound holds.
+    pub(super) fn len(&self) -> usize {
+        self.points.len()
+    }
+
     /// `H U (b)` and the table entries visited.
-    fn backup(&self, b: &Sparse) -> (f64, u64) {
+    fn backup(&self, b: &[(u32, f64)]) -> (f64, u64) {
+        let (q, work) = self.q_values(b);
+        (q.into_iter().fold(f64::NEG_INFINITY, f64::max), work)
+    }
+
+    /// `Q_U(b, a)` of every action and the table entries visited.
+    fn q_values(&self, b: &[(u32, f64)]) -> (Vec<f64>, u64) {
         let t = &self.tables;
         let (ns, no) = (t.states, t.observations);
         let mut work = 0u64;
@@ -247,7 +295,7 @@ impl Sawtooth {
                 .map(|r| dot(b, r))
                 .fold(f64::NEG_INFINITY, f64::max);
         }
-        let mut best = f64::NEG_INFINITY;
+        let mut qs = Vec::with_capacity(t.actions.len());
         let mut nb = vec![0.0f64; no * ns];
         for act in &t.actions {
             nb.iter_mut().for_each(|x| *x = 0.0);
@@ -281,19 +329,18 @@ impl Sawtooth {
                 future += u;
                 work += w;
             }
-            let q = dot(b, &act.reward) + ir + self.gamma * future;
-            best = best.max(q);
+            qs.push(dot(b, &act.reward) + ir + self.gamma * future);
         }
-        (best, work)
+        (qs, work)
     }
 
     /// `U(b)` (for an unnormalised `b` too: the bound is homogeneous).
-    fn value(&self, b: &Sparse) -> f64 {
+    fn value(&self, b: &[(u32, f64)]) -> f64 {
         self.value_counted(b).0
     }
 
     /// [`value`](Self::value) and the entries it visited.
-    fn value_counted(&self, b: &Sparse) -> (f64, u64) {
+    fn value_counted(&self, b: &[(u32, f64)]) -> (f64, u64) {
         let mut work = b.len() as u64;
         let cb = dot(b, &self.corners);
         let mut u = cb;
@@ -344,6 +391,14 @@ fn sparse(d: &[f64]) -> Sparse {
         .collect()
 }
 
-fn dot(b: &Sparse, v: &[f64]) -> f64 {
+fn dot(b: &[(u32, f64)], v: &[f64]) -> f64 {
     b.iter().map(|&(s, p)| p * v[s as usize]).sum()
+}
+
+/// A factored belief's joint distribution, sparse.
+fn joint(b: &FactoredBelief) -> Sparse {
+    b.joint_support()
+        .into_iter()
+        .map(|(s, p)| (s as u32, p))
+        .collect()
 }
