@@ -24,10 +24,7 @@ fn load(path: &Path) -> Model {
 }
 
 fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sperseus-ckpt-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::temp_dir("ckpt", test)
 }
 
 /// Solves `model`, checking every checkpoint the solver hands out: it builds a

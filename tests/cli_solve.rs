@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::{sperseus, text};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -30,22 +32,7 @@ horizon 3
 ";
 
 fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sperseus-cli-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn sperseus(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    let mut c = Command::new(BIN);
-    for a in args {
-        c.arg(a);
-    }
-    c.output().expect("run sperseus")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
+    common::temp_dir("cli", test)
 }
 
 fn assert_success(what: &str, out: &Output) {

@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::{sperseus, text};
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -15,22 +17,7 @@ use sperseus::policy::PolicyFile;
 const BIN: &str = env!("CARGO_BIN_EXE_sperseus");
 
 fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sperseus-limits-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn sperseus(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    let mut c = Command::new(BIN);
-    for a in args {
-        c.arg(a);
-    }
-    c.output().expect("run sperseus")
+    common::temp_dir("limits", test)
 }
 
 /// Solves `model` with `--max-memory cap` (and a time limit as a safety net),

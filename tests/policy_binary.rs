@@ -178,10 +178,7 @@ fn simulations_agree() {
 }
 
 fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sperseus-binary-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::temp_dir("binary", test)
 }
 
 /// A POMDP policy over `vectors` (diagram, action) repeated for `steps`

@@ -54,10 +54,7 @@ fn solve_default(model: &mut Model) -> MdpSolution {
 
 /// A fresh temporary directory for one test.
 fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sperseus-policy-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::temp_dir("policy", test)
 }
 
 /// Solve, write, read back; the file must be equal, serialise identically, and

@@ -5,8 +5,10 @@
 
 mod common;
 
+use common::{sperseus, text};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use sperseus::policy::{PolicyBody, PolicyFile};
 
@@ -48,22 +50,7 @@ horizon 3
 ";
 
 fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sperseus-pomdp-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn sperseus(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    let mut c = Command::new(BIN);
-    for a in args {
-        c.arg(a);
-    }
-    c.output().expect("run sperseus")
+    common::temp_dir("pomdp", test)
 }
 
 /// A finished solve: its policy file and JSON report.

@@ -2,6 +2,33 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// The `sperseus` binary of this build.
+pub const BIN: &str = env!("CARGO_BIN_EXE_sperseus");
+
+/// A fresh, empty folder for one test: `sperseus-GROUP-TEST-PID` in the
+/// system's temporary folder.
+pub fn temp_dir(group: &str, test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sperseus-{group}-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs `sperseus ARGS...` and returns what it did.
+pub fn sperseus(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    let mut c = Command::new(BIN);
+    for a in args {
+        c.arg(a);
+    }
+    c.output().expect("run sperseus")
+}
+
+/// Bytes as text (lossy), for messages.
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
 
 /// `../shared/models` if present; prints a skip note and returns `None` otherwise.
 pub fn corpus() -> Option<PathBuf> {
