@@ -69,8 +69,14 @@ def test_progress_is_called_on_the_calling_thread_with_the_value():
     assert [c[0] for c in calls] == list(range(1, 31))
     assert all(c[3] == me for c in calls)
     assert all(b[2] >= a[2] >= 0 for a, b in zip(calls, calls[1:]))
-    # The last iteration's value is the V(b0) reported.
-    assert abs(calls[-1][1] - p.initial_value) <= 1e-9
+    # Tiger, a small model, ends with the phase on exact joint beliefs, which
+    # can only raise V(b0) after the last iteration.
+    assert p.initial_value >= calls[-1][1] - 1e-9
+    # Without it (IR models skip it), the last iteration's value is the V(b0) reported.
+    ir = []
+    q = sperseus.solve(sperseus.load("spudd_models/patrol-ir.sp"), iterations=10,
+                       progress=lambda i, v, s: ir.append(v))
+    assert len(ir) == 10 and abs(ir[-1] - q.initial_value) <= 1e-9
     # MDPs: E_b0[V] of each iterate, the last one the report's.
     mdp = []
     q = sperseus.solve(sperseus.load("spudd_models/machine.spudd"), progress=lambda i, v, s: mdp.append(v))
