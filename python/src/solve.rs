@@ -258,7 +258,7 @@ fn solve_mdp(
 }
 
 /// The CLI's `solve` of a POMDP, without its printing. With `checkpoint`, the
-/// policy so far is written there after every iteration (as the CLI writes
+/// policy so far is written there after iterations, at most every 0.25 s (as the CLI writes
 /// `-o`), and the final one at the end.
 fn solve_pomdp(
     mut model: Model,
@@ -291,7 +291,7 @@ fn solve_pomdp(
             }
         },
         &mut |model, sol| {
-            if let Some(w) = &writer {
+            if let Some(w) = writer.as_ref().filter(|w| w.due()) {
                 match sol.to_policy(model, options.clone()) {
                     Ok(f) => w.send(f),
                     Err(e) => build_error = Some(e.to_string()),
@@ -299,7 +299,7 @@ fn solve_pomdp(
             }
         },
     );
-    // Every iteration's file is on disk (or failed) before the final one.
+    // Every checkpoint is on disk (or failed) before the final one.
     let write_error = build_error.or(writer.and_then(CheckpointWriter::finish));
     if let Some(e) = write_error {
         return Err(Failure::Checkpoint(e));
@@ -328,8 +328,8 @@ fn solve_pomdp(
 /// means the default. `progress(iteration, value, seconds)` is called on the
 /// calling thread after each iteration (`value`: `V(b0)` of the current
 /// iterate, NaN when unknown); it may return `False` to stop the solve. With
-/// `checkpoint`, the policy so far is written to that file after every
-/// iteration (POMDPs) and at the end.
+/// `checkpoint`, the policy so far is written to that file after an
+/// iteration at most every 0.25 s (POMDPs) and at the end.
 ///
 /// Ctrl-C (`KeyboardInterrupt`), in the solve or in `progress`, stops the
 /// solve cleanly and returns the best policy so far (`stop_reason`

@@ -480,9 +480,9 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
     let progress = Progress::new(args.quiet);
     let start = std::time::Instant::now();
     let options = args.options_list();
-    // Written after every iteration, so an interrupted solve keeps its policy;
-    // the solver hands each file to a writer thread and goes on (writing is
-    // serialisation and I/O, several percent of a short solve).
+    // Written after an iteration at most every CHECKPOINT_INTERVAL, so a killed
+    // solve keeps a recent policy; the solver hands each file to a writer
+    // thread and goes on (writing is serialisation and I/O).
     let writer = CheckpointWriter::start_as(args.output.clone(), args.output_format());
     let mut build_error = None;
     let mut series = Vec::new();
@@ -494,13 +494,18 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
             series.push(SeriesPoint::of(e));
             progress.show(e)
         },
-        &mut |model, sol| match sol.to_policy(model, options.clone()) {
-            Ok(f) => writer.send(f),
-            Err(e) => build_error = Some(e.to_string()),
+        &mut |model, sol| {
+            if !writer.due() {
+                return;
+            }
+            match sol.to_policy(model, options.clone()) {
+                Ok(f) => writer.send(f),
+                Err(e) => build_error = Some(e.to_string()),
+            }
         },
     );
     progress.finish();
-    // Every iteration's file is on disk (or failed) before the final one is written.
+    // Every checkpoint is on disk (or failed) before the final one is written.
     let write_error = build_error.or(writer.finish());
     if let Some(e) = write_error {
         eprintln!("error: {e}");

@@ -39,7 +39,7 @@ use crate::vectors::Vector;
 
 pub use format::Format;
 pub use show::{show, write_dot};
-pub use writer::CheckpointWriter;
+pub use writer::{CheckpointWriter, CHECKPOINT_INTERVAL};
 
 /// The `format` field of every policy file.
 pub const FORMAT: &str = "sperseus-policy";
