@@ -131,7 +131,6 @@ pub struct SolveArgs {
     pub target_gap: Option<perseus::TargetGap>,
 }
 
-/// `G` (absolute) or `G%` (relative), G >= 0.
 /// Parses `--time-limit`: a finite number of seconds, at least 0, that a
 /// duration can hold.
 fn parse_seconds(s: &str) -> Result<f64, String> {
@@ -146,6 +145,7 @@ fn parse_seconds(s: &str) -> Result<f64, String> {
     Ok(t)
 }
 
+/// `G` (absolute) or `G%` (relative), G >= 0.
 fn parse_gap(s: &str) -> Result<perseus::TargetGap, String> {
     let (num, rel) = match s.strip_suffix('%') {
         Some(n) => (n, true),
