@@ -306,6 +306,53 @@ fn finite_horizon_mdp_runs_for_its_horizon() {
     );
 }
 
+/// A controller imports a finite-horizon policy's first step at the start and
+/// the others when it gets to them: the start holds fewer nodes than a model
+/// with every step, and every decision of a seeded run is the action of that
+/// step's policy diagram (imported eagerly in another model).
+#[test]
+fn finite_horizon_steps_are_imported_when_needed() {
+    use sperseus::run::simulate::TraceStep;
+    let model = common::project_model("courier.spudd");
+    let pol = tmp("courier-lazy.policy");
+    solve(&model, &pol, &[]);
+    let p = PolicyFile::read(&pol).unwrap();
+    let PolicyBody::Mdp { steps } = &p.body else {
+        panic!("an MDP policy")
+    };
+    assert!(steps.len() > 2, "{} steps", steps.len());
+    let mut eager = Model::load(&model).unwrap();
+    let dds = p.diagrams(&mut eager).unwrap();
+    let every_step = eager.mgr.stats().nodes;
+    let vars: Vec<usize> = eager.state_vars.iter().map(|v| v.var.index()).collect();
+    let c = Controller::new(Model::load(&model).unwrap(), &p).unwrap();
+    let at_start = c.model().mgr.stats().nodes;
+    assert!(
+        at_start < every_step,
+        "the start holds {at_start} nodes, the model with every step {every_step}"
+    );
+    let mut c = c;
+    let mut checked = 0;
+    let mut sink = |_: &Model, st: &TraceStep| {
+        let mut assign = vec![0usize; eager.mgr.var_count()];
+        for (&v, &x) in vars.iter().zip(&st.state) {
+            assign[v] = x;
+        }
+        let policy = dds[steps[st.step as usize].policy as usize];
+        let a = eager.mgr.eval(policy, &assign).unwrap();
+        assert_eq!(a as usize, st.action, "step {}", st.step);
+        checked += 1;
+        Ok(())
+    };
+    let opts = SimOptions {
+        episodes: 20,
+        steps: steps.len() as u64,
+        seed: 4,
+    };
+    simulate(&mut c, &opts, Some(&mut sink)).unwrap();
+    assert_eq!(checked, 20 * steps.len());
+}
+
 #[test]
 fn tiger_near_optimal_vectors_return_19_37() {
     let mut m = Model::load(&common::project_model("tiger.sp")).unwrap();

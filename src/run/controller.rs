@@ -42,7 +42,7 @@
 //! println!("{:?}", c.belief_marginals().unwrap());
 //! ```
 
-use add::{Add, AddError, Roots};
+use add::{Add, AddError, PackedTable, Roots};
 
 use crate::model::Model;
 use crate::policy::{PolicyBody, PolicyError, PolicyFile};
@@ -124,6 +124,18 @@ enum Steps {
     Pomdp(Vec<Vec<Vector>>),
 }
 
+/// The steps of the policy not imported yet: a controller imports a step's
+/// diagrams when it first decides with it, so a robot with a large
+/// finite-horizon policy starts on the first step's diagrams alone.
+#[derive(Clone, Debug)]
+struct Lazy {
+    /// The policy's node table.
+    table: PackedTable,
+    /// Per step, the table roots of its diagrams (vectors; or the value, if
+    /// kept, then the policy), until imported.
+    roots: Vec<Option<Vec<u32>>>,
+}
+
 impl Roots for Steps {
     fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
         match self {
@@ -171,6 +183,8 @@ pub struct Controller {
     /// The actions the model's constraints allow now, with the last action
     /// (`None`: every action).
     allowed: Option<(Vec<bool>, usize)>,
+    /// The steps not imported yet.
+    lazy: Lazy,
 }
 
 /// Garbage is collected when the manager holds more than twice the nodes and
@@ -182,22 +196,32 @@ impl Controller {
     /// for this model (fingerprint) and that its indices are consistent.
     pub fn new(mut model: Model, policy: &PolicyFile) -> Result<Controller, ControlError> {
         policy.check_model(&model)?;
-        let dds = policy.diagrams(&mut model)?;
+        // Every step holds placeholders until `load_step` imports its diagrams.
+        let n_roots = policy.table.roots().len();
+        let zero = model.mgr.zero();
+        let mut step_roots: Vec<Option<Vec<u32>>> = Vec::new();
         let root = |i: u32| -> Result<Add, ControlError> {
-            dds.get(i as usize).copied().ok_or_else(|| {
-                ControlError::BadPolicy(format!(
-                    "diagram {i} is not in the table ({} roots)",
-                    dds.len()
-                ))
-            })
+            if (i as usize) < n_roots {
+                Ok(zero)
+            } else {
+                Err(ControlError::BadPolicy(format!(
+                    "diagram {i} is not in the table ({n_roots} roots)"
+                )))
+            }
         };
         let steps = match &policy.body {
-            PolicyBody::Mdp { steps } => Steps::Mdp(
-                steps
+            PolicyBody::Mdp { steps } => {
+                step_roots = steps
                     .iter()
-                    .map(|s| Ok((s.value.map(root).transpose()?, root(s.policy)?)))
-                    .collect::<Result<_, ControlError>>()?,
-            ),
+                    .map(|s| Some(s.value.into_iter().chain([s.policy]).collect()))
+                    .collect();
+                Steps::Mdp(
+                    steps
+                        .iter()
+                        .map(|s| Ok((s.value.map(root).transpose()?, root(s.policy)?)))
+                        .collect::<Result<_, ControlError>>()?,
+                )
+            }
             PolicyBody::Pomdp { steps } => {
                 let mut out = Vec::with_capacity(steps.len());
                 for (t, set) in steps.iter().enumerate() {
@@ -240,6 +264,7 @@ impl Controller {
                         });
                     }
                     out.push(vs);
+                    step_roots.push(Some(set.iter().map(|a| a.root).collect()));
                 }
                 Steps::Pomdp(out)
             }
@@ -256,8 +281,12 @@ impl Controller {
             Steps::Pomdp(_) => Some(UpdatePlan::new(&mut model)?),
             Steps::Mdp(_) => None,
         };
+        let lazy = Lazy {
+            table: policy.table.clone(),
+            roots: step_roots,
+        };
         let gc_floor = model.mgr.stats().nodes + model.mgr.stats().leaves;
-        Ok(Controller {
+        let mut c = Controller {
             discount: policy.model.discount,
             model,
             steps,
@@ -269,7 +298,63 @@ impl Controller {
             gc_floor,
             plan,
             allowed: None,
-        })
+            lazy,
+        };
+        c.load_step(0)?;
+        c.gc_floor = c.model.mgr.stats().nodes + c.model.mgr.stats().leaves;
+        Ok(c)
+    }
+
+    /// Imports the diagrams of step `t` unless they are in already: at the
+    /// start only the first step's (and those of the steps with the same
+    /// roots, as the stationary part of a finite-horizon policy has), then,
+    /// the first time another step is needed, every remaining step's at once
+    /// (one pass over the table instead of one per step).
+    fn load_step(&mut self, t: usize) -> Result<(), ControlError> {
+        if self.lazy.roots.get(t).is_none_or(Option::is_none) {
+            return Ok(());
+        }
+        let first = self.lazy.roots.iter().all(Option::is_some);
+        let wanted: Vec<usize> = if first {
+            let r = &self.lazy.roots[t];
+            (0..self.lazy.roots.len())
+                .filter(|&u| &self.lazy.roots[u] == r)
+                .collect()
+        } else {
+            (0..self.lazy.roots.len())
+                .filter(|&u| self.lazy.roots[u].is_some())
+                .collect()
+        };
+        let mut all = Vec::new();
+        let mut spans = Vec::with_capacity(wanted.len());
+        for &u in &wanted {
+            let r = self.lazy.roots[u].take().expect("wanted");
+            spans.push(all.len()..all.len() + r.len());
+            all.extend(r);
+        }
+        let dds = self.model.mgr.import_packed_roots(&self.lazy.table, &all)?;
+        for (&u, span) in wanted.iter().zip(spans) {
+            let dds = &dds[span];
+            match &mut self.steps {
+                Steps::Pomdp(s) => {
+                    for (v, &d) in s[u].iter_mut().zip(dds) {
+                        v.alpha = d;
+                    }
+                }
+                Steps::Mdp(s) => {
+                    let (value, policy) = &mut s[u];
+                    if let Some(v) = value {
+                        *v = dds[0];
+                    }
+                    *policy = *dds.last().expect("a policy root");
+                }
+            }
+        }
+        if self.lazy.roots.iter().all(Option::is_none) {
+            // Nothing left to import: the table is not needed any more.
+            self.lazy.table = PackedTable::default();
+        }
+        Ok(())
     }
 
     /// The model (read only).
@@ -410,6 +495,7 @@ impl Controller {
         }
         let held = self.is_held();
         let t = self.t.min(self.steps.len() - 1);
+        self.load_step(t)?;
         let d = match &self.steps {
             Steps::Pomdp(s) => {
                 let set: Vec<Vector> = s[t]
@@ -546,6 +632,7 @@ impl Controller {
 
     fn choose(&mut self, b: Belief) -> Result<Decision, ControlError> {
         let t = self.t.min(self.steps.len() - 1);
+        self.load_step(t)?;
         match &self.steps {
             Steps::Pomdp(s) => {
                 let set = s[t].clone();
@@ -635,6 +722,9 @@ impl Controller {
     /// `E_b[R_a + gamma sum_{s'} T_a V_{t+1}(s')]` for an MDP policy (NaN
     /// when the file did not keep `V_{t+1}`).
     fn mdp_q(&mut self, b: &Belief, a: usize) -> Result<f64, ControlError> {
+        if self.horizon.is_some_and(|h| self.t + 1 < h) {
+            self.load_step((self.t + 1).min(self.steps.len() - 1))?;
+        }
         let Steps::Mdp(s) = &self.steps else {
             return Ok(f64::NAN);
         };
