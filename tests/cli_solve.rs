@@ -15,22 +15,6 @@ use sperseus::policy::{PolicyBody, PolicyFile};
 
 const BIN: &str = env!("CARGO_BIN_EXE_sperseus");
 
-/// Discount 1 with a horizon of 3 (an IPPC-style finite-horizon file).
-const TINY_FINITE: &str = "\
-(variables (a on off) (b up down))
-action flip
-  a (a (on (0.9 0.1)) (off (0.6 0.4)))
-  b (b (up (0.5 0.5)) (down (0.2 0.8)))
-endaction
-action wait
-  a (a (on (1.0 0.0)) (off (0.0 1.0)))
-  b (b (up (1.0 0.0)) (down (0.0 1.0)))
-endaction
-reward (a (on (b (up (2.0)) (down (1.0)))) (off (0.0)))
-discount 1.0
-horizon 3
-";
-
 fn temp_dir(test: &str) -> PathBuf {
     common::temp_dir("cli", test)
 }
@@ -166,7 +150,7 @@ fn solve_with_report() {
 fn policy_show_non_stationary() {
     let dir = temp_dir("finite");
     let m = dir.join("tiny.spudd");
-    std::fs::write(&m, TINY_FINITE).unwrap();
+    std::fs::write(&m, common::tiny_finite(3)).unwrap();
     let p = dir.join("tiny.policy");
     assert_success("solve", &sperseus(&[&"solve", &m, &"-o", &p, &"--quiet"]));
     let out = sperseus(&[&"policy", &"show", &p, &"--dot", &dir.join("dot")]);
@@ -193,7 +177,7 @@ fn policy_show_non_stationary() {
 fn discount_one_infinite_horizon_is_refused() {
     let dir = temp_dir("refuse");
     let m = dir.join("tiny.spudd");
-    std::fs::write(&m, TINY_FINITE).unwrap();
+    std::fs::write(&m, common::tiny_finite(3)).unwrap();
     let p = dir.join("never.policy");
     let out = sperseus(&[&"solve", &m, &"-o", &p, &"--horizon", &"0", &"--quiet"]);
     assert!(!out.status.success(), "must fail: {:?}", out.status);
@@ -229,7 +213,7 @@ fn discount_one_infinite_horizon_is_refused() {
 fn bad_time_limits_are_refused() {
     let dir = temp_dir("bad-time");
     let m = dir.join("tiny.spudd");
-    std::fs::write(&m, TINY_FINITE).unwrap();
+    std::fs::write(&m, common::tiny_finite(3)).unwrap();
     let p = dir.join("never.policy");
     for bad in ["-1", "nan", "inf", "1e300", "soon"] {
         let arg = format!("--time-limit={bad}");

@@ -22,22 +22,6 @@ use sperseus::solve::perseus::{self, PerseusOptions};
 use sperseus::solve::Limits;
 use sperseus::Model;
 
-/// Discount 1 with a horizon of 4: a non-stationary MDP policy.
-const TINY_FINITE: &str = "\
-(variables (a on off) (b up down))
-action flip
-  a (a (on (0.9 0.1)) (off (0.6 0.4)))
-  b (b (up (0.5 0.5)) (down (0.2 0.8)))
-endaction
-action wait
-  a (a (on (1.0 0.0)) (off (0.0 1.0)))
-  b (b (up (1.0 0.0)) (down (0.0 1.0)))
-endaction
-reward (a (on (b (up (2.0)) (down (1.0)))) (off (0.0)))
-discount 1.0
-horizon 4
-";
-
 fn project(name: &str) -> Model {
     let text = std::fs::read(common::project_model(name)).unwrap();
     Model::from_bytes(&format!("spudd_models/{name}"), &text)
@@ -66,7 +50,7 @@ fn pomdp_policy(mut model: Model, opts: &PerseusOptions) -> (Model, PolicyFile) 
 }
 
 fn tiny() -> Model {
-    Model::from_bytes("tiny.spudd", TINY_FINITE.as_bytes()).unwrap()
+    Model::from_bytes("tiny.spudd", common::tiny_finite(4).as_bytes()).unwrap()
 }
 
 /// A policy and how to load its model again.

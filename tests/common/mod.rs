@@ -25,6 +25,28 @@ pub fn sperseus(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
     c.output().expect("run sperseus")
 }
 
+/// A tiny MDP in the SPUDD dialect with discount 1 and the given horizon
+/// (two switches; `flip` may turn `a` on, `wait` keeps everything): its
+/// policy is non-stationary.
+pub fn tiny_finite(horizon: u32) -> String {
+    format!(
+        "\
+(variables (a on off) (b up down))
+action flip
+  a (a (on (0.9 0.1)) (off (0.6 0.4)))
+  b (b (up (0.5 0.5)) (down (0.2 0.8)))
+endaction
+action wait
+  a (a (on (1.0 0.0)) (off (0.0 1.0)))
+  b (b (up (1.0 0.0)) (down (0.0 1.0)))
+endaction
+reward (a (on (b (up (2.0)) (down (1.0)))) (off (0.0)))
+discount 1.0
+horizon {horizon}
+"
+    )
+}
+
 /// Bytes as text (lossy), for messages.
 pub fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
