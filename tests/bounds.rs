@@ -134,8 +134,11 @@ fn finite_horizon_upper_bound_is_above_the_exact_value() {
     let (u, kind) = sol.upper_bound.expect("an upper bound");
     assert_eq!(kind, UpperKind::Qmdp);
     assert!(u >= sol.initial_value - 1e-9, "{u} < {}", sol.initial_value);
-    // The fully observable agent opens the right door at once: 10 per step.
-    assert!((u - 30.0).abs() < 1e-9, "{u}");
+    // QMDP's bound, `max_a E_b0[Q_3^a]`: the fully observable agent opens the
+    // right door at every step (10 each), so listening first is worth
+    // -1 + 20 and opening a door at random 0.5 (10 - 100) + 20; `E_b0[V_3]`,
+    // 30, is the looser bound.
+    assert!((u - 19.0).abs() < 1e-9, "{u}");
 }
 
 /// Information rewards: the fully informed agent collects them all.

@@ -296,6 +296,7 @@ impl SolveArgs {
             backups: self.backups.into(),
             kept_value_nodes: None,
             reachable: self.reachable,
+            q_functions: false,
         }
     }
 

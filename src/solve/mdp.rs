@@ -15,7 +15,7 @@ use std::cell::RefCell;
 
 use add::{Add, AddError, AddResult};
 
-use super::backup::Regression;
+use super::backup::{q_function_merging, Regression};
 use super::dense_backup::{BackupMode, DenseBackups, DIAGRAM_SHARE};
 use super::parallel_backup::{bellman_until, Workers};
 use super::reach::{Reachable, REACH_BUDGET};
@@ -53,7 +53,16 @@ pub struct MdpOptions {
     /// states reachable by its decision (every reachable state when the
     /// horizon is infinite), and unspecified elsewhere.
     pub reachable: bool,
+    /// Finite horizons: also keep every action's Q-function of each decision
+    /// step ([`MdpSolution::q`]; exact where the step's value is), fewest
+    /// steps to go dropped first past [`KEPT_Q_NODES`]. A POMDP solve takes
+    /// its anytime floor from them (QMDP's vectors).
+    pub q_functions: bool,
 }
+
+/// With [`MdpOptions::q_functions`], the most nodes (summed over steps) of the
+/// Q-functions kept.
+pub const KEPT_Q_NODES: usize = 4_000_000;
 
 /// The result of value iteration.
 #[derive(Clone, Debug)]
@@ -86,6 +95,10 @@ pub struct MdpSolution {
     /// and policy hold (0/1 over current-state variables), and the number of
     /// states reachable at all (within the horizon).
     pub reachable: Option<(Add, f64)>,
+    /// With [`MdpOptions::q_functions`]: per decision step `t`, every action's
+    /// `Q_{H-t}^a = R_a + γ T_a V_{H-t-1}` (`None` where not computed or
+    /// dropped); otherwise empty.
+    pub q: Vec<Option<Vec<Add>>>,
 }
 
 impl MdpSolution {
@@ -195,6 +208,7 @@ pub fn solve(
             threads: opts.threads.max(1),
             dense: &dense,
             kept_value_nodes: opts.kept_value_nodes.unwrap_or(KEPT_VALUE_NODES),
+            q_functions: opts.q_functions && horizon.is_some(),
         };
         let reach = if opts.reachable {
             // Finite horizon: decisions 0..H-1 need layers up to H - 1.
@@ -251,6 +265,7 @@ struct Run<'a> {
     threads: usize,
     dense: &'a RefCell<Dense>,
     kept_value_nodes: usize,
+    q_functions: bool,
 }
 
 /// Dense backups through one solve.
@@ -514,6 +529,7 @@ fn infinite(
         tolerance,
         dense_backups: 0,
         reachable,
+        q: Vec::new(),
     })
 }
 
@@ -533,6 +549,9 @@ fn finite(
     let mut err = f64::INFINITY;
     let mut total_approx = 0.0;
     let mut reason = StopReason::HorizonReached;
+    // qs[k-1]: the Q-functions with k steps to go (with `run.q_functions`).
+    let mut qs: Vec<Option<Vec<Add>>> = Vec::new();
+    let mut q_nodes: Vec<usize> = Vec::new();
     for k in 1..=h {
         if let Some(r) = clock.interrupted() {
             reason = r;
@@ -548,6 +567,27 @@ fn finite(
             reason = clock.cut_reason();
             break;
         };
+        // Q_k^a from V_{k-1}, before V_k replaces it.
+        let mut cut = false;
+        if run.q_functions {
+            match super::unless_interrupted(q_functions(model, v, gamma, care))? {
+                Some(q) => {
+                    q_nodes.push(model.mgr.node_count_many(&q)?);
+                    qs.push(Some(q));
+                }
+                None => cut = true,
+            }
+            let mut total: usize = q_nodes.iter().sum();
+            for (i, n) in q_nodes.iter_mut().enumerate() {
+                if total <= KEPT_Q_NODES {
+                    break;
+                }
+                if qs[i].take().is_some() {
+                    total -= *n;
+                    *n = 0;
+                }
+            }
+        }
         v = s.value;
         err = s.change;
         total_approx += s.approx * gamma.powi(0);
@@ -574,7 +614,17 @@ fn finite(
             format!("{k} of {h} steps to go"),
         );
         progress(&ev);
-        model.gc(&mut (&mut v, &mut by_togo, reach.as_mut().map(Reachable::roots)))?;
+        model.gc(&mut (
+            &mut v,
+            &mut by_togo,
+            &mut qs,
+            reach.as_mut().map(Reachable::roots),
+        ))?;
+        if cut {
+            // V_k is done; its Q-functions were cut short.
+            reason = clock.cut_reason();
+            break;
+        }
     }
     let done = by_togo.len();
     let reachable = reach_summary(reach.as_ref(), 0);
@@ -595,8 +645,15 @@ fn finite(
             }
         })
         .collect();
+    let q = match run.q_functions {
+        true => (0..h as usize)
+            .map(|t| qs.get(h as usize - t - 1).cloned().flatten())
+            .collect(),
+        false => Vec::new(),
+    };
     Ok(MdpSolution {
         steps,
+        q,
         iterations: done as u64,
         bellman_error: err,
         stop_reason: reason,
@@ -607,6 +664,15 @@ fn finite(
         dense_backups: 0,
         reachable,
     })
+}
+
+/// Every action's `R_a + γ T_a v` (exact on `care`, simplified there).
+fn q_functions(model: &mut Model, v: Add, gamma: f64, care: Option<Add>) -> AddResult<Vec<Add>> {
+    let vp = model.mgr.rename(v, &model.prime_map())?;
+    let reg = Regression { eps: 0.0, care };
+    (0..model.actions.len())
+        .map(|a| Ok(q_function_merging(model, a, vp, gamma, reg)?.0))
+        .collect()
 }
 
 /// [`MdpSolution::reachable`]: layer `first` (the first decision's states)

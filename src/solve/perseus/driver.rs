@@ -69,6 +69,7 @@ fn solve_model(
         value_range: (lo, hi),
         q: qmdp_q,
         upper_at_b0,
+        q_by_step,
     } = timed(
         |t| &mut t.qmdp,
         || qmdp_bound(model, gamma, horizon, tol, opts.threads, limits),
@@ -145,6 +146,22 @@ fn solve_model(
     if ctx.predictive {
         ctx.predictor = Some(predictive::Predictor::new(model)?);
     }
+    // The anytime floor (finite horizons): QMDP's vectors for the decisions the
+    // point backups do not reach. IR choices and action constraints need plans
+    // that the floor's vectors are not, so those models keep the last set.
+    let mut floor = match horizon {
+        Some(_) if model.ir_factors.is_empty() && model.constraints.is_none() => {
+            super::floor::qmdp_sets(&q_by_step, 0)
+        }
+        _ => Vec::new(),
+    };
+    drop(q_by_step);
+    // `max_a E_b0[Q_h^a]` bounds V*(b0) as `E_b0[V_h]` does, and is tighter.
+    if let (Some(u), Some(set)) = (ctx.upper_qmdp, horizon.and_then(|h| floor.get(h as usize))) {
+        if !set.is_empty() {
+            ctx.upper_qmdp = Some(u.min(crate::vectors::initial_value(model, set)?));
+        }
+    }
     let b0 = FactoredBelief::from_joint(model, model.init)?;
     let mut rng = StdRng::seed_from_u64(opts.seed);
     if let Some(p) = &opts.resume {
@@ -173,7 +190,7 @@ fn solve_model(
                 h,
                 &b0,
                 &mut rng,
-                &mut qmdp,
+                (&mut qmdp, &mut floor),
                 &clock,
                 progress,
                 on_iteration,

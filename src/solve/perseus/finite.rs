@@ -23,7 +23,7 @@ pub(super) fn finite(
     h: u32,
     b0: &FactoredBelief,
     rng: &mut StdRng,
-    qmdp: &mut Vec<Add>,
+    (qmdp, floor): (&mut Vec<Add>, &mut Vec<Vec<Vector>>),
     clock: &Clock,
     progress: &mut dyn FnMut(&ProgressEvent),
     on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
@@ -166,7 +166,7 @@ pub(super) fn finite(
                 note: format!("round {}  {k} of {h} steps to go  V(b0) {v0:.6}", round + 1),
                 initial_value: Some(v0),
             });
-            let mut roots = (&mut by_togo, &mut *qmdp, &mut best);
+            let mut roots = (&mut by_togo, &mut *qmdp, &mut best, &mut *floor);
             model.gc(&mut roots)?;
         }
         // Finish the round without interruptions (nor the node limit), then re-arm.
@@ -180,9 +180,11 @@ pub(super) fn finite(
             by_togo.push(myopic);
         }
         let done = by_togo.len() - 1;
-        let steps = stored_steps(&by_togo, h as usize);
+        let steps = stored_steps(&by_togo, h as usize, floor);
         let sol = PerseusSolution {
-            initial_value: initial_value(model, &steps[0])?,
+            // The point backups' value (the floor's vectors are no plans).
+            initial_value: initial_value(model, &by_togo[done])?,
+            qmdp_decisions: qmdp_decisions(floor, done, h),
             steps,
             iterations: it,
             improvement: 0.0,
@@ -214,12 +216,13 @@ pub(super) fn finite(
         Some(sol) => sol,
         None => {
             // Stopped before any round: the myopic policy (each action's reward as
-            // its vector, the exact one-step-to-go set) for every step.
+            // its vector, the exact one-step-to-go set) where the floor is not.
             reason = clock.cut_reason();
             let myopic = myopic_set(model);
             let sol = PerseusSolution {
                 initial_value: initial_value(model, &myopic)?,
-                steps: vec![myopic; h as usize],
+                qmdp_decisions: qmdp_decisions(floor, 1, h),
+                steps: stored_steps(&[Vec::new(), myopic], h as usize, floor),
                 iterations: 0,
                 improvement: 0.0,
                 stop_reason: reason,
@@ -243,21 +246,36 @@ pub(super) fn finite(
 /// The stored steps of a finite-horizon solve of horizon `h` from the sets
 /// `by_togo[k]` with `k` steps to go (`by_togo[0]` the zero vector; at least one
 /// more). Decision `t` has `h - t` steps to go; the horizons past the longest
-/// set solved, `done`, reuse that set. A set's strategies index the set with
-/// one step less to go, which is the next stored step only for `h - t <= done`:
-/// the reused copies keep none (their next step is the same set again).
-pub(super) fn stored_steps(by_togo: &[Vec<Vector>], h: usize) -> Vec<Vec<Vector>> {
+/// set solved, `done`, take the anytime floor's set (QMDP's, `floor[h - t]`)
+/// where there is one, else reuse the longest set. A set's strategies index the
+/// set with one step less to go, which is the next stored step only for
+/// `h - t <= done`: the reused copies keep none (their next step is the same
+/// set again), and the floor's vectors have none.
+pub(super) fn stored_steps(
+    by_togo: &[Vec<Vector>],
+    h: usize,
+    floor: &[Vec<Vector>],
+) -> Vec<Vec<Vector>> {
     let done = by_togo.len() - 1;
     (0..h)
         .map(|t| {
             let togo = h - t;
-            if togo <= done {
-                by_togo[togo].clone()
-            } else {
-                without_strategies(&by_togo[done])
+            match floor.get(togo) {
+                _ if togo <= done => by_togo[togo].clone(),
+                Some(f) if !f.is_empty() => f.clone(),
+                _ => without_strategies(&by_togo[done]),
             }
         })
         .collect()
+}
+
+/// How many of the `h` decisions take the floor's vectors when `done` steps
+/// to go are solved.
+fn qmdp_decisions(floor: &[Vec<Vector>], done: usize, h: u32) -> u32 {
+    let n = (done + 1..=h as usize)
+        .filter(|&k| floor.get(k).is_some_and(|f| !f.is_empty()))
+        .count();
+    n as u32
 }
 
 /// The `keep` vectors of `set` that are best at the most points (in their

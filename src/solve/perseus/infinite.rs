@@ -162,6 +162,7 @@ pub(super) fn infinite(
                 initial_value: unless_interrupted(initial_value(model, &set))?.unwrap_or(f64::NAN),
                 belief_points: points.len(),
                 steps_solved: None,
+                qmdp_decisions: 0,
                 discount: ctx.gamma,
                 horizon: None,
                 upper_bound: upper,
@@ -245,6 +246,7 @@ pub(super) fn infinite(
         stop_reason: reason,
         belief_points: points.len(),
         steps_solved: None,
+        qmdp_decisions: 0,
         discount: ctx.gamma,
         horizon: None,
         upper_bound: {

@@ -47,6 +47,7 @@ mod driver;
 mod exploration;
 mod finite;
 mod flat_tables;
+mod floor;
 mod infinite;
 mod initial;
 pub mod ir;

@@ -30,7 +30,15 @@ pub(super) struct Qmdp {
     /// (`E_b0[max_a q_a]`, or the finite horizon's first value), when the MDP
     /// solve finished.
     pub(super) upper_at_b0: Option<f64>,
+    /// Finite horizons: every action's Q-function of each decision step
+    /// (`None` where the MDP solve dropped them or did not get that far), for
+    /// the anytime floor ([`super::floor`]); empty for infinite horizons.
+    pub(super) q_by_step: Vec<Option<Vec<Add>>>,
 }
+
+/// The share of a finite-horizon solve's time limit the MDP solve may take: the
+/// rest is the point backups' (IPPC traffic's MDP does not finish in 60 s).
+const FINITE_QMDP_TIME_SHARE: f64 = 0.5;
 
 /// Solves the model's MDP for [`Qmdp`] (within the solve's time limit and
 /// memory cap; a stop request stops it too).
@@ -42,9 +50,14 @@ pub(super) fn qmdp_bound(
     threads: usize,
     limits: &Limits,
 ) -> Result<Qmdp, SolveError> {
-    // The iteration limit is Perseus's, not the MDP's.
+    // The iteration limit is Perseus's, not the MDP's; a finite horizon's MDP
+    // gets a share of the time.
     let limits = &Limits {
         max_iterations: None,
+        time_limit: match horizon {
+            Some(_) => limits.time_limit.map(|t| t.mul_f64(FINITE_QMDP_TIME_SHARE)),
+            None => limits.time_limit,
+        },
         ..limits.clone()
     };
     // QMDP (the MDP solution) guides the sampling.
@@ -64,7 +77,13 @@ pub(super) fn qmdp_bound(
         // The bound only guides sampling; diagrams keep it as it was.
         backups: BackupMode::Diagrams,
         kept_value_nodes: None,
-        reachable: false,
+        // A finite horizon's values are needed only where the decision steps
+        // can be (on IPPC recon_1 the MDP solve takes 6 s instead of over 20 s;
+        // the layers are given up past a budget where they cost too much).
+        reachable: horizon.is_some(),
+        q_functions: horizon.is_some()
+            && model.ir_factors.is_empty()
+            && model.constraints.is_none(),
     };
     // The fully informed agent's IR rewards, added to every action's reward
     // for the MDP solve (and put back after the Q-functions).
@@ -164,5 +183,6 @@ fn with_rewards(
         value_range: (lo, hi),
         q: qmdp_q,
         upper_at_b0,
+        q_by_step: mdp_sol.q,
     })
 }

@@ -27,6 +27,9 @@ pub struct PerseusSolution {
     /// Finite horizon: steps to go actually solved (less than the horizon when
     /// the solve was stopped; then `initial_value` is that many steps' value).
     pub steps_solved: Option<u32>,
+    /// Finite horizon: how many of the first decisions (those past the steps
+    /// solved) take QMDP's vectors, the anytime floor (0 for infinite horizons).
+    pub qmdp_decisions: u32,
     /// Discount used.
     pub discount: f64,
     /// Horizon used.
@@ -72,11 +75,22 @@ impl PerseusSolution {
     /// report).
     pub fn initial_value_meaning(&self) -> String {
         match (self.horizon, self.steps_solved) {
-            (Some(h), Some(k)) if k < h => format!(
-                "V(b0) of the vectors with {k} of the {h} steps to go: the value of the last \
-                 {k} decisions' plans from b0, not a bound on the {h}-step policy written \
-                 (simulate to measure it)"
-            ),
+            (Some(h), Some(k)) if k < h => {
+                let first = match self.qmdp_decisions {
+                    0 => format!("its first {} decisions reuse those vectors", h - k),
+                    q if q == h - k => format!("its first {q} decisions act as QMDP does"),
+                    q => format!(
+                        "{q} of its first {} decisions act as QMDP does, the others reuse \
+                         those vectors",
+                        h - k
+                    ),
+                };
+                format!(
+                    "V(b0) of the vectors with {k} of the {h} steps to go: the value of the \
+                     last {k} decisions' plans from b0, not a bound on the {h}-step policy \
+                     written ({first}; simulate to measure it)"
+                )
+            }
             (Some(h), _) => format!(
                 "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum, \
                  the value of their conditional plans"

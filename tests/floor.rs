@@ -1,0 +1,120 @@
+//! The anytime floor of finite-horizon POMDP solves: the decisions that a
+//! solve cut short leaves without point backups take QMDP's vectors (one per
+//! action, `R_a + γ T_a V_{k-1}` with the MDP's exact `k - 1`-step value), and
+//! the reported lower bound stays the point backups' value.
+
+mod common;
+
+use sperseus::run::belief::{self, Belief};
+use sperseus::solve::mdp::{self, MdpOptions};
+use sperseus::solve::perseus::{self, PerseusOptions, PerseusSolution};
+use sperseus::solve::{Limits, StopReason};
+use sperseus::Model;
+
+const H: u32 = 8;
+
+fn tiger() -> Model {
+    Model::load(&common::project_model("tiger.sp")).unwrap_or_else(|d| panic!("{}", d.render()))
+}
+
+fn solve_steps(m: &mut Model, steps: u64) -> PerseusSolution {
+    let opts = PerseusOptions {
+        horizon: Some(Some(H)),
+        iterations: steps,
+        ..Default::default()
+    };
+    perseus::solve(m, &opts, &Limits::default(), &mut |_| {}, &mut |_, _| {}).unwrap()
+}
+
+/// The value of the best vector of `set` at each state.
+fn envelope_at_states(m: &mut Model, set: &[sperseus::vectors::Vector]) -> Vec<f64> {
+    (0..m.state_count() as usize)
+        .map(|s| {
+            let b = Belief::point(m, &[s]).unwrap();
+            set.iter()
+                .map(|v| belief::value_of(m, &b, v.alpha).unwrap())
+                .fold(f64::NEG_INFINITY, f64::max)
+        })
+        .collect()
+}
+
+#[test]
+fn unsolved_decisions_act_as_qmdp_and_the_bound_stays_the_backups() {
+    let mut m = tiger();
+    let sol = solve_steps(&mut m, 2);
+    assert_eq!(sol.stop_reason, StopReason::IterationLimit);
+    assert_eq!(sol.steps_solved, Some(2));
+    assert_eq!(sol.qmdp_decisions, H - 2);
+    assert_eq!(sol.steps.len(), H as usize);
+
+    // The exact finite-horizon MDP values, solved on their own.
+    let mut mm = tiger();
+    let mdp_sol = mdp::solve(
+        &mut mm,
+        &MdpOptions {
+            horizon: Some(Some(H)),
+            ..Default::default()
+        },
+        &Limits::default(),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(mdp_sol.stop_reason, StopReason::HorizonReached);
+    let actions = m.actions.len();
+    for t in 0..(H - 2) as usize {
+        let set = &sol.steps[t];
+        // One vector per action, no strategies.
+        let mut acts: Vec<usize> = set.iter().map(|v| v.action).collect();
+        acts.sort_unstable();
+        assert_eq!(acts, (0..actions).collect::<Vec<_>>(), "decision {t}");
+        assert!(set.iter().all(|v| v.strategy.is_none()));
+        // max_a Q_k(s, a) = V_k(s), the MDP's value with k = H - t steps to go.
+        let ours = envelope_at_states(&mut m, set);
+        let v = mdp_sol.steps[t].0.expect("a kept MDP value");
+        let exact = envelope_at_states(
+            &mut mm,
+            &[sperseus::vectors::Vector {
+                alpha: v,
+                action: 0,
+                ir: vec![],
+                strategy: None,
+            }],
+        );
+        for (a, b) in ours.iter().zip(&exact) {
+            assert!(
+                (a - b).abs() < 1e-9,
+                "decision {t}: {ours:?} vs MDP {exact:?}"
+            );
+        }
+    }
+    // The last two decisions are the point backups' sets, and the lower bound
+    // is the two-step set's value at b0 (not the floor's, an upper bound).
+    let two = sperseus::vectors::initial_value(&mut m, &sol.steps[H as usize - 2]).unwrap();
+    assert_eq!(sol.initial_value, two);
+    let floor_value = sperseus::vectors::initial_value(&mut m, &sol.steps[0]).unwrap();
+    let (u, _) = sol.upper_bound.expect("the QMDP bound");
+    assert!((floor_value - u).abs() < 1e-9, "{floor_value} vs {u}");
+    assert!(sol.initial_value < u);
+    assert!(
+        sol.initial_value_meaning()
+            .contains("first 6 decisions act as QMDP"),
+        "{}",
+        sol.initial_value_meaning()
+    );
+
+    // The file is a valid policy, and its controller takes QMDP's action.
+    let f = sol.to_policy(&m, vec![]).unwrap();
+    let mut ctrl = sperseus::run::Controller::new(m, &f).unwrap();
+    ctrl.reset().unwrap();
+    let listen = ctrl.model().action_index("listen").unwrap();
+    assert_eq!(ctrl.action().unwrap().action, listen);
+}
+
+#[test]
+fn a_complete_solve_has_no_floor_decisions() {
+    let mut m = tiger();
+    let sol = solve_steps(&mut m, 1000);
+    assert_eq!(sol.stop_reason, StopReason::HorizonReached);
+    assert_eq!(sol.qmdp_decisions, 0);
+    assert!(sol.initial_value_meaning().contains("lower bound"));
+}
