@@ -567,9 +567,12 @@ fn finite(
             reason = clock.cut_reason();
             break;
         };
-        // Q_k^a from V_{k-1}, before V_k replaces it.
+        // Q_k^a from V_{k-1}, before V_k replaces it; not where one action's
+        // would already pass the budget (values that do not compress, solved
+        // on dense tables: IPPC sysadmin_3's are 2 million nodes).
         let mut cut = false;
-        if run.q_functions {
+        let actions = model.actions.len();
+        if run.q_functions && model.mgr.node_count(v)?.saturating_mul(actions) <= KEPT_Q_NODES {
             match super::unless_interrupted(q_functions(model, v, gamma, care))? {
                 Some(q) => {
                     q_nodes.push(model.mgr.node_count_many(&q)?);
