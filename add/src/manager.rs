@@ -639,6 +639,21 @@ impl Manager {
             (deadline.is_some() || stop.is_some()).then_some(Interrupt { deadline, stop });
     }
 
+    /// The interrupt set by [`set_interrupt`](Self::set_interrupt): its
+    /// deadline and stop flag (both `None` when there is none), so a caller
+    /// can tighten it for a while and put it back.
+    pub fn interrupt(
+        &self,
+    ) -> (
+        Option<std::time::Instant>,
+        Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    ) {
+        match &self.interrupt {
+            Some(i) => (i.deadline, i.stop.clone()),
+            None => (None, None),
+        }
+    }
+
     /// Node and leaf constructions so far (lookups that were not trivially
     /// reduced), plus the table entries dense eliminations write: a measure of work
     /// that, unlike a clock, is the same on every run.
