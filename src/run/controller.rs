@@ -47,6 +47,7 @@ use add::{Add, AddError, PackedTable, Roots};
 use crate::model::Model;
 use crate::policy::{PolicyBody, PolicyError, PolicyFile};
 use crate::run::belief::{self, Belief, BeliefError, UpdatePlan};
+use crate::run::lookahead::{self, LeafSet, LookaheadOptions, LookaheadReport};
 use crate::solve::perseus::ir::prefer_null;
 
 /// What to do now.
@@ -105,6 +106,9 @@ pub enum ControlError {
     /// A diagram operation failed.
     #[error("decision diagram: {0}")]
     Add(#[from] AddError),
+    /// Lookahead options the policy or model cannot use.
+    #[error("lookahead: {0}")]
+    Lookahead(String),
 }
 
 /// One alpha vector, imported.
@@ -185,6 +189,36 @@ pub struct Controller {
     allowed: Option<(Vec<bool>, usize)>,
     /// The steps not imported yet.
     lazy: Lazy,
+    /// Online lookahead ([`Controller::set_lookahead`]).
+    look: Look,
+}
+
+/// A controller's lookahead: its options, the report of the last search
+/// (with the episode and step it was for) and running totals.
+#[derive(Clone, Debug, Default)]
+struct Look {
+    options: Option<LookaheadOptions>,
+    /// Resets so far (the episode index of the next search is this minus 1).
+    resets: u64,
+    last: Option<(u64, usize, LookaheadReport)>,
+    stats: LookaheadStats,
+}
+
+/// Totals of a controller's lookahead searches ([`Controller::lookahead_stats`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LookaheadStats {
+    /// Decisions searched.
+    pub decisions: u64,
+    /// The sum of the depths reached.
+    pub depth_sum: u64,
+    /// Decisions where not even depth 1 completed (the offline action kept).
+    pub fallbacks: u64,
+    /// Decisions whose action differs from the offline policy's.
+    pub changed: u64,
+    /// The total wall time of the searches, in seconds.
+    pub seconds: f64,
+    /// The longest search, in seconds.
+    pub max_seconds: f64,
 }
 
 /// Garbage is collected when the manager holds more than twice the nodes and
@@ -299,6 +333,7 @@ impl Controller {
             plan,
             allowed: None,
             lazy,
+            look: Look::default(),
         };
         c.load_step(0)?;
         c.gc_floor = c.model.mgr.stats().nodes + c.model.mgr.stats().leaves;
@@ -451,6 +486,7 @@ impl Controller {
         self.t = 0;
         self.pending = None;
         self.allowed = None;
+        self.look.resets += 1;
     }
 
     /// The decision for the current step: the policy's choice, or the action set
@@ -464,7 +500,119 @@ impl Controller {
             return Ok(d.clone());
         }
         let d = self.choose(b)?;
+        let d = self.look_ahead(b, d)?;
         self.pending = Some(d.clone());
+        Ok(d)
+    }
+
+    /// Turns online lookahead on (`Some`) or off (`None`): every later
+    /// decision of [`action`](Self::action) is a depth-`D` expectimax search
+    /// from the current belief with the policy's vectors as leaf values
+    /// ([`crate::run::lookahead`]); [`act`](Self::act) is unchanged. Only for
+    /// POMDP policies (alpha vectors), and not for models with observations
+    /// that are unobservable online.
+    pub fn set_lookahead(&mut self, options: Option<LookaheadOptions>) -> Result<(), ControlError> {
+        if let Some(o) = &options {
+            o.validate().map_err(ControlError::Lookahead)?;
+            if self.is_mdp() {
+                return Err(ControlError::Lookahead(
+                    "an MDP policy has no alpha vectors to search with (lookahead is for POMDP policies)"
+                        .into(),
+                ));
+            }
+            if self
+                .model
+                .constraints
+                .as_ref()
+                .is_some_and(|c| c.has_unobservable())
+            {
+                return Err(ControlError::Lookahead(
+                    "the model has observations that are unobservable online; the search does not model unperceived events"
+                        .into(),
+                ));
+            }
+        }
+        self.look.options = options;
+        self.pending = None;
+        Ok(())
+    }
+
+    /// The lookahead options (`None`: off).
+    pub fn lookahead(&self) -> Option<&LookaheadOptions> {
+        self.look.options.as_ref()
+    }
+
+    /// The report of the search behind the current step's decision (`None`
+    /// when lookahead is off, before [`action`](Self::action), or when the
+    /// constraints left a single action).
+    pub fn lookahead_report(&self) -> Option<&LookaheadReport> {
+        match &self.look.last {
+            Some((e, t, r)) if *e == self.look.resets && *t == self.t => Some(r),
+            _ => None,
+        }
+    }
+
+    /// Totals of the searches so far.
+    pub fn lookahead_stats(&self) -> &LookaheadStats {
+        &self.look.stats
+    }
+
+    /// The lookahead's decision given the offline one (which it returns
+    /// unchanged when lookahead is off or only one action is allowed).
+    fn look_ahead(&mut self, b: Belief, offline: Decision) -> Result<Decision, ControlError> {
+        let Some(opts) = self.look.options.clone() else {
+            return Ok(offline);
+        };
+        let allowed = self.allowed_actions();
+        if allowed.len() <= 1 {
+            return Ok(offline);
+        }
+        let steps_to_go = self.horizon.map(|h| h.saturating_sub(self.t));
+        let target = opts.depth.min(steps_to_go.unwrap_or(usize::MAX));
+        let last = self.steps.len() - 1;
+        let mut leaves = Vec::with_capacity(target + 1);
+        for k in 0..=target {
+            let u = (self.t + k).min(last);
+            self.load_step(u)?;
+            let Steps::Pomdp(s) = &self.steps else {
+                return Ok(offline);
+            };
+            leaves.push(LeafSet {
+                alphas: s[u].iter().map(|v| v.alpha).collect(),
+                actions: s[u].iter().map(|v| v.action).collect(),
+                ir: s[u].iter().map(|v| v.ir.clone()).collect(),
+            });
+        }
+        let Some(plan) = self.plan.as_ref() else {
+            return Ok(offline);
+        };
+        let episode = self.look.resets.saturating_sub(1);
+        let problem = lookahead::Problem {
+            belief: b,
+            plan,
+            discount: self.discount,
+            steps_to_go,
+            leaves: &leaves,
+            allowed: &allowed,
+            offline: (offline.action, offline.value),
+            seed: lookahead::decision_seed(opts.seed, episode, self.t as u64),
+        };
+        let r = lookahead::search(&mut self.model, &problem, &opts)?;
+        let st = &mut self.look.stats;
+        st.decisions += 1;
+        st.depth_sum += r.depth as u64;
+        st.fallbacks += u64::from(r.depth == 0);
+        st.changed += u64::from(r.action != offline.action);
+        let secs = r.elapsed.as_secs_f64();
+        st.seconds += secs;
+        st.max_seconds = st.max_seconds.max(secs);
+        let d = Decision {
+            action: r.action,
+            ir: offline.ir,
+            value: r.value,
+            held: offline.held,
+        };
+        self.look.last = Some((self.look.resets, self.t, r));
         Ok(d)
     }
 

@@ -4,6 +4,8 @@
 //!   observation probabilities, marginals).
 //! - [`controller`]: the [`Controller`], a policy and its model with the
 //!   current belief: best action, IR choices, updates on observations.
+//! - [`lookahead`]: online expectimax search from the current belief with a
+//!   policy's vectors as leaf values.
 //! - [`simulate`]: seeded simulation of a controller on its model.
 //! - [`trace`]: simulation traces as JSON lines or CSV.
 //! - [`scenario`]: scripted runs (scenario files: known initial values, held
@@ -15,6 +17,7 @@
 
 pub mod belief;
 pub mod controller;
+pub mod lookahead;
 pub mod scenario;
 pub mod session;
 pub mod simulate;
