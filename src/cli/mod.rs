@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod convert;
 pub mod evaluate;
+pub mod lookahead;
 pub mod plot;
 pub mod policy;
 pub mod run;

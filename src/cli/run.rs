@@ -19,14 +19,23 @@ pub struct RunArgs {
     /// JSON lines protocol instead of the readable prompt.
     #[arg(long)]
     pub json: bool,
+    /// Seed of the lookahead's observation draws (same seed, same decisions).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Online lookahead.
+    #[command(flatten)]
+    pub lookahead: super::lookahead::LookaheadArgs,
 }
 
 /// Runs `sperseus run`.
 pub fn run(args: RunArgs) -> ExitCode {
-    let ctrl = match super::simulate::load_controller(&args.model, &args.policy) {
+    let mut ctrl = match super::simulate::load_controller(&args.model, &args.policy) {
         Ok(c) => c,
         Err(code) => return code,
     };
+    if let Err(code) = args.lookahead.apply(&mut ctrl, args.seed) {
+        return code;
+    }
     let stdin = std::io::stdin();
     let protocol = if args.json {
         Protocol::Json

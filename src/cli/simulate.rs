@@ -52,6 +52,9 @@ pub struct SimulateArgs {
     /// No progress display (it is shown on a terminal only, never with `--json`).
     #[arg(short, long)]
     pub quiet: bool,
+    /// Online lookahead (its draws are seeded from `--seed`).
+    #[command(flatten)]
+    pub lookahead: super::lookahead::LookaheadArgs,
 }
 
 /// The exit code of a simulation stopped by Ctrl-C (128 + SIGINT, as a shell
@@ -154,6 +157,9 @@ pub fn run(args: SimulateArgs) -> ExitCode {
         Ok(c) => c,
         Err(code) => return code,
     };
+    if let Err(code) = args.lookahead.apply(&mut ctrl, args.seed) {
+        return code;
+    }
     let mut script = match script_of(&args, &ctrl) {
         Ok(s) => s,
         Err(code) => return code,
@@ -247,11 +253,17 @@ pub fn run(args: SimulateArgs) -> ExitCode {
                 if let Some(p) = &args.scenario {
                     j["scenario"] = p.display().to_string().into();
                 }
+                if ctrl.lookahead().is_some() {
+                    j["lookahead"] = super::lookahead::stats_json(&ctrl);
+                }
                 println!("{j}");
             } else {
                 print!("{}", r.to_text(ctrl.model()));
                 if let Some(s) = &stats {
                     print!("{}", s.to_text(ctrl.model()));
+                }
+                if ctrl.lookahead().is_some() {
+                    print!("{}", super::lookahead::stats_text(&ctrl));
                 }
             }
             if r.interrupted {

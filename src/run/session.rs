@@ -11,6 +11,10 @@
 //! | `{"cmd":"belief"}` | `{"marginals":{"<var>":{"<value>":p,...},...}}` |
 //! | `{"cmd":"quit"}` | none; the loop ends (as at end of input) |
 //!
+//! With `--lookahead D` a decision also carries `"lookahead_depth":<d>`, the
+//! depth its search completed (0: the policy's own action, the time budget
+//! ran out before depth 1).
+//!
 //! `observe` updates the belief with the last action (the policy's, or the one set
 //! by `act`) and the observation, which must give every observation variable.
 //! **MDP policies** observe the next state instead:
@@ -311,6 +315,9 @@ impl Session {
                 if d.held {
                     j["held"] = true.into();
                 }
+                if let Some(r) = self.ctrl.lookahead_report() {
+                    j["lookahead_depth"] = r.depth.into();
+                }
                 j
             }
             Reply::Done(n) => json!({"done": true, "steps": n}),
@@ -348,7 +355,7 @@ impl Session {
         };
         match r {
             Reply::Decision(d) => format!(
-                "step {}: do {}{}  (value {:.6}){}",
+                "step {}: do {}{}  (value {:.6}){}{}",
                 self.ctrl.step(),
                 m.actions[d.action].name,
                 ir(d),
@@ -357,6 +364,10 @@ impl Session {
                     "  [held by the constraints]"
                 } else {
                     ""
+                },
+                match self.ctrl.lookahead_report() {
+                    Some(r) => format!("  [lookahead depth {}]", r.depth),
+                    None => String::new(),
                 }
             ),
             Reply::Done(n) => {
