@@ -184,6 +184,13 @@ impl From<AddError> for Stop {
     }
 }
 
+/// The root's choice at one depth.
+struct Choice {
+    action: usize,
+    value: f64,
+    q: Vec<(usize, f64)>,
+}
+
 /// One child of a (belief, action) pair.
 struct Child {
     weight: f64,
@@ -266,12 +273,12 @@ pub fn search(
         leaf: HashMap::new(),
         expanded: 0,
     };
-    let mut best: Option<(usize, f64, usize, Vec<(usize, f64)>)> = None;
+    let mut best: Option<(Choice, usize)> = None;
     let mut failure = None;
     let b = p.belief;
     for d in 1..=target {
         match s.root(model, b, d) {
-            Ok((a, v, q)) => best = Some((a, v, d, q)),
+            Ok(c) => best = Some((c, d)),
             Err(Stop::Time) => break,
             Err(Stop::Err(e)) => {
                 failure = Some(e);
@@ -288,13 +295,20 @@ pub fn search(
             return Err(e);
         }
     }
-    let (action, value, depth, q) = best.unwrap_or((p.offline.0, p.offline.1, 0, Vec::new()));
+    let (c, depth) = best.unwrap_or((
+        Choice {
+            action: p.offline.0,
+            value: p.offline.1,
+            q: Vec::new(),
+        },
+        0,
+    ));
     Ok(LookaheadReport {
-        action,
-        value,
+        action: c.action,
+        value: c.value,
         depth,
         target,
-        q,
+        q: c.q,
         expansions: s.expanded,
         elapsed: start.elapsed(),
     })
@@ -323,12 +337,7 @@ impl Search<'_, '_> {
     }
 
     /// The root at depth `d`: the chosen action, its `Q`, every `Q`.
-    fn root(
-        &mut self,
-        model: &mut Model,
-        b: Belief,
-        d: usize,
-    ) -> Result<(usize, f64, Vec<(usize, f64)>), Stop> {
+    fn root(&mut self, model: &mut Model, b: Belief, d: usize) -> Result<Choice, Stop> {
         let mut q = Vec::with_capacity(self.p.allowed.len());
         for &a in self.p.allowed {
             let seed = mix(self.p.seed ^ mix(a as u64));
@@ -348,7 +357,11 @@ impl Search<'_, '_> {
                 v = x;
             }
         }
-        Ok((a, v, q))
+        Ok(Choice {
+            action: a,
+            value: v,
+            q,
+        })
     }
 
     /// `V` of a node `k` steps below the root with `remaining` levels to go.
