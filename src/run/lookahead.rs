@@ -22,8 +22,10 @@
 //!   otherwise `N` (`samples`, default [`DEFAULT_SAMPLES`]) are drawn from
 //!   `P(o | b, a)` (sparse sampling, Kearns et al. 2002), each distinct one
 //!   weighted by its count / `N`. Every draw comes from a generator seeded from
-//!   the search's seed and the node's path (actions and child indices), so a
-//!   search is reproducible.
+//!   the search's seed and the node's path (child indices), so a search is
+//!   reproducible. The actions of one node draw with the same seed (common
+//!   random numbers: where their observation distributions agree they see the
+//!   same observations, so their `Q` differ less by chance).
 //! - **Time budget**: iterative deepening, depth 1, 2, … up to `D`; the result
 //!   is that of the deepest depth completed within the budget (checked at every
 //!   node and inside long diagram operations through the manager's deadline).
@@ -340,8 +342,7 @@ impl Search<'_, '_> {
     fn root(&mut self, model: &mut Model, b: Belief, d: usize) -> Result<Choice, Stop> {
         let mut q = Vec::with_capacity(self.p.allowed.len());
         for &a in self.p.allowed {
-            let seed = mix(self.p.seed ^ mix(a as u64));
-            let x = self.q(model, b, a, 0, d, seed)?;
+            let x = self.q(model, b, a, 0, d, self.p.seed)?;
             q.push((a, x));
         }
         let mut best: Option<(usize, f64)> = None;
@@ -383,7 +384,7 @@ impl Search<'_, '_> {
         }
         let mut best = f64::NEG_INFINITY;
         for &a in allowed {
-            let x = self.q(model, b, a, k, remaining, mix(seed ^ mix(a as u64)))?;
+            let x = self.q(model, b, a, k, remaining, seed)?;
             if x > best {
                 best = x;
             }
