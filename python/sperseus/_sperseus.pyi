@@ -201,7 +201,11 @@ class Decision:
 
 @final
 class Controller:
-    """A policy run step by step on its model, with exact belief tracking.
+    """A policy run step by step on its model, with belief tracking.
+
+    ``belief`` is ``"exact"`` (the joint belief), ``"factored"`` (a product of
+    marginals, approximate, for large models) or ``"auto"`` (exact on small
+    models, factored on large ones).
 
     ``reset()`` returns the first decision; ``observe({"var": "value"})``
     reports what the action led to and returns the next decision (``None`` once
@@ -209,7 +213,12 @@ class Controller:
     command raises and leaves the controller unchanged.
     """
 
-    def __new__(cls, model: Model, policy: Policy) -> "Controller": ...
+    def __new__(
+        cls,
+        model: Model,
+        policy: Policy,
+        belief: Literal["exact", "factored", "auto"] = "auto",
+    ) -> "Controller": ...
     def reset(self, state: Optional[Dict[str, str]] = None) -> Decision:
         """Starts an episode (at ``state``, for every state variable, if given)."""
     def observe(self, observation: Dict[str, str]) -> Optional[Decision]:
@@ -294,5 +303,6 @@ def simulate(
     seed: int = 1,
     *,
     trace: Optional[_Path] = None,
+    belief: Literal["exact", "factored", "auto"] = "auto",
 ) -> Dict[str, Any]:
     """``sperseus simulate --json``: mean discounted return, CI, action counts, ..."""

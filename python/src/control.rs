@@ -152,11 +152,14 @@ impl From<ControlError> for Fail {
     }
 }
 
-/// A policy run step by step on its model: exact belief tracking, the
-/// policy's decisions, and overrides.
+/// A policy run step by step on its model: belief tracking, the policy's
+/// decisions, and overrides.
 ///
-/// `Controller(model, policy)` checks that the policy was solved for the
-/// model. `reset()` starts an episode and returns the first decision; after
+/// `Controller(model, policy, belief="auto")` checks that the policy was
+/// solved for the model; `belief` is `"exact"` (the joint belief),
+/// `"factored"` (a product of marginals, approximate, for large models) or
+/// `"auto"` (exact on small models, factored on large ones), as
+/// `sperseus run --belief` takes it. `reset()` starts an episode and returns the first decision; after
 /// the action is carried out, `observe({"var": "value", ...})` updates the
 /// belief and returns the next decision (`None` once a finite horizon has
 /// ended). MDP policies observe the next state: a value for every state
@@ -199,11 +202,13 @@ impl PyController {
 #[pymethods]
 impl PyController {
     #[new]
-    fn new(py: Python<'_>, model: &PyModel, policy: &PyPolicy) -> PyResult<Self> {
+    #[pyo3(signature = (model, policy, belief = "auto"))]
+    fn new(py: Python<'_>, model: &PyModel, policy: &PyPolicy, belief: &str) -> PyResult<Self> {
+        let mode: sperseus::run::BeliefMode = belief.parse().map_err(PyValueError::new_err)?;
         let replica = py.detach(|| model.replica())?;
         let file = &policy.file;
         let ctrl = py
-            .detach(|| guarded(|| Controller::new(replica, file)))?
+            .detach(|| guarded(|| Controller::with_belief(replica, file, mode)))?
             .map_err(|e| control_error(py, &e))?;
         Ok(PyController {
             inner: Mutex::new(ctrl),

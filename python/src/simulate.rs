@@ -27,12 +27,14 @@ enum Failure {
 /// `mean_discounted`, `sd_discounted`, `ci95_low`, `ci95_high`,
 /// `mean_undiscounted`, `action_counts`, `seed`, and for POMDP-IR models
 /// `per_episode`, the per-episode counts of actions and IR choices). With `trace`, every step is
-/// written to that file (CSV if it ends in `.csv`, else JSON lines).
+/// written to that file (CSV if it ends in `.csv`, else JSON lines). `belief`
+/// is `"exact"`, `"factored"` or `"auto"`, as `sperseus simulate --belief`.
 ///
 /// The GIL is released; Ctrl-C stops the simulation (at its next diagram
 /// operation check) and raises `KeyboardInterrupt`.
 #[pyfunction]
-#[pyo3(signature = (model, policy, episodes = 1000, steps = 100, seed = 1, *, trace = None))]
+#[pyo3(signature = (model, policy, episodes = 1000, steps = 100, seed = 1, *, trace = None, belief = "auto"))]
+#[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
     model: &PyModel,
@@ -41,7 +43,11 @@ pub fn simulate<'py>(
     steps: u64,
     seed: u64,
     trace: Option<PathBuf>,
+    belief: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let mode: sperseus::run::BeliefMode = belief
+        .parse()
+        .map_err(pyo3::exceptions::PyValueError::new_err)?;
     let replica = py.detach(|| model.replica())?;
     let stop = sperseus::solve::StopFlag::new();
     let flag = stop.flag();
@@ -56,7 +62,8 @@ pub fn simulate<'py>(
         py,
         &stop,
         move |_: &Reporter<()>| -> Result<serde_json::Value, Failure> {
-            let mut ctrl = Controller::new(replica, file).map_err(Failure::Control)?;
+            let mut ctrl =
+                Controller::with_belief(replica, file, mode).map_err(Failure::Control)?;
             ctrl.model_mut().mgr.set_interrupt(None, Some(flag));
             let mut writer = match trace {
                 Some(p) => Some(

@@ -38,7 +38,7 @@ pub fn run(args: EvaluateArgs) -> ExitCode {
     };
     let mut rows = Vec::new();
     for p in &args.policies {
-        let mut ctrl = match super::simulate::load_controller(&args.model, p) {
+        let mut ctrl = match super::simulate::load_controller(&args.model, p, Default::default()) {
             Ok(c) => c,
             Err(code) => return code,
         };

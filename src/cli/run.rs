@@ -19,11 +19,15 @@ pub struct RunArgs {
     /// JSON lines protocol instead of the readable prompt.
     #[arg(long)]
     pub json: bool,
+    /// How the controller tracks the belief.
+    #[arg(long, value_enum, default_value_t = super::simulate::BeliefArg::Auto)]
+    pub belief: super::simulate::BeliefArg,
 }
 
 /// Runs `sperseus run`.
 pub fn run(args: RunArgs) -> ExitCode {
-    let ctrl = match super::simulate::load_controller(&args.model, &args.policy) {
+    let ctrl = match super::simulate::load_controller(&args.model, &args.policy, args.belief.into())
+    {
         Ok(c) => c,
         Err(code) => return code,
     };

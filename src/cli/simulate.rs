@@ -1,4 +1,5 @@
-//! `sperseus simulate`: seeded simulation of a policy with exact belief tracking.
+//! `sperseus simulate`: seeded simulation of a policy (exact or factored belief
+//! tracking, `--belief`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -8,6 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::policy::PolicyFile;
 use crate::run::controller::Controller;
+use crate::run::factored::BeliefMode;
 use crate::run::scenario::{self, RunStats, Scenario, Scripted};
 use crate::run::simulate::{self, SimError, SimHooks, SimOptions};
 use crate::run::trace::TraceWriter;
@@ -52,6 +54,32 @@ pub struct SimulateArgs {
     /// No progress display (it is shown on a terminal only, never with `--json`).
     #[arg(short, long)]
     pub quiet: bool,
+    /// How the controller tracks the belief.
+    #[arg(long, value_enum, default_value_t = BeliefArg::Auto)]
+    pub belief: BeliefArg,
+}
+
+/// `--belief` of `simulate` and `run`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BeliefArg {
+    /// The exact joint belief, one decision diagram.
+    Exact,
+    /// A product of per-variable marginals: approximate, and never a joint
+    /// diagram (for large models).
+    Factored,
+    /// Exact up to 65536 joint states (and on models that need it), factored
+    /// above.
+    Auto,
+}
+
+impl From<BeliefArg> for BeliefMode {
+    fn from(b: BeliefArg) -> BeliefMode {
+        match b {
+            BeliefArg::Exact => BeliefMode::Exact,
+            BeliefArg::Factored => BeliefMode::Factored,
+            BeliefArg::Auto => BeliefMode::Auto,
+        }
+    }
 }
 
 /// The exit code of a simulation stopped by Ctrl-C (128 + SIGINT, as a shell
@@ -85,8 +113,13 @@ fn episode_bar(episodes: u64) -> ProgressBar {
     bar
 }
 
-/// Loads a model and a policy into a [`Controller`], printing errors.
-pub fn load_controller(model: &Path, policy: &Path) -> Result<Controller, ExitCode> {
+/// Loads a model and a policy into a [`Controller`] tracking the belief as
+/// `mode` says, printing errors.
+pub fn load_controller(
+    model: &Path,
+    policy: &Path,
+    mode: BeliefMode,
+) -> Result<Controller, ExitCode> {
     let m = super::load_model(model)?;
     let p = match PolicyFile::read(policy) {
         Ok(p) => p,
@@ -95,7 +128,7 @@ pub fn load_controller(model: &Path, policy: &Path) -> Result<Controller, ExitCo
             return Err(ExitCode::from(2));
         }
     };
-    match Controller::new(m, &p) {
+    match Controller::with_belief(m, &p, mode) {
         Ok(c) => Ok(c),
         Err(e) => {
             eprintln!("error: {e}");
@@ -150,7 +183,7 @@ fn script_of(args: &SimulateArgs, ctrl: &Controller) -> Result<Option<Scripted>,
 
 /// Runs `sperseus simulate`.
 pub fn run(args: SimulateArgs) -> ExitCode {
-    let mut ctrl = match load_controller(&args.model, &args.policy) {
+    let mut ctrl = match load_controller(&args.model, &args.policy, args.belief.into()) {
         Ok(c) => c,
         Err(code) => return code,
     };

@@ -1,5 +1,15 @@
 //! Policy execution: a [`Controller`] holds a model and an imported policy, tracks
-//! the belief exactly ([`crate::run::belief`]) and chooses actions.
+//! the belief and chooses actions.
+//!
+//! - **Belief tracking** ([`BeliefMode`], [`Controller::with_belief`]): the
+//!   exact joint belief as one diagram ([`crate::run::belief`]), or a product
+//!   of per-variable marginals ([`crate::run::factored`]) whose update and
+//!   expectations never build a joint diagram. `Auto` (the default) is exact
+//!   on small models and factored on large ones ([`BeliefMode::resolve`]).
+//!   Everything that reads the belief (decisions, IR choices, marginals) works
+//!   with both; a model that needs the joint (unobservable events) refuses
+//!   `Factored` ([`ControlError::BeliefMode`]). MDP policies observe the state, so their
+//!   belief is a point mass, tracked exactly whatever the mode.
 //!
 //! - **POMDP policies** (alpha vectors): the action is that of the vector with the
 //!   largest `E_b[alpha_k]` in the current step's set (ties: the first vector);
@@ -47,6 +57,8 @@ use add::{Add, AddError, PackedTable, Roots};
 use crate::model::Model;
 use crate::policy::{PolicyBody, PolicyError, PolicyFile};
 use crate::run::belief::{self, Belief, BeliefError, UpdatePlan};
+use crate::run::factored::{self, BeliefMode, FactoredPlan};
+use crate::solve::factored::FactoredBelief;
 use crate::solve::perseus::ir::prefer_null;
 
 /// What to do now.
@@ -102,9 +114,29 @@ pub enum ControlError {
     /// A belief operation failed (for example an impossible observation).
     #[error("{0}")]
     Belief(#[from] BeliefError),
+    /// The belief mode asked for cannot track this model's belief.
+    #[error("--belief: {0}")]
+    BeliefMode(String),
     /// A diagram operation failed.
     #[error("decision diagram: {0}")]
     Add(#[from] AddError),
+}
+
+/// The belief a controller tracks.
+#[derive(Clone, Debug)]
+enum Tracked {
+    /// The exact joint belief.
+    Exact(Belief),
+    /// A product of marginals (no diagram handles).
+    Factored(FactoredBelief),
+}
+
+impl Roots for Tracked {
+    fn for_each_root(&mut self, f: &mut dyn FnMut(&mut Add)) {
+        if let Tracked::Exact(b) = self {
+            b.for_each_root(f)
+        }
+    }
 }
 
 /// One alpha vector, imported.
@@ -173,7 +205,14 @@ pub struct Controller {
     steps: Steps,
     horizon: Option<usize>,
     discount: f64,
-    belief: Option<Belief>,
+    belief: Option<Tracked>,
+    /// The belief mode in use (`Exact` or `Factored`, never `Auto`).
+    mode: BeliefMode,
+    /// How each action's factored update is computed (factored mode).
+    fplan: Option<FactoredPlan>,
+    /// The model's initial belief projected on its marginals (factored
+    /// mode, once computed).
+    init_factored: Option<FactoredBelief>,
     state: Option<Vec<usize>>,
     t: usize,
     pending: Option<Decision>,
@@ -193,8 +232,21 @@ const GC_SLACK: usize = 200_000;
 
 impl Controller {
     /// Imports `policy` into `model`'s manager after checking that it was solved
-    /// for this model (fingerprint) and that its indices are consistent.
-    pub fn new(mut model: Model, policy: &PolicyFile) -> Result<Controller, ControlError> {
+    /// for this model (fingerprint) and that its indices are consistent. The
+    /// belief is tracked as [`BeliefMode::Auto`] chooses.
+    pub fn new(model: Model, policy: &PolicyFile) -> Result<Controller, ControlError> {
+        Controller::with_belief(model, policy, BeliefMode::Auto)
+    }
+
+    /// [`new`](Self::new) with the belief tracked as `mode` says
+    /// ([`BeliefMode::resolve`]; MDP policies always track their point-mass
+    /// belief exactly). `Factored` on a model that needs the exact joint is
+    /// [`ControlError::BeliefMode`].
+    pub fn with_belief(
+        mut model: Model,
+        policy: &PolicyFile,
+        mode: BeliefMode,
+    ) -> Result<Controller, ControlError> {
         policy.check_model(&model)?;
         // Every step holds placeholders until `load_step` imports its diagrams.
         let n_roots = policy.table.roots().len();
@@ -277,9 +329,14 @@ impl Controller {
             None if steps.len() > 1 => Some(steps.len()),
             None => None,
         };
-        let plan = match steps {
-            Steps::Pomdp(_) => Some(UpdatePlan::new(&mut model)?),
-            Steps::Mdp(_) => None,
+        let mode = match steps {
+            Steps::Pomdp(_) => mode.resolve(&model).map_err(ControlError::BeliefMode)?,
+            Steps::Mdp(_) => BeliefMode::Exact,
+        };
+        let (plan, fplan) = match (&steps, mode) {
+            (Steps::Pomdp(_), BeliefMode::Factored) => (None, Some(FactoredPlan::new(&mut model)?)),
+            (Steps::Pomdp(_), _) => (Some(UpdatePlan::new(&mut model)?), None),
+            (Steps::Mdp(_), _) => (None, None),
         };
         let lazy = Lazy {
             table: policy.table.clone(),
@@ -292,6 +349,9 @@ impl Controller {
             steps,
             horizon,
             belief: None,
+            mode,
+            fplan,
+            init_factored: None,
             state: None,
             t: 0,
             pending: None,
@@ -400,9 +460,28 @@ impl Controller {
         self.belief.is_some()
     }
 
-    /// The current belief (`None` before `reset`).
+    /// The current exact belief (`None` before `reset`, and when the belief is
+    /// factored: see [`factored_belief`](Self::factored_belief)).
     pub fn belief(&self) -> Option<Belief> {
-        self.belief
+        match &self.belief {
+            Some(Tracked::Exact(b)) => Some(*b),
+            _ => None,
+        }
+    }
+
+    /// The current factored belief (`None` before `reset`, and when the belief
+    /// is exact: see [`belief`](Self::belief)).
+    pub fn factored_belief(&self) -> Option<&FactoredBelief> {
+        match &self.belief {
+            Some(Tracked::Factored(b)) => Some(b),
+            _ => None,
+        }
+    }
+
+    /// How the belief is tracked: [`BeliefMode::Exact`] or
+    /// [`BeliefMode::Factored`] (what `Auto` resolved to).
+    pub fn belief_mode(&self) -> BeliefMode {
+        self.mode
     }
 
     /// MDP policies: the tracked state, when known.
@@ -418,20 +497,40 @@ impl Controller {
     /// Starts an episode from the model's initial belief (step 0). For an MDP
     /// policy, the state is known if the initial belief is a point mass.
     pub fn reset(&mut self) -> Result<(), ControlError> {
+        if self.mode == BeliefMode::Factored {
+            let b = match &self.init_factored {
+                Some(b) => b.clone(),
+                None => {
+                    let init = self.model.init;
+                    let b = FactoredBelief::from_joint(&mut self.model, init)?;
+                    self.init_factored = Some(b.clone());
+                    b
+                }
+            };
+            self.state = None;
+            self.start(Tracked::Factored(b));
+            return Ok(());
+        }
         let b = Belief::initial(&self.model);
         self.reset_to_belief(b)
     }
 
     /// Starts an episode from the belief `b` (a distribution over the model's
     /// current state variables, e.g. the initial belief conditioned on what is
-    /// known of this run; see [`crate::run::scenario`]).
+    /// known of this run; see [`crate::run::scenario`]). A factored controller
+    /// tracks the product of its marginals.
     pub fn reset_to_belief(&mut self, b: Belief) -> Result<(), ControlError> {
         self.state = if self.is_mdp() {
             b.as_point(&mut self.model)?
         } else {
             None
         };
-        self.start(b);
+        let t = if self.mode == BeliefMode::Factored {
+            Tracked::Factored(FactoredBelief::from_joint(&mut self.model, b.dd)?)
+        } else {
+            Tracked::Exact(b)
+        };
+        self.start(t);
         Ok(())
     }
 
@@ -439,14 +538,19 @@ impl Controller {
     /// variable `i`): a point-mass belief.
     pub fn reset_to_state(&mut self, state: &[usize]) -> Result<(), ControlError> {
         let b = Belief::point(&mut self.model, state)?;
+        let t = if self.mode == BeliefMode::Factored {
+            Tracked::Factored(FactoredBelief::point(&self.model, state))
+        } else {
+            Tracked::Exact(b)
+        };
         self.state = Some(state.to_vec());
-        self.start(b);
+        self.start(t);
         Ok(())
     }
 
     /// What every reset does: the belief, step 0, no pending decision and no
     /// constraint carried over from an earlier episode.
-    fn start(&mut self, b: Belief) {
+    fn start(&mut self, b: Tracked) {
         self.belief = Some(b);
         self.t = 0;
         self.pending = None;
@@ -456,14 +560,14 @@ impl Controller {
     /// The decision for the current step: the policy's choice, or the action set
     /// by [`act`](Self::act). Computed once per step.
     pub fn action(&mut self) -> Result<Decision, ControlError> {
-        let b = self.belief.ok_or(ControlError::NotStarted)?;
+        let b = self.belief.clone().ok_or(ControlError::NotStarted)?;
         if let Some(h) = self.horizon.filter(|&h| self.t >= h) {
             return Err(ControlError::HorizonEnded(h));
         }
         if let Some(d) = &self.pending {
             return Ok(d.clone());
         }
-        let d = self.choose(b)?;
+        let d = self.choose(&b)?;
         self.pending = Some(d.clone());
         Ok(d)
     }
@@ -472,7 +576,7 @@ impl Controller {
     /// those of the best vector with that action (POMDP), else the IR values
     /// maximising their expected reward and `E_b[Q_a]` (MDP) or NaN.
     pub fn act(&mut self, action: usize) -> Result<Decision, ControlError> {
-        let b = self.belief.ok_or(ControlError::NotStarted)?;
+        let b = self.belief.clone().ok_or(ControlError::NotStarted)?;
         if let Some(h) = self.horizon.filter(|&h| self.t >= h) {
             return Err(ControlError::HorizonEnded(h));
         }
@@ -543,8 +647,13 @@ impl Controller {
     /// leaves the controller unchanged.
     pub fn observe(&mut self, values: &[usize]) -> Result<(), ControlError> {
         let d = self.action()?;
-        let b = self.belief.ok_or(ControlError::NotStarted)?;
+        let b = self.belief.clone().ok_or(ControlError::NotStarted)?;
         if self.is_mdp() {
+            let Tracked::Exact(b) = b else {
+                return Err(ControlError::BeliefMode(
+                    "an MDP policy tracks its state exactly".into(),
+                ));
+            };
             let p = belief::transition_probability(&mut self.model, &b, d.action, values)?;
             if p.is_nan() || p <= 0.0 {
                 let s = self
@@ -562,7 +671,7 @@ impl Controller {
                 .into());
             }
             let nb = Belief::point(&mut self.model, values)?;
-            self.belief = Some(nb);
+            self.belief = Some(Tracked::Exact(nb));
             self.state = Some(values.to_vec());
         } else {
             let allowed = match &self.model.constraints {
@@ -576,11 +685,24 @@ impl Controller {
                 }
                 None => None,
             };
-            // Events that passed unseen since the last perceived one.
-            let b = belief::unperceived_mixture(&mut self.model, &b, d.action)?;
-            let nb = match &self.plan {
-                Some(p) => p.update(&mut self.model, &b, d.action, values)?,
-                None => belief::update(&mut self.model, &b, d.action, values)?,
+            let nb = match b {
+                Tracked::Exact(b) => {
+                    // Events that passed unseen since the last perceived one.
+                    let b = belief::unperceived_mixture(&mut self.model, &b, d.action)?;
+                    Tracked::Exact(match &self.plan {
+                        Some(p) => p.update(&mut self.model, &b, d.action, values)?,
+                        None => belief::update(&mut self.model, &b, d.action, values)?,
+                    })
+                }
+                // (a factored controller refuses models with unobservable
+                // events at construction)
+                Tracked::Factored(b) => {
+                    let plan = match &self.fplan {
+                        Some(p) => p,
+                        None => self.fplan.insert(FactoredPlan::new(&mut self.model)?),
+                    };
+                    Tracked::Factored(plan.update(&mut self.model, &b, d.action, values)?.0)
+                }
             };
             self.belief = Some(nb);
             self.allowed = allowed;
@@ -601,7 +723,7 @@ impl Controller {
         }
         self.action()?;
         let nb = Belief::point(&mut self.model, values)?;
-        self.belief = Some(nb);
+        self.belief = Some(Tracked::Exact(nb));
         self.state = Some(values.to_vec());
         self.t += 1;
         self.pending = None;
@@ -611,8 +733,21 @@ impl Controller {
 
     /// The marginal of every state variable under the current belief.
     pub fn belief_marginals(&mut self) -> Result<Vec<Vec<f64>>, ControlError> {
-        let b = self.belief.ok_or(ControlError::NotStarted)?;
-        Ok(belief::marginals(&mut self.model, &b)?)
+        match self.belief.as_ref().ok_or(ControlError::NotStarted)? {
+            Tracked::Exact(b) => {
+                let b = *b;
+                Ok(belief::marginals(&mut self.model, &b)?)
+            }
+            Tracked::Factored(b) => Ok(b.marginals.clone()),
+        }
+    }
+
+    /// `E_b[f_k]` under the current belief for every diagram of `fs`.
+    fn values(&mut self, b: &Tracked, fs: &[Add]) -> Result<Vec<f64>, ControlError> {
+        Ok(match b {
+            Tracked::Exact(b) => belief::values_of(&self.model, b, fs)?,
+            Tracked::Factored(b) => factored::values_of(&mut self.model, b, fs)?,
+        })
     }
 
     /// Collects garbage now, keeping the belief and the policy.
@@ -630,13 +765,13 @@ impl Controller {
         Ok(())
     }
 
-    fn choose(&mut self, b: Belief) -> Result<Decision, ControlError> {
+    fn choose(&mut self, b: &Tracked) -> Result<Decision, ControlError> {
         let t = self.t.min(self.steps.len() - 1);
         self.load_step(t)?;
         match &self.steps {
             Steps::Pomdp(s) => {
                 let set = s[t].clone();
-                let (ir, values) = self.ir_adjusted(&b, &set)?;
+                let (ir, values) = self.ir_adjusted(b, &set)?;
                 let allowed = self.allowed.as_ref().map(|(a, _)| a);
                 let mut best = None;
                 let mut best_v = f64::NEG_INFINITY;
@@ -661,7 +796,7 @@ impl Controller {
                     };
                     return Ok(Decision {
                         action,
-                        ir: self.fill_ir(&b, &[])?,
+                        ir: self.fill_ir(b, &[])?,
                         value: f64::NAN,
                         held,
                     });
@@ -690,14 +825,14 @@ impl Controller {
                     };
                     Ok(Decision {
                         action: a as usize,
-                        ir: self.fill_ir(&b, &[])?,
+                        ir: self.fill_ir(b, &[])?,
                         value: v,
                         held: false,
                     })
                 } else {
                     let mut best = (0, f64::NEG_INFINITY);
                     for a in 0..self.model.actions.len() {
-                        let q = self.mdp_q(&b, a)?;
+                        let q = self.mdp_q(b, a)?;
                         if q.is_nan() {
                             return Err(ControlError::BadPolicy(format!(
                                 "step {t}: the policy file does not keep the value that \
@@ -710,7 +845,7 @@ impl Controller {
                     }
                     Ok(Decision {
                         action: best.0,
-                        ir: self.fill_ir(&b, &[])?,
+                        ir: self.fill_ir(b, &[])?,
                         value: best.1,
                         held: false,
                     })
@@ -721,7 +856,10 @@ impl Controller {
 
     /// `E_b[R_a + gamma sum_{s'} T_a V_{t+1}(s')]` for an MDP policy (NaN
     /// when the file did not keep `V_{t+1}`).
-    fn mdp_q(&mut self, b: &Belief, a: usize) -> Result<f64, ControlError> {
+    fn mdp_q(&mut self, b: &Tracked, a: usize) -> Result<f64, ControlError> {
+        let Tracked::Exact(b) = b else {
+            return Ok(f64::NAN);
+        };
         if self.horizon.is_some_and(|h| self.t + 1 < h) {
             self.load_step((self.t + 1).min(self.steps.len() - 1))?;
         }
@@ -755,7 +893,7 @@ impl Controller {
 
     /// IR choices: the given ones, with missing entries (`usize::MAX`, or all when
     /// `given` is empty) set to the value of largest expected reward.
-    fn fill_ir(&mut self, b: &Belief, given: &[usize]) -> Result<Vec<usize>, ControlError> {
+    fn fill_ir(&mut self, b: &Tracked, given: &[usize]) -> Result<Vec<usize>, ControlError> {
         let n = self.model.ir_factors.len();
         let mut out = Vec::with_capacity(n);
         for i in 0..n {
@@ -764,7 +902,8 @@ impl Controller {
                 out.push(g);
                 continue;
             }
-            let values = belief::values_of(&self.model, b, &self.model.ir_factors[i].rewards)?;
+            let rewards = self.model.ir_factors[i].rewards.clone();
+            let values = self.values(b, &rewards)?;
             out.push(prefer_null(
                 &mut self.model.mgr,
                 &self.model.ir_factors[i],
@@ -805,14 +944,15 @@ impl Controller {
     /// are unknown, `usize::MAX`, count as the belief's).
     fn ir_adjusted(
         &mut self,
-        b: &Belief,
+        b: &Tracked,
         set: &[Vector],
     ) -> Result<(Vec<usize>, Vec<f64>), ControlError> {
         let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-        let mut values = belief::values_of(&self.model, b, &alphas)?;
+        let mut values = self.values(b, &alphas)?;
         let ir = self.fill_ir(b, &[])?;
         for (f, &best) in ir.iter().enumerate() {
-            let e = belief::values_of(&self.model, b, &self.model.ir_factors[f].rewards)?;
+            let rewards = self.model.ir_factors[f].rewards.clone();
+            let e = self.values(b, &rewards)?;
             for (x, v) in values.iter_mut().zip(set) {
                 let own = v.ir[f];
                 if own != usize::MAX && own != best {

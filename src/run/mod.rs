@@ -2,6 +2,8 @@
 //!
 //! - [`belief`]: exact belief tracking on joint ADD beliefs (updates,
 //!   observation probabilities, marginals).
+//! - [`factored`]: factored (product of marginals) belief tracking for large
+//!   models, and the [`BeliefMode`] a controller runs with.
 //! - [`controller`]: the [`Controller`], a policy and its model with the
 //!   current belief: best action, IR choices, updates on observations.
 //! - [`simulate`]: seeded simulation of a controller on its model.
@@ -15,9 +17,11 @@
 
 pub mod belief;
 pub mod controller;
+pub mod factored;
 pub mod scenario;
 pub mod session;
 pub mod simulate;
 pub mod trace;
 
 pub use controller::{ControlError, Controller, Decision};
+pub use factored::BeliefMode;

@@ -1,0 +1,480 @@
+//! Factored belief tracking for policy execution on large models: the belief is
+//! a product of per-variable marginals ([`FactoredBelief`]), so an update costs
+//! diagram operations on the small CPTs and observation functions, never a
+//! diagram over the joint state.
+//!
+//! # The update
+//!
+//! After action `a` and observation `o`, from the product belief
+//! `b(s) = prod_i b_i(s_i)`:
+//!
+//! 1. **Prediction.** The prior marginal of each next variable is
+//!    `p_k(s_k') = sum_s prod_i b_i(s_i) T_k(s_k' | s, s')`, one
+//!    [`add::Manager::weighted_sum_out`] of the CPT with the marginals as
+//!    weights (in a topological order of the synchronic arcs: a next-step parent
+//!    `s_m'` is weighted by its prior marginal `p_m`). Without synchronic arcs
+//!    these are the exact marginals of the one-step prediction of `b`.
+//! 2. **Conditioning.** The observation functions, restricted to `o`, are
+//!    grouped in *clusters*: two functions are in one cluster when they share a
+//!    state variable (current or next). A cluster `c` conditions the next
+//!    variables `N_c` its functions mention, and the children of the current
+//!    variables they mention (whose CPTs carry that evidence to the next step).
+//!    The posterior over `N_c`
+//!    is computed exactly from the product belief:
+//!    `q_c(s'_{N_c}) ∝ sum_s prod_i b_i(s_i) prod_{k in N_c} T_k prod_{j in c} O_j(o_j)`
+//!    (one product of the cluster's small diagrams, then one weighted sum over
+//!    the current variables and the other next variables, weighted by `b_i` and
+//!    `p_m`). The next marginals of the variables of `N_c` are those of `q_c`;
+//!    the variables no observation function mentions keep their prior `p_k`.
+//!    Observation functions that are constant once restricted only scale
+//!    `P(o)`.
+//!
+//! # The approximation and its error
+//!
+//! The ideal factored filter is Boyen–Koller (BK): project the exact one-step
+//! posterior of the product belief onto its marginals. The error of BK stays
+//! bounded over time: each projection adds at most an expected KL error `eps`
+//! (the mutual information the projection drops) and the stochastic transition
+//! contracts the accumulated error by a factor `(1 - gamma)` (its mixing rate),
+//! so the expected KL distance to the exact belief is at most `eps / gamma` at
+//! every step (Boyen & Koller, UAI 1998).
+//!
+//! This update equals the BK projection when no observation function mentions
+//! two variables whose evidence is coupled elsewhere: when there are no
+//! observations (prediction), when there is one variable, or when the clusters'
+//! variables have no current parents in common with other clusters' or with
+//! the unobserved variables (and there are no synchronic arcs). Otherwise it
+//! is cheaper than BK: a cluster's evidence conditions its own next variables
+//! exactly, but does not flow back through shared current parents to the other
+//! variables' marginals (the "factored frontier" of Murphy & Weiss, 2001, with
+//! exact clusters for the observations). The measured marginal errors against
+//! exact tracking are in the project's tests (`tests/factored_belief.rs`) and
+//! README.
+//!
+//! # Impossible observations
+//!
+//! The support of a product of marginals contains the support of the joint it
+//! came from, and each step above only sums nonnegative terms, so an
+//! observation possible under the exact belief has positive probability here.
+//! A zero (or non-finite) cluster mass is therefore
+//! [`BeliefError::ImpossibleObservation`] (the observation is impossible for
+//! the exact belief too, up to underflow), never a NaN belief.
+
+use add::{Add, Manager, Var};
+
+use crate::model::Model;
+use crate::run::belief::BeliefError;
+use crate::solve::factored::FactoredBelief;
+
+/// How a controller tracks the belief of a POMDP policy.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum BeliefMode {
+    /// The exact joint belief, one diagram ([`crate::run::belief`]).
+    Exact,
+    /// A product of per-variable marginals ([`crate::run::factored`]): an
+    /// approximation whose update never builds a joint diagram.
+    Factored,
+    /// Exact when it is cheap, factored otherwise ([`BeliefMode::resolve`]).
+    #[default]
+    Auto,
+}
+
+/// `auto` tracks the exact belief of models with at most this many joint
+/// states (and of every model a factored belief cannot run: see
+/// [`BeliefMode::resolve`]). Measured on the IPPC 2011 POMDPs and the corpus
+/// (README, "Belief tracking"): exact updates stay well under a millisecond on
+/// the corpus models (at most a few thousand states) and grow with the joint
+/// belief's diagram beyond; factored updates cost about the same on small
+/// models and stay flat on large ones.
+pub const AUTO_EXACT_MAX_STATES: f64 = 65_536.0;
+
+impl BeliefMode {
+    /// The mode's name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            BeliefMode::Exact => "exact",
+            BeliefMode::Factored => "factored",
+            BeliefMode::Auto => "auto",
+        }
+    }
+
+    /// The mode a model runs with: `Exact` and `Factored` as asked (a factored
+    /// belief on a model whose unobservable events need the joint is an error,
+    /// [`factored_refusal`]); `Auto` is exact for models of at most
+    /// [`AUTO_EXACT_MAX_STATES`] joint states and for models with unobservable
+    /// observations, factored otherwise.
+    pub fn resolve(self, model: &Model) -> Result<BeliefMode, String> {
+        match self {
+            BeliefMode::Exact => Ok(BeliefMode::Exact),
+            BeliefMode::Factored => match factored_refusal(model) {
+                Some(why) => Err(why),
+                None => Ok(BeliefMode::Factored),
+            },
+            BeliefMode::Auto => {
+                let states: f64 = model
+                    .state_vars
+                    .iter()
+                    .map(|v| v.values.len() as f64)
+                    .product();
+                if states <= AUTO_EXACT_MAX_STATES || factored_refusal(model).is_some() {
+                    Ok(BeliefMode::Exact)
+                } else {
+                    Ok(BeliefMode::Factored)
+                }
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for BeliefMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<BeliefMode, String> {
+        match s {
+            "exact" => Ok(BeliefMode::Exact),
+            "factored" => Ok(BeliefMode::Factored),
+            "auto" => Ok(BeliefMode::Auto),
+            other => Err(format!(
+                "unknown belief mode `{other}` (expected exact, factored or auto)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for BeliefMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Why a factored belief cannot track `model`'s belief, if it cannot: an
+/// event-driven model with observations that are unobservable online needs
+/// the mixture over the unseen events ([`crate::run::belief::unperceived_mixture`]),
+/// a function of the joint state and its next copy.
+pub fn factored_refusal(model: &Model) -> Option<String> {
+    model
+        .constraints
+        .as_ref()
+        .filter(|c| c.has_unobservable())
+        .map(|_| {
+            "a factored belief cannot follow this model: its observations that are \
+             unobservable online need the exact joint belief (use --belief exact or auto)"
+                .to_string()
+        })
+}
+
+/// The structure of one action's factored update.
+#[derive(Clone, Debug)]
+struct ActionPlan {
+    /// State variable indices in a topological order of the synchronic arcs.
+    order: Vec<usize>,
+    /// Per state variable: the manager variables its CPT sums out in the
+    /// prediction (its support without its own next variable).
+    cpt_sum: Vec<Vec<Var>>,
+    /// The observation clusters.
+    clusters: Vec<Cluster>,
+}
+
+/// Observation functions that share state variables, and the next variables
+/// they mention.
+#[derive(Clone, Debug)]
+struct Cluster {
+    /// Observation function indices.
+    obs: Vec<usize>,
+    /// State variable indices whose next copy the functions mention, in level
+    /// order of their next variables.
+    next: Vec<usize>,
+}
+
+/// What the factored update of each action needs from the model's structure,
+/// worked out once (indices only: it survives garbage collections).
+#[derive(Clone, Debug)]
+pub struct FactoredPlan {
+    actions: Vec<ActionPlan>,
+}
+
+impl FactoredPlan {
+    /// The plan of every action of `model`.
+    pub fn new(model: &mut Model) -> Result<FactoredPlan, BeliefError> {
+        let n = model.state_vars.len();
+        let mut actions = Vec::with_capacity(model.actions.len());
+        for a in 0..model.actions.len() {
+            let cpts = model.actions[a].cpts.clone();
+            let obs = model.actions[a].obs.clone();
+            let mut deps = Vec::with_capacity(n);
+            let mut cpt_sum = Vec::with_capacity(n);
+            for (i, &c) in cpts.iter().enumerate() {
+                let sup = model.mgr.support(c)?;
+                let own = model.state_vars[i].next;
+                deps.push(
+                    (0..n)
+                        .filter(|&k| k != i && sup.contains(&model.state_vars[k].next))
+                        .collect::<Vec<_>>(),
+                );
+                cpt_sum.push(sup.into_iter().filter(|&v| v != own).collect());
+            }
+            let order = crate::model::dependency_order(&deps).unwrap_or_else(|_| (0..n).collect());
+            let mut cpt_masks = Vec::with_capacity(n);
+            for &c in &cpts {
+                cpt_masks.push(model.mgr.support_mask(c)?);
+            }
+            // Per observation function: the next variables it conditions (those
+            // it mentions, and the children of the current variables it
+            // mentions, whose evidence reaches the next step through their
+            // CPTs), and every state variable it touches.
+            let mut touched: Vec<Vec<usize>> = Vec::with_capacity(obs.len());
+            let mut nexts: Vec<Vec<usize>> = Vec::with_capacity(obs.len());
+            for &o in &obs {
+                let m = model.mgr.support_mask(o)?;
+                let cur: Vec<usize> = (0..n)
+                    .filter(|&i| m[model.state_vars[i].var.index()])
+                    .collect();
+                let nx: Vec<usize> = (0..n)
+                    .filter(|&k| {
+                        m[model.state_vars[k].next.index()]
+                            || cur
+                                .iter()
+                                .any(|&i| cpt_masks[k][model.state_vars[i].var.index()])
+                    })
+                    .collect();
+                let mut t = cur;
+                t.extend(&nx);
+                touched.push(t);
+                nexts.push(nx);
+            }
+            // Union-find over observation functions sharing a state variable.
+            let mut parent: Vec<usize> = (0..obs.len()).collect();
+            fn find(p: &mut [usize], x: usize) -> usize {
+                let mut r = x;
+                while p[r] != r {
+                    r = p[r];
+                }
+                let mut y = x;
+                while p[y] != r {
+                    let z = p[y];
+                    p[y] = r;
+                    y = z;
+                }
+                r
+            }
+            let mut owner: Vec<Option<usize>> = vec![None; n];
+            for (j, t) in touched.iter().enumerate() {
+                for &i in t {
+                    match owner[i] {
+                        Some(k) => {
+                            let (x, y) = (find(&mut parent, k), find(&mut parent, j));
+                            parent[x] = y;
+                        }
+                        None => owner[i] = Some(j),
+                    }
+                }
+            }
+            let mut by_root: Vec<Option<usize>> = vec![None; obs.len()];
+            let mut clusters: Vec<Cluster> = Vec::new();
+            for j in 0..obs.len() {
+                let r = find(&mut parent, j);
+                let c = match by_root[r] {
+                    Some(c) => c,
+                    None => {
+                        clusters.push(Cluster {
+                            obs: Vec::new(),
+                            next: Vec::new(),
+                        });
+                        by_root[r] = Some(clusters.len() - 1);
+                        clusters.len() - 1
+                    }
+                };
+                clusters[c].obs.push(j);
+                clusters[c].next.extend(&nexts[j]);
+            }
+            for c in &mut clusters {
+                c.next.sort_by_key(|&i| model.state_vars[i].next.index());
+                c.next.dedup();
+            }
+            actions.push(ActionPlan {
+                order,
+                cpt_sum,
+                clusters,
+            });
+        }
+        Ok(FactoredPlan { actions })
+    }
+
+    /// The factored update of `belief` after `action` and `observation` (one
+    /// value index per observation variable; empty for a model without
+    /// observations), as the module docs describe. Returns the new belief and
+    /// the observation's probability under this approximation.
+    ///
+    /// Errors: [`BeliefError::ImpossibleObservation`] when the observation has
+    /// probability zero; [`BeliefError::BadAction`] /
+    /// [`BeliefError::BadObservation`] for indices out of range.
+    pub fn update(
+        &self,
+        model: &mut Model,
+        belief: &FactoredBelief,
+        action: usize,
+        observation: &[usize],
+    ) -> Result<(FactoredBelief, f64), BeliefError> {
+        let plan = self
+            .actions
+            .get(action)
+            .ok_or(BeliefError::BadAction(action))?;
+        let fixed = check_observation(model, observation)?;
+        let n = model.state_vars.len();
+        let mut weights = belief.weights().to_vec();
+        let cpts = model.actions[action].cpts.clone();
+        let mut next: Vec<Vec<f64>> = vec![Vec::new(); n];
+        // 1. Prediction.
+        for &i in &plan.order {
+            let sv = &model.state_vars[i];
+            let (v, arity) = (sv.next, sv.values.len());
+            let r = model
+                .mgr
+                .weighted_sum_out(cpts[i], &plan.cpt_sum[i], &weights)?;
+            let mut p = model.mgr.to_dense(r, &[v])?;
+            normalise_row(&mut p, arity);
+            weights[v.index()] = p.clone();
+            next[i] = p;
+        }
+        // 2. Conditioning, cluster by cluster.
+        let obs = model.actions[action].obs.clone();
+        let mut prob = 1.0;
+        let one = model.mgr.one();
+        for c in &plan.clusters {
+            let mut f = one;
+            let mut informative = false;
+            for &j in &c.obs {
+                let r = model.mgr.restrict(obs[j], &fixed)?;
+                match model.mgr.constant_value(r)? {
+                    Some(x) => prob *= x,
+                    None => {
+                        informative = true;
+                        f = model.mgr.times(f, r)?;
+                    }
+                }
+            }
+            if prob == 0.0 || prob.is_nan() {
+                return Err(impossible(model, action, observation));
+            }
+            if !informative {
+                continue;
+            }
+            for &k in &c.next {
+                f = model.mgr.times(f, cpts[k])?;
+            }
+            let keep: Vec<Var> = c.next.iter().map(|&k| model.state_vars[k].next).collect();
+            let sum: Vec<Var> = model
+                .mgr
+                .support(f)?
+                .into_iter()
+                .filter(|v| !keep.contains(v))
+                .collect();
+            let q = model.mgr.weighted_sum_out(f, &sum, &weights)?;
+            let (z, marg) = cluster_marginals(model, q, &c.next)?;
+            if !(z.is_finite() && z > 0.0) {
+                return Err(impossible(model, action, observation));
+            }
+            prob *= z;
+            for (&k, m) in c.next.iter().zip(marg) {
+                next[k] = m;
+            }
+        }
+        if !(prob.is_finite() && prob > 0.0) {
+            return Err(impossible(model, action, observation));
+        }
+        Ok((FactoredBelief::new(model, next), prob))
+    }
+}
+
+/// The mass `z` of `q` (a diagram over the next variables of `vars`) and the
+/// normalised marginal of each of those variables.
+fn cluster_marginals(
+    model: &mut Model,
+    q: Add,
+    vars: &[usize],
+) -> Result<(f64, Vec<Vec<f64>>), BeliefError> {
+    let level: Vec<Var> = vars.iter().map(|&k| model.state_vars[k].next).collect();
+    let arity: Vec<usize> = vars
+        .iter()
+        .map(|&k| model.state_vars[k].values.len())
+        .collect();
+    let mgr: &mut Manager = &mut model.mgr;
+    let mut inds = vec![mgr.one()];
+    for (&n, &v) in arity.iter().zip(&level) {
+        for j in 0..n {
+            inds.push(mgr.indicator(v, j)?);
+        }
+    }
+    let all = mgr.sum_of_products(q, &inds, &level)?;
+    let z = all[0];
+    let mut rest = &all[1..];
+    let mut out = Vec::with_capacity(vars.len());
+    for &n in &arity {
+        let (m, r) = rest.split_at(n);
+        rest = r;
+        let mut row: Vec<f64> = m.iter().map(|&x| (x / z).max(0.0)).collect();
+        normalise_row(&mut row, m.len());
+        out.push(row);
+    }
+    Ok((z, out))
+}
+
+/// Scales a row of nonnegative numbers to sum to 1 (a row without positive
+/// finite mass becomes uniform: it cannot occur for a CPT, which sums to 1).
+fn normalise_row(p: &mut Vec<f64>, arity: usize) {
+    p.resize(arity, 0.0);
+    let t: f64 = p.iter().map(|x| x.max(0.0)).sum();
+    if t.is_finite() && t > 0.0 {
+        p.iter_mut().for_each(|x| *x = x.max(0.0) / t);
+    } else {
+        p.iter_mut().for_each(|x| *x = 1.0 / arity as f64);
+    }
+}
+
+fn impossible(model: &Model, action: usize, observation: &[usize]) -> BeliefError {
+    BeliefError::ImpossibleObservation {
+        action: model.actions[action].name.clone(),
+        observation: model
+            .obs_vars
+            .iter()
+            .zip(observation)
+            .map(|(v, &x)| format!("{}={}", v.name, v.values[x]))
+            .collect::<Vec<_>>()
+            .join(" "),
+    }
+}
+
+fn check_observation(
+    model: &Model,
+    observation: &[usize],
+) -> Result<Vec<(Var, usize)>, BeliefError> {
+    if observation.len() != model.obs_vars.len() {
+        return Err(BeliefError::BadObservation(format!(
+            "{} values given, the model has {} observation variables",
+            observation.len(),
+            model.obs_vars.len()
+        )));
+    }
+    let mut fixed = Vec::with_capacity(observation.len());
+    for (ov, &x) in model.obs_vars.iter().zip(observation) {
+        if x >= ov.values.len() {
+            return Err(BeliefError::BadObservation(format!(
+                "value {x} out of range for `{}` ({} values)",
+                ov.name,
+                ov.values.len()
+            )));
+        }
+        fixed.push((ov.var, x));
+    }
+    Ok(fixed)
+}
+
+/// `E_b[alpha_k]` for every diagram of `alphas` (over current state variables)
+/// under a factored belief, in one memoised pass
+/// ([`add::Manager::expectations`]): no joint diagram is built.
+pub fn values_of(
+    model: &mut Model,
+    belief: &FactoredBelief,
+    alphas: &[Add],
+) -> Result<Vec<f64>, BeliefError> {
+    Ok(model.mgr.expectations(alphas, belief.weights())?)
+}
