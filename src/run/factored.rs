@@ -27,7 +27,10 @@
 //!    `p_m`). The next marginals of the variables of `N_c` are those of `q_c`;
 //!    the variables no observation function mentions keep their prior `p_k`.
 //!    Observation functions that are constant once restricted only scale
-//!    `P(o)`.
+//!    `P(o)`. A cluster over more than [`MAX_EXACT_CLUSTER_VARS`] state
+//!    variables (a joint too large to build) is conditioned one observation
+//!    function at a time instead, each on the product of the marginals so far
+//!    (assumed density filtering).
 //!
 //! # The approximation and its error
 //!
@@ -183,7 +186,20 @@ struct Cluster {
     /// State variable indices whose next copy the functions mention, in level
     /// order of their next variables.
     next: Vec<usize>,
+    /// Whether the cluster is small enough ([`MAX_EXACT_CLUSTER_VARS`]) to be
+    /// conditioned exactly; a larger one is conditioned one observation
+    /// function at a time on the product of the marginals.
+    exact: bool,
 }
+
+/// A cluster that mentions at most this many state variables (current
+/// parents of its next variables' CPTs and of its observation functions,
+/// and its next variables) is conditioned exactly; the product of its
+/// diagrams is a joint over them. A larger cluster (the neighbour counts of
+/// IPPC `game_of_life` couple every cell) is conditioned by one observation
+/// function at a time, each on the product of the marginals so far (assumed
+/// density filtering), which never builds more than one function's diagram.
+pub const MAX_EXACT_CLUSTER_VARS: usize = 12;
 
 /// What the factored update of each action needs from the model's structure,
 /// worked out once (indices only: it survives garbage collections).
@@ -278,6 +294,7 @@ impl FactoredPlan {
                         clusters.push(Cluster {
                             obs: Vec::new(),
                             next: Vec::new(),
+                            exact: true,
                         });
                         by_root[r] = Some(clusters.len() - 1);
                         clusters.len() - 1
@@ -289,6 +306,24 @@ impl FactoredPlan {
             for c in &mut clusters {
                 c.next.sort_by_key(|&i| model.state_vars[i].next.index());
                 c.next.dedup();
+                let mut mask = vec![false; model.mgr.var_count()];
+                for &j in &c.obs {
+                    let m = model.mgr.support_mask(obs[j])?;
+                    mask.iter_mut().zip(m).for_each(|(x, y)| *x |= y);
+                }
+                for &k in &c.next {
+                    mask.iter_mut()
+                        .zip(&cpt_masks[k])
+                        .for_each(|(x, &y)| *x |= y);
+                }
+                let vars = model
+                    .state_vars
+                    .iter()
+                    .map(|sv| {
+                        usize::from(mask[sv.var.index()]) + usize::from(mask[sv.next.index()])
+                    })
+                    .sum::<usize>();
+                c.exact = vars <= MAX_EXACT_CLUSTER_VARS;
             }
             actions.push(ActionPlan {
                 order,
@@ -335,11 +370,18 @@ impl FactoredPlan {
             weights[v.index()] = p.clone();
             next[i] = p;
         }
-        // 2. Conditioning, cluster by cluster.
+        // 2. Conditioning. Pass 1: each exact cluster's product, and the
+        // likelihood its evidence gives each current variable it mentions.
         let obs = model.actions[action].obs.clone();
         let mut prob = 1.0;
         let one = model.mgr.one();
-        for c in &plan.clusters {
+        let mut post: Vec<Vec<f64>> = belief.marginals.clone();
+        let mut built: Vec<(usize, Add, Vec<(usize, Vec<f64>)>)> = Vec::new();
+        let mut conditioned = vec![false; n];
+        for (ci, c) in plan.clusters.iter().enumerate() {
+            if !c.exact {
+                continue;
+            }
             let mut f = one;
             let mut informative = false;
             for &j in &c.obs {
@@ -360,22 +402,117 @@ impl FactoredPlan {
             }
             for &k in &c.next {
                 f = model.mgr.times(f, cpts[k])?;
+                conditioned[k] = true;
+            }
+            let sup = model.mgr.support(f)?;
+            // The cluster's next variables are summed unweighted (their CPTs
+            // are factors of `f`).
+            let saved: Vec<Vec<f64>> = c
+                .next
+                .iter()
+                .map(|&k| {
+                    let v = model.state_vars[k].next;
+                    let arity = model.state_vars[k].values.len();
+                    std::mem::replace(&mut weights[v.index()], vec![1.0; arity])
+                })
+                .collect();
+            let mut lik = Vec::new();
+            let mut z = f64::NAN;
+            for i in 0..n {
+                let v = model.state_vars[i].var;
+                if !sup.contains(&v) {
+                    continue;
+                }
+                let others: Vec<Var> = sup.iter().copied().filter(|&w| w != v).collect();
+                let l = model.mgr.weighted_sum_out(f, &others, &weights)?;
+                let mut l = model.mgr.to_dense(l, &[v])?;
+                let t: f64 = l.iter().zip(&belief.marginals[i]).map(|(x, p)| x * p).sum();
+                if z.is_nan() {
+                    z = t;
+                }
+                if !(t.is_finite() && t > 0.0) {
+                    return Err(impossible(model, action, observation));
+                }
+                let m = l.iter().cloned().fold(0.0, f64::max);
+                l.iter_mut().for_each(|x| *x /= m);
+                post[i].iter_mut().zip(&l).for_each(|(p, x)| *p *= x);
+                lik.push((i, l));
+            }
+            for (&k, w) in c.next.iter().zip(saved) {
+                weights[model.state_vars[k].next.index()] = w;
+            }
+            if !z.is_nan() {
+                prob *= z;
+            }
+            built.push((ci, f, lik));
+        }
+        for row in &mut post {
+            let t: f64 = row.iter().sum();
+            if !(t.is_finite() && t > 0.0) {
+                return Err(impossible(model, action, observation));
+            }
+            row.iter_mut().for_each(|x| *x /= t);
+        }
+        // The other next variables are predicted again from the current
+        // marginals conditioned on every exact cluster's evidence.
+        let mut w2 = weights.clone();
+        for (sv, row) in model.state_vars.iter().zip(&post) {
+            w2[sv.var.index()] = row.clone();
+        }
+        if !built.is_empty() {
+            for &i in &plan.order {
+                if conditioned[i] {
+                    continue;
+                }
+                let sv = &model.state_vars[i];
+                let (v, arity) = (sv.next, sv.values.len());
+                let r = model.mgr.weighted_sum_out(cpts[i], &plan.cpt_sum[i], &w2)?;
+                let mut p = model.mgr.to_dense(r, &[v])?;
+                normalise_row(&mut p, arity);
+                w2[v.index()] = p.clone();
+                next[i] = p;
+            }
+        }
+        // Pass 2: each exact cluster conditions its next variables, its
+        // current variables weighted by the other clusters' evidence.
+        for (ci, f, lik) in &built {
+            let c = &plan.clusters[*ci];
+            let mut wc = weights.clone();
+            for (i, l) in lik {
+                let sv = &model.state_vars[*i];
+                wc[sv.var.index()] = post[*i]
+                    .iter()
+                    .zip(l)
+                    .map(|(p, x)| if *x > 0.0 { p / x } else { 0.0 })
+                    .collect();
             }
             let keep: Vec<Var> = c.next.iter().map(|&k| model.state_vars[k].next).collect();
             let sum: Vec<Var> = model
                 .mgr
-                .support(f)?
+                .support(*f)?
                 .into_iter()
                 .filter(|v| !keep.contains(v))
                 .collect();
-            let q = model.mgr.weighted_sum_out(f, &sum, &weights)?;
+            let q = model.mgr.weighted_sum_out(*f, &sum, &wc)?;
             let (z, marg) = cluster_marginals(model, q, &c.next)?;
             if !(z.is_finite() && z > 0.0) {
                 return Err(impossible(model, action, observation));
             }
-            prob *= z;
+            if lik.is_empty() {
+                prob *= z;
+            }
             for (&k, m) in c.next.iter().zip(marg) {
                 next[k] = m;
+            }
+        }
+        // Clusters too large to be exact: one observation function at a time.
+        for c in plan.clusters.iter().filter(|c| !c.exact) {
+            for &j in &c.obs {
+                let r = model.mgr.restrict(obs[j], &fixed)?;
+                prob *= condition_one(model, r, &mut w2, &mut next)?;
+                if !(prob.is_finite() && prob > 0.0) {
+                    return Err(impossible(model, action, observation));
+                }
             }
         }
         if !(prob.is_finite() && prob > 0.0) {
@@ -383,6 +520,63 @@ impl FactoredPlan {
         }
         Ok((FactoredBelief::new(model, next), prob))
     }
+}
+
+/// Conditions the factored next-state prior (`weights` of the current and next
+/// variables, `next` the next marginals) on one restricted observation function
+/// `r`: the marginals of its next variables become those of
+/// `prod_k p_k(s_k') * sum_s prod_i b_i(s_i) r(s, s')`. Returns the mass, the
+/// probability of the observation under that product.
+fn condition_one(
+    model: &mut Model,
+    r: Add,
+    weights: &mut [Vec<f64>],
+    next: &mut [Vec<f64>],
+) -> Result<f64, BeliefError> {
+    if let Some(c) = model.mgr.constant_value(r)? {
+        return Ok(c);
+    }
+    let sup = model.mgr.support(r)?;
+    let ks: Vec<usize> = (0..model.state_vars.len())
+        .filter(|&k| sup.contains(&model.state_vars[k].next))
+        .collect();
+    let cur: Vec<Var> = model
+        .state_vars
+        .iter()
+        .map(|sv| sv.var)
+        .filter(|v| sup.contains(v))
+        .collect();
+    let q = model.mgr.weighted_sum_out(r, &cur, &*weights)?;
+    if ks.is_empty() {
+        return Ok(model.mgr.constant_value(q)?.unwrap_or(f64::NAN));
+    }
+    let nv: Vec<Var> = ks.iter().map(|&k| model.state_vars[k].next).collect();
+    let mut z = f64::NAN;
+    let mut rows = Vec::with_capacity(ks.len());
+    for (i, &v) in nv.iter().enumerate() {
+        let others: Vec<Var> = nv.iter().copied().filter(|&w| w != v).collect();
+        let m = model.mgr.weighted_sum_out(q, &others, &*weights)?;
+        let lik = model.mgr.to_dense(m, &[v])?;
+        let mut row: Vec<f64> = lik
+            .iter()
+            .zip(&weights[v.index()])
+            .map(|(l, p)| l * p)
+            .collect();
+        let t: f64 = row.iter().sum();
+        if i == 0 {
+            z = t;
+        }
+        if !(t.is_finite() && t > 0.0) {
+            return Ok(0.0);
+        }
+        row.iter_mut().for_each(|x| *x /= t);
+        rows.push(row);
+    }
+    for ((&k, &v), row) in ks.iter().zip(&nv).zip(rows) {
+        weights[v.index()] = row.clone();
+        next[k] = row;
+    }
+    Ok(z)
 }
 
 /// The mass `z` of `q` (a diagram over the next variables of `vars`) and the
