@@ -206,7 +206,8 @@ pub struct Controller {
     horizon: Option<usize>,
     discount: f64,
     belief: Option<Tracked>,
-    /// The belief mode in use (`Exact` or `Factored`, never `Auto`).
+    /// The belief mode in use ([`BeliefMode::resolve`]: `Auto` switches from
+    /// exact to factored within an episode).
     mode: BeliefMode,
     /// How each action's factored update is computed (factored mode).
     fplan: Option<FactoredPlan>,
@@ -335,6 +336,10 @@ impl Controller {
         };
         let (plan, fplan) = match (&steps, mode) {
             (Steps::Pomdp(_), BeliefMode::Factored) => (None, Some(FactoredPlan::new(&mut model)?)),
+            (Steps::Pomdp(_), BeliefMode::Auto) => (
+                Some(UpdatePlan::new(&mut model)?),
+                Some(FactoredPlan::new(&mut model)?),
+            ),
             (Steps::Pomdp(_), _) => (Some(UpdatePlan::new(&mut model)?), None),
             (Steps::Mdp(_), _) => (None, None),
         };
@@ -478,10 +483,15 @@ impl Controller {
         }
     }
 
-    /// How the belief is tracked: [`BeliefMode::Exact`] or
-    /// [`BeliefMode::Factored`] (what `Auto` resolved to).
+    /// How the belief is tracked now: [`BeliefMode::Exact`] or
+    /// [`BeliefMode::Factored`] (what `Auto` resolved to; on a large model it
+    /// turns factored within an episode once the exact belief grows, and
+    /// exact again at the next reset).
     pub fn belief_mode(&self) -> BeliefMode {
-        self.mode
+        match (&self.belief, self.mode) {
+            (Some(Tracked::Factored(_)), _) | (None, BeliefMode::Factored) => BeliefMode::Factored,
+            _ => BeliefMode::Exact,
+        }
     }
 
     /// MDP policies: the tracked state, when known.
@@ -686,6 +696,9 @@ impl Controller {
                 None => None,
             };
             let nb = match b {
+                Tracked::Exact(b) if self.mode == BeliefMode::Auto => {
+                    self.auto_update(b, d.action, values)?
+                }
                 Tracked::Exact(b) => {
                     // Events that passed unseen since the last perceived one.
                     let b = belief::unperceived_mixture(&mut self.model, &b, d.action)?;
@@ -739,6 +752,48 @@ impl Controller {
                 Ok(belief::marginals(&mut self.model, &b)?)
             }
             Tracked::Factored(b) => Ok(b.marginals.clone()),
+        }
+    }
+
+    /// The update of an exact belief under `auto` on a large model: exact
+    /// within a budget of [`factored::AUTO_MAX_UPDATE_BUILT`] node
+    /// constructions, and while the result has at most
+    /// [`factored::AUTO_MAX_BELIEF_NODES`] nodes; else factored from here on
+    /// (the step from the marginals of `b`, or the marginals of the result).
+    fn auto_update(
+        &mut self,
+        b: Belief,
+        action: usize,
+        values: &[usize],
+    ) -> Result<Tracked, ControlError> {
+        let start = self.model.mgr.built();
+        self.model
+            .mgr
+            .set_build_limit(Some(start.saturating_add(factored::AUTO_MAX_UPDATE_BUILT)));
+        let r = match &self.plan {
+            Some(p) => p.update(&mut self.model, &b, action, values),
+            None => belief::update(&mut self.model, &b, action, values),
+        };
+        self.model.mgr.set_build_limit(None);
+        match r {
+            Ok(nb) if self.model.mgr.node_count(nb.dd)? <= factored::AUTO_MAX_BELIEF_NODES => {
+                Ok(Tracked::Exact(nb))
+            }
+            Ok(nb) => Ok(Tracked::Factored(FactoredBelief::from_joint(
+                &mut self.model,
+                nb.dd,
+            )?)),
+            Err(BeliefError::Add(AddError::BuildLimit { .. })) => {
+                let fb = FactoredBelief::from_joint(&mut self.model, b.dd)?;
+                let plan = match &self.fplan {
+                    Some(p) => p,
+                    None => self.fplan.insert(FactoredPlan::new(&mut self.model)?),
+                };
+                Ok(Tracked::Factored(
+                    plan.update(&mut self.model, &fb, action, values)?.0,
+                ))
+            }
+            Err(e) => Err(e.into()),
         }
     }
 

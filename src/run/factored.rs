@@ -19,40 +19,47 @@
 //!    state variable (current or next). A cluster `c` conditions the next
 //!    variables `N_c` its functions mention, and the children of the current
 //!    variables they mention (whose CPTs carry that evidence to the next step).
-//!    The posterior over `N_c`
-//!    is computed exactly from the product belief:
-//!    `q_c(s'_{N_c}) ∝ sum_s prod_i b_i(s_i) prod_{k in N_c} T_k prod_{j in c} O_j(o_j)`
-//!    (one product of the cluster's small diagrams, then one weighted sum over
-//!    the current variables and the other next variables, weighted by `b_i` and
-//!    `p_m`). The next marginals of the variables of `N_c` are those of `q_c`;
-//!    the variables no observation function mentions keep their prior `p_k`.
-//!    Observation functions that are constant once restricted only scale
-//!    `P(o)`. A cluster over more than [`MAX_EXACT_CLUSTER_VARS`] state
-//!    variables (a joint too large to build) is conditioned one observation
-//!    function at a time instead, each on the product of the marginals so far
-//!    (assumed density filtering).
+//!    Its diagram is `f_c = prod_{k in N_c} T_k prod_{j in c} O_j(o_j)` (a
+//!    product of small diagrams). Observation functions that are constant once
+//!    restricted only scale `P(o)`.
+//!    - *Pass 1*: the likelihood `L_c(s_i)` that the cluster's evidence gives
+//!      each current variable `s_i` of `f_c`: `f_c` summed over everything
+//!      else, weighted by the marginals (one weighted sum per variable). The
+//!      current marginals conditioned on all the evidence are
+//!      `b~_i ∝ b_i prod_c L_c`.
+//!    - The next variables no cluster conditions are predicted again from
+//!      `b~` (so evidence reaches unobserved variables through their parents).
+//!    - *Pass 2*: the posterior over `N_c` is `q_c(s'_{N_c}) ∝ sum f_c`
+//!      weighted by `b~_i / L_c` (the other clusters' evidence, not its own
+//!      twice) on the current variables and by `p_m` on next-step parents
+//!      outside `N_c`; the next marginals of `N_c` are those of `q_c`.
+//!
+//!    This is one pass of loopy belief propagation on the two-slice network,
+//!    with the clusters as exact factors. A cluster over more than
+//!    [`MAX_EXACT_CLUSTER_VARS`] state variables (a joint too large to build)
+//!    is conditioned one observation function at a time instead, each on the
+//!    product of the marginals so far (assumed density filtering).
 //!
 //! # The approximation and its error
 //!
 //! The ideal factored filter is Boyen–Koller (BK): project the exact one-step
 //! posterior of the product belief onto its marginals. The error of BK stays
 //! bounded over time: each projection adds at most an expected KL error `eps`
-//! (the mutual information the projection drops) and the stochastic transition
-//! contracts the accumulated error by a factor `(1 - gamma)` (its mixing rate),
-//! so the expected KL distance to the exact belief is at most `eps / gamma` at
-//! every step (Boyen & Koller, UAI 1998).
+//! (the mutual information the projection drops), and a stochastic
+//! transition with mixing rate `gamma` contracts the accumulated KL error by
+//! `(1 - gamma)`, so the expected KL distance to the exact belief stays below
+//! `eps / gamma` at every step (Boyen & Koller, UAI 1998).
 //!
-//! This update equals the BK projection when no observation function mentions
-//! two variables whose evidence is coupled elsewhere: when there are no
-//! observations (prediction), when there is one variable, or when the clusters'
-//! variables have no current parents in common with other clusters' or with
-//! the unobserved variables (and there are no synchronic arcs). Otherwise it
-//! is cheaper than BK: a cluster's evidence conditions its own next variables
-//! exactly, but does not flow back through shared current parents to the other
-//! variables' marginals (the "factored frontier" of Murphy & Weiss, 2001, with
-//! exact clusters for the observations). The measured marginal errors against
-//! exact tracking are in the project's tests (`tests/factored_belief.rs`) and
-//! README.
+//! This update equals the BK projection when there are no observations
+//! (prediction without synchronic arcs), when the model has one state
+//! variable, and when the clusters share no current parents (the belief
+//! stays a product: the tests check these to 1e-12). Otherwise it
+//! approximates BK itself: pass 2 treats the evidence of different clusters
+//! on a shared current variable as independent, and a large cluster is
+//! conditioned function by function. Measured against exact tracking
+//! (`tests/factored_belief.rs`, `examples/belief_step.rs error`): on a chain
+//! of three coupled machines the marginal error is at most 0.15 (mean
+//! 0.005), the same as BK's to 1e-5.
 //!
 //! # Impossible observations
 //!
@@ -77,19 +84,39 @@ pub enum BeliefMode {
     /// A product of per-variable marginals ([`crate::run::factored`]): an
     /// approximation whose update never builds a joint diagram.
     Factored,
-    /// Exact when it is cheap, factored otherwise ([`BeliefMode::resolve`]).
+    /// Exact when it is cheap, factored otherwise ([`BeliefMode::resolve`]):
+    /// exact on small models, and on large ones exact until the belief's
+    /// diagram grows past [`AUTO_MAX_BELIEF_NODES`] nodes in an episode.
     #[default]
     Auto,
 }
 
 /// `auto` tracks the exact belief of models with at most this many joint
 /// states (and of every model a factored belief cannot run: see
-/// [`BeliefMode::resolve`]). Measured on the IPPC 2011 POMDPs and the corpus
-/// (README, "Belief tracking"): exact updates stay well under a millisecond on
-/// the corpus models (at most a few thousand states) and grow with the joint
-/// belief's diagram beyond; factored updates cost about the same on small
-/// models and stay flat on large ones.
-pub const AUTO_EXACT_MAX_STATES: f64 = 65_536.0;
+/// [`BeliefMode::resolve`]), so small models never change behaviour (the
+/// number of states alone does not tell the cost of an exact step: see
+/// [`AUTO_MAX_UPDATE_BUILT`]).
+pub const AUTO_EXACT_MAX_STATES: f64 = 512.0;
+
+/// On larger models `auto` starts every episode exact and switches to the
+/// factored belief (the marginals of the exact one, then factored updates)
+/// once the exact belief's diagram has more than this many nodes. Measured on
+/// the IPPC 2011 POMDPs (README, "Belief tracking"): where the exact belief
+/// stays a small diagram (crossing traffic, elevators, navigation) exact
+/// updates are faster than factored ones; where it grows towards the joint
+/// (sysadmin: 2^20 states) an exact step costs seconds.
+pub const AUTO_MAX_BELIEF_NODES: usize = 2_000;
+
+/// `auto` on a model of more than [`AUTO_EXACT_MAX_STATES`] states also
+/// switches to the factored belief when an exact update would construct more
+/// than this many diagram nodes ([`add::Manager::built`], a deterministic
+/// measure of work, about a millisecond's worth): the update is stopped at
+/// the limit ([`add::Manager::set_build_limit`]) and the step is done
+/// factored from the marginals of the belief before it. IPPC sysadmin_2 has
+/// only 1,024 states, but its exact update (an elimination whose
+/// intermediate diagrams span current and next variables) costs about a
+/// second.
+pub const AUTO_MAX_UPDATE_BUILT: u64 = 50_000;
 
 impl BeliefMode {
     /// The mode's name as the command line spells it.
@@ -103,9 +130,12 @@ impl BeliefMode {
 
     /// The mode a model runs with: `Exact` and `Factored` as asked (a factored
     /// belief on a model whose unobservable events need the joint is an error,
-    /// [`factored_refusal`]); `Auto` is exact for models of at most
+    /// [`factored_refusal`]); `Auto` is `Exact` for models of at most
     /// [`AUTO_EXACT_MAX_STATES`] joint states and for models with unobservable
-    /// observations, factored otherwise.
+    /// observations, and stays `Auto` otherwise: exact until the belief has
+    /// more than [`AUTO_MAX_BELIEF_NODES`] nodes or an update would build more
+    /// than [`AUTO_MAX_UPDATE_BUILT`] nodes, then factored until the episode
+    /// ends.
     pub fn resolve(self, model: &Model) -> Result<BeliefMode, String> {
         match self {
             BeliefMode::Exact => Ok(BeliefMode::Exact),
@@ -122,7 +152,7 @@ impl BeliefMode {
                 if states <= AUTO_EXACT_MAX_STATES || factored_refusal(model).is_some() {
                     Ok(BeliefMode::Exact)
                 } else {
-                    Ok(BeliefMode::Factored)
+                    Ok(BeliefMode::Auto)
                 }
             }
         }
