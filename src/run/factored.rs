@@ -110,13 +110,14 @@ pub const AUTO_MAX_BELIEF_NODES: usize = 2_000;
 /// `auto` on a model of more than [`AUTO_EXACT_MAX_STATES`] states also
 /// switches to the factored belief when an exact update would construct more
 /// than this many diagram nodes ([`add::Manager::built`], a deterministic
-/// measure of work, about a millisecond's worth): the update is stopped at
+/// measure of work, about a millisecond's worth: at 50,000 sysadmin_1 stayed
+/// exact at 5-6 ms a step): the update is stopped at
 /// the limit ([`add::Manager::set_build_limit`]) and the step is done
 /// factored from the marginals of the belief before it. IPPC sysadmin_2 has
 /// only 1,024 states, but its exact update (an elimination whose
 /// intermediate diagrams span current and next variables) costs about a
 /// second.
-pub const AUTO_MAX_UPDATE_BUILT: u64 = 50_000;
+pub const AUTO_MAX_UPDATE_BUILT: u64 = 10_000;
 
 impl BeliefMode {
     /// The mode's name as the command line spells it.
