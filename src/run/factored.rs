@@ -232,6 +232,10 @@ struct Cluster {
 /// density filtering), which never builds more than one function's diagram.
 pub const MAX_EXACT_CLUSTER_VARS: usize = 12;
 
+/// An exact cluster after pass 1: its index, its diagram, and the likelihood
+/// it gives each current variable it mentions.
+type Built = (usize, Add, Vec<(usize, Vec<f64>)>);
+
 /// What the factored update of each action needs from the model's structure,
 /// worked out once (indices only: it survives garbage collections).
 #[derive(Clone, Debug)]
@@ -317,7 +321,7 @@ impl FactoredPlan {
             }
             let mut by_root: Vec<Option<usize>> = vec![None; obs.len()];
             let mut clusters: Vec<Cluster> = Vec::new();
-            for j in 0..obs.len() {
+            for (j, nx) in nexts.iter().enumerate() {
                 let r = find(&mut parent, j);
                 let c = match by_root[r] {
                     Some(c) => c,
@@ -332,7 +336,7 @@ impl FactoredPlan {
                     }
                 };
                 clusters[c].obs.push(j);
-                clusters[c].next.extend(&nexts[j]);
+                clusters[c].next.extend(nx);
             }
             for c in &mut clusters {
                 c.next.sort_by_key(|&i| model.state_vars[i].next.index());
@@ -407,7 +411,7 @@ impl FactoredPlan {
         let mut prob = 1.0;
         let one = model.mgr.one();
         let mut post: Vec<Vec<f64>> = belief.marginals.clone();
-        let mut built: Vec<(usize, Add, Vec<(usize, Vec<f64>)>)> = Vec::new();
+        let mut built: Vec<Built> = Vec::new();
         let mut conditioned = vec![false; n];
         for (ci, c) in plan.clusters.iter().enumerate() {
             if !c.exact {
@@ -449,7 +453,7 @@ impl FactoredPlan {
                 .collect();
             let mut lik = Vec::new();
             let mut z = f64::NAN;
-            for i in 0..n {
+            for (i, row) in post.iter_mut().enumerate() {
                 let v = model.state_vars[i].var;
                 if !sup.contains(&v) {
                     continue;
@@ -466,7 +470,7 @@ impl FactoredPlan {
                 }
                 let m = l.iter().cloned().fold(0.0, f64::max);
                 l.iter_mut().for_each(|x| *x /= m);
-                post[i].iter_mut().zip(&l).for_each(|(p, x)| *p *= x);
+                row.iter_mut().zip(&l).for_each(|(p, x)| *p *= x);
                 lik.push((i, l));
             }
             for (&k, w) in c.next.iter().zip(saved) {
