@@ -19,6 +19,9 @@ pub struct RunArgs {
     /// JSON lines protocol instead of the readable prompt.
     #[arg(long)]
     pub json: bool,
+    /// How the controller tracks the belief.
+    #[arg(long, value_enum, default_value_t = super::simulate::BeliefArg::Auto)]
+    pub belief: super::simulate::BeliefArg,
     /// Seed of the lookahead's observation draws (same seed, same decisions).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -29,7 +32,8 @@ pub struct RunArgs {
 
 /// Runs `sperseus run`.
 pub fn run(args: RunArgs) -> ExitCode {
-    let mut ctrl = match super::simulate::load_controller(&args.model, &args.policy) {
+    let mut ctrl =
+        match super::simulate::load_controller(&args.model, &args.policy, args.belief.into()) {
         Ok(c) => c,
         Err(code) => return code,
     };

@@ -2,6 +2,8 @@
 //!
 //! - [`belief`]: exact belief tracking on joint ADD beliefs (updates,
 //!   observation probabilities, marginals).
+//! - [`factored`]: factored (product of marginals) belief tracking for large
+//!   models, and the [`BeliefMode`] a controller runs with.
 //! - [`controller`]: the [`Controller`], a policy and its model with the
 //!   current belief: best action, IR choices, updates on observations.
 //! - [`lookahead`]: online expectimax search from the current belief with a
@@ -17,6 +19,7 @@
 
 pub mod belief;
 pub mod controller;
+pub mod factored;
 pub mod lookahead;
 pub mod scenario;
 pub mod session;
@@ -24,3 +27,4 @@ pub mod simulate;
 pub mod trace;
 
 pub use controller::{ControlError, Controller, Decision};
+pub use factored::BeliefMode;
