@@ -132,7 +132,7 @@ fn solve_model(
             .collect::<Result<_, _>>()
             .unwrap_or_default();
         ctx.sawtooth = timed(
-            |t| &mut t.upper,
+            |t| &mut t.fib,
             || super::upper::Sawtooth::new(model, gamma, &q, tol),
         )?;
     }

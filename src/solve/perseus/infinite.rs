@@ -104,7 +104,7 @@ pub(super) fn infinite(
             },
         )?;
         if let Some(st) = ctx.sawtooth.as_mut() {
-            timed(|t| &mut t.upper, || st.add_points(&points));
+            timed(|t| &mut t.add_points, || st.add_points(&points));
         }
         if explorable {
             let st = ctx.sawtooth.as_mut().expect("explorable");
@@ -114,7 +114,7 @@ pub(super) fn infinite(
                 epsilon: tol,
             };
             let extra = timed(
-                |t| &mut t.sampling,
+                |t| &mut t.explore,
                 || explore(model, st, ctx.gamma, &set, &points, &trials, clock),
             )?;
             points.extend(extra);
@@ -225,7 +225,7 @@ pub(super) fn infinite(
     } else if let Some(st) = ctx.sawtooth.as_ref() {
         if joint_phase::applicable(model, st.tables()) {
             set = timed(
-                |t| &mut t.upper,
+                |t| &mut t.joint,
                 || joint_phase::joint_phase(model, st.tables(), ctx.gamma, set, tol),
             )?;
         }
@@ -249,7 +249,7 @@ pub(super) fn infinite(
         horizon: None,
         upper_bound: {
             if let Some(st) = ctx.sawtooth.as_mut() {
-                timed(|t| &mut t.upper, || st.finish());
+                timed(|t| &mut t.finish, || st.finish());
             }
             best(ctx.upper_qmdp, ctx.sawtooth.as_ref())
         },

@@ -73,79 +73,179 @@ impl Ord for Pending {
 }
 
 /// The dense state of the phase.
+///
+/// The projections and the vectors are stored with the vectors contiguous
+/// (`[s * cap + k]`), so the value of every vector at a belief is one pass over
+/// the belief's support, each vector's sum added up in the belief's order (the
+/// same sums, bit for bit, as one dot product per vector).
 struct Phase<'t> {
     t: &'t FlatTables,
     gamma: f64,
     /// Dense vectors and their actions.
     alphas: Vec<Vec<f64>>,
     actions: Vec<usize>,
-    /// `g[k][a][o * S + s] = sum_s' T(s'|s,a) O(o|s,s',a) alpha_k(s')`.
-    g: Vec<Vec<Vec<f64>>>,
+    /// Room per row of `at` and `g` (at least the number of vectors).
+    cap: usize,
+    /// `at[s * cap + k] = alpha_k(s)`.
+    at: Vec<f64>,
+    /// `g[a * O + o][s * cap + k] = sum_s' T(s'|s,a) O(o|s,s',a) alpha_k(s')`.
+    g: Vec<Vec<f64>>,
+    /// Scratch: one sum per vector.
+    acc: Vec<f64>,
     work: u64,
 }
 
+/// The value of an empty `f64` sum (the start of every sum below, as in
+/// `Iterator::sum`).
+fn zero() -> f64 {
+    std::iter::empty::<f64>().sum()
+}
+
+/// `out[k] = sum_(s, p) in b p * rows[s * cap + k]` for `k < out.len()`, each
+/// sum in the order of `b`.
+fn values_into(b: &[(usize, f64)], rows: &[f64], cap: usize, out: &mut [f64]) {
+    let n = out.len();
+    out.iter_mut().for_each(|x| *x = zero());
+    for &(s, p) in b {
+        let row = &rows[s * cap..s * cap + n];
+        for (x, &r) in out.iter_mut().zip(row) {
+            *x += p * r;
+        }
+    }
+}
+
+/// The first index of the largest value (`(0, -inf)` when empty).
+fn first_max(xs: &[f64]) -> (usize, f64) {
+    let mut best = (0, f64::NEG_INFINITY);
+    for (k, &x) in xs.iter().enumerate() {
+        if x > best.1 {
+            best = (k, x);
+        }
+    }
+    best
+}
+
 impl Phase<'_> {
+    fn new(t: &FlatTables, gamma: f64) -> Phase<'_> {
+        Phase {
+            t,
+            gamma,
+            alphas: Vec::new(),
+            actions: Vec::new(),
+            cap: 0,
+            at: Vec::new(),
+            g: vec![Vec::new(); t.actions.len() * t.observations],
+            acc: Vec::new(),
+            work: 0,
+        }
+    }
+
+    /// Makes room for one more vector in every row.
+    fn grow(&mut self) {
+        let n = self.alphas.len();
+        if n < self.cap {
+            return;
+        }
+        let ns = self.t.states;
+        let cap = (2 * self.cap).max(16);
+        let widen = |old: &[f64], old_cap: usize| -> Vec<f64> {
+            let mut out = vec![0.0; ns * cap];
+            if old_cap > 0 {
+                for s in 0..ns {
+                    out[s * cap..s * cap + n].copy_from_slice(&old[s * old_cap..s * old_cap + n]);
+                }
+            }
+            out
+        };
+        self.at = widen(&self.at, self.cap);
+        for row in &mut self.g {
+            *row = widen(row, self.cap);
+        }
+        self.cap = cap;
+    }
+
+    /// Stores the projections of vector `k` (the last one).
     fn project(&mut self, k: usize) {
         let t = self.t;
-        let (ns, no) = (t.states, t.observations);
-        let mut per_action = Vec::with_capacity(t.actions.len());
-        for act in &t.actions {
-            let mut g = vec![0.0f64; ns * no];
+        let (ns, no, cap) = (t.states, t.observations, self.cap);
+        let alpha = &self.alphas[k];
+        let mut v = Vec::new();
+        for (a, act) in t.actions.iter().enumerate() {
             for s in 0..ns {
-                for (j, &(s2, p)) in act.next[s].iter().enumerate() {
-                    let v = p * self.alphas[k][s2 as usize];
-                    let row = &act.obs[s][j * no..(j + 1) * no];
-                    for (o, &x) in row.iter().enumerate() {
-                        g[o * ns + s] += v * x;
+                v.clear();
+                v.extend(act.next[s].iter().map(|&(s2, p)| p * alpha[s2 as usize]));
+                let obs = &act.obs[s];
+                for o in 0..no {
+                    // 0.0 plus the terms in successor order, as a running sum.
+                    let mut x = 0.0f64;
+                    for (j, &vj) in v.iter().enumerate() {
+                        x += vj * obs[j * no + o];
                     }
+                    self.g[a * no + o][s * cap + k] = x;
                 }
                 self.work += (act.next[s].len() * no) as u64;
             }
-            per_action.push(g);
         }
-        self.g.push(per_action);
     }
 
     fn push(&mut self, alpha: Vec<f64>, action: usize) {
+        self.grow();
+        let k = self.alphas.len();
+        for (s, &x) in alpha.iter().enumerate() {
+            self.at[s * self.cap + k] = x;
+        }
         self.alphas.push(alpha);
         self.actions.push(action);
-        self.project(self.alphas.len() - 1);
+        self.project(k);
+    }
+
+    /// Keeps the vectors `k` with `keep[k]`, in order.
+    fn retain(&mut self, keep: &[bool]) {
+        let kept: Vec<usize> = (0..keep.len()).filter(|&k| keep[k]).collect();
+        let (ns, cap) = (self.t.states, self.cap);
+        let compact = |rows: &mut Vec<f64>| {
+            for s in 0..ns {
+                for (i, &k) in kept.iter().enumerate() {
+                    rows[s * cap + i] = rows[s * cap + k];
+                }
+            }
+        };
+        compact(&mut self.at);
+        for row in &mut self.g {
+            compact(row);
+        }
+        let mut k = 0;
+        self.alphas.retain(|_| (keep[k], k += 1).0);
+        k = 0;
+        self.actions.retain(|_| (keep[k], k += 1).0);
     }
 
     /// The best vector at `b` and its value.
     fn best(&mut self, b: &[(usize, f64)]) -> (usize, f64) {
-        let mut best = (0, f64::NEG_INFINITY);
-        for (k, al) in self.alphas.iter().enumerate() {
-            let x: f64 = b.iter().map(|&(s, p)| p * al[s]).sum();
-            if x > best.1 {
-                best = (k, x);
-            }
-        }
-        self.work += (b.len() * self.alphas.len()) as u64;
-        best
+        let n = self.alphas.len();
+        self.acc.resize(n, 0.0);
+        values_into(b, &self.at, self.cap, &mut self.acc);
+        self.work += (b.len() * n) as u64;
+        first_max(&self.acc)
     }
 
     /// The point backup at `b`: its value, action and per-observation choices.
     fn backup(&mut self, b: &[(usize, f64)]) -> (f64, usize, Vec<usize>) {
         let t = self.t;
-        let (ns, no) = (t.states, t.observations);
+        let no = t.observations;
+        let n = self.alphas.len();
+        self.acc.resize(n, 0.0);
         let mut best = (f64::NEG_INFINITY, 0, Vec::new());
         for (a, act) in t.actions.iter().enumerate() {
             let mut q: f64 = b.iter().map(|&(s, p)| p * act.reward[s]).sum();
             let mut choice = Vec::with_capacity(no);
             for o in 0..no {
-                let mut top = (0usize, f64::NEG_INFINITY);
-                for (k, gk) in self.g.iter().enumerate() {
-                    let row = &gk[a][o * ns..(o + 1) * ns];
-                    let x: f64 = b.iter().map(|&(s, p)| p * row[s]).sum();
-                    if x > top.1 {
-                        top = (k, x);
-                    }
-                }
+                values_into(b, &self.g[a * no + o], self.cap, &mut self.acc);
+                let top = first_max(&self.acc);
                 q += self.gamma * top.1;
                 choice.push(top.0);
             }
-            self.work += (b.len() * no * self.g.len()) as u64;
+            self.work += (b.len() * no * n) as u64;
             if q > best.0 {
                 best = (q, a, choice);
             }
@@ -156,13 +256,13 @@ impl Phase<'_> {
     /// The vector of action `a` with choices `choice`.
     fn vector(&mut self, a: usize, choice: &[usize]) -> Vec<f64> {
         let t = self.t;
-        let (ns, no) = (t.states, t.observations);
+        let (ns, no, cap) = (t.states, t.observations, self.cap);
         let reward = &t.actions[a].reward;
         let mut out = Vec::with_capacity(ns);
         for (s, &r) in reward.iter().enumerate().take(ns) {
             let mut x = 0.0;
             for (o, &k) in choice.iter().enumerate() {
-                x += self.g[k][a][o * ns + s];
+                x += self.g[a * no + o][s * cap + k];
             }
             out.push(r + self.gamma * x);
         }
@@ -210,14 +310,7 @@ pub(super) fn joint_phase(
         return Ok(set);
     }
     let cur = model.current_vars();
-    let mut ph = Phase {
-        t: tables,
-        gamma,
-        alphas: Vec::new(),
-        actions: Vec::new(),
-        g: Vec::new(),
-        work: 0,
-    };
+    let mut ph = Phase::new(tables, gamma);
     for v in &set {
         let d = model.mgr.to_dense(v.alpha, &cur)?;
         ph.push(d, v.action);
@@ -269,12 +362,23 @@ pub(super) fn joint_phase(
     // Sweeps, the farthest beliefs first (so that a sweep carries values back
     // to b0), until no belief improves by more than the margin; after each,
     // only the vectors best at some belief stay.
+    let profile = std::env::var_os("SPERSEUS_PROFILE").is_some();
+    if profile {
+        eprintln!(
+            "joint phase: {} beliefs, {} vectors, expansion work {}",
+            beliefs.len(),
+            ph.alphas.len(),
+            ph.work
+        );
+    }
+    let mut sweeps = 0;
     let margin = tol * 1e-6;
     let mut fresh = vec![false; old];
     for _ in 0..MAX_SWEEPS {
         if ph.work > WORK {
             break;
         }
+        sweeps += 1;
         let mut improved = false;
         for b in beliefs.iter().rev() {
             if ph.work > WORK {
@@ -293,17 +397,19 @@ pub(super) fn joint_phase(
         for b in &beliefs {
             keep[ph.best(b).0] = true;
         }
+        ph.retain(&keep);
         let mut k = 0;
-        ph.alphas.retain(|_| (keep[k], k += 1).0);
-        k = 0;
-        ph.actions.retain(|_| (keep[k], k += 1).0);
-        k = 0;
-        ph.g.retain(|_| (keep[k], k += 1).0);
-        k = 0;
         fresh.retain(|_| (keep[k], k += 1).0);
         if !improved {
             break;
         }
+    }
+    if profile {
+        eprintln!(
+            "joint phase: {sweeps} sweeps, {} vectors, work {}",
+            ph.alphas.len(),
+            ph.work
+        );
     }
     let mut out = set;
     let ir = out[0].ir.clone();

@@ -21,6 +21,11 @@ pub(super) struct Timers {
     pub(super) point_values: f64,
     pub(super) evaluation: f64,
     pub(super) upper: f64,
+    pub(super) joint: f64,
+    pub(super) explore: f64,
+    pub(super) finish: f64,
+    pub(super) fib: f64,
+    pub(super) add_points: f64,
 }
 
 thread_local! {
