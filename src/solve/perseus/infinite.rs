@@ -226,7 +226,15 @@ pub(super) fn infinite(
         if joint_phase::applicable(model, st.tables()) {
             set = timed(
                 |t| &mut t.joint,
-                || joint_phase::joint_phase(model, st.tables(), ctx.gamma, set, tol),
+                || {
+                    joint_phase::joint_phase(
+                        model,
+                        st.tables(),
+                        ctx.gamma,
+                        set,
+                        (tol, opts.threads),
+                    )
+                },
             )?;
         }
     }

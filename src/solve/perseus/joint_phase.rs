@@ -101,17 +101,63 @@ fn zero() -> f64 {
     std::iter::empty::<f64>().sum()
 }
 
-/// `out[k] = sum_(s, p) in b p * rows[s * cap + k]` for `k < out.len()`, each
-/// sum in the order of `b`.
-fn values_into(b: &[(usize, f64)], rows: &[f64], cap: usize, out: &mut [f64]) {
+/// `out[i] = sum_(s, p) in b p * rows[s * cap + lo + i]` for `i < out.len()`,
+/// each sum in the order of `b`.
+fn values_into(b: &[(usize, f64)], rows: &[f64], cap: usize, lo: usize, out: &mut [f64]) {
     let n = out.len();
     out.iter_mut().for_each(|x| *x = zero());
     for &(s, p) in b {
-        let row = &rows[s * cap..s * cap + n];
+        let row = &rows[s * cap + lo..s * cap + lo + n];
         for (x, &r) in out.iter_mut().zip(row) {
             *x += p * r;
         }
     }
+}
+
+/// Continues `best` (the first largest value among earlier indices) over
+/// `xs`, whose first index is `lo`.
+fn first_max_from(mut best: (usize, f64), lo: usize, xs: &[f64]) -> (usize, f64) {
+    for (i, &x) in xs.iter().enumerate() {
+        if x > best.1 {
+            best = (lo + i, x);
+        }
+    }
+    best
+}
+
+/// A belief's best vector and best projection per (action, observation)
+/// among the first vectors of the phase, computed for a batch of beliefs at a
+/// time (on `--threads` threads).
+struct Head {
+    best: (usize, f64),
+    /// `top[a * O + o]`.
+    top: Vec<(usize, f64)>,
+}
+
+/// Beliefs per batch of [`Head`]s: a batch reads each (action, observation)
+/// block of projections once while it is in the cache.
+const BATCH: usize = 32;
+
+/// The [`Head`]s of `bs` among the first `n` vectors (`at`, `g`: see [`Phase`]).
+fn heads_of(at: &[f64], g: &[Vec<f64>], cap: usize, n: usize, bs: &[&[(usize, f64)]]) -> Vec<Head> {
+    let mut acc = vec![0.0; n];
+    let mut out: Vec<Head> = bs
+        .iter()
+        .map(|b| {
+            values_into(b, at, cap, 0, &mut acc);
+            Head {
+                best: first_max(&acc),
+                top: Vec::with_capacity(g.len()),
+            }
+        })
+        .collect();
+    for rows in g {
+        for (b, h) in bs.iter().zip(&mut out) {
+            values_into(b, rows, cap, 0, &mut acc);
+            h.top.push(first_max(&acc));
+        }
+    }
+    out
 }
 
 /// The first index of the largest value (`(0, -inf)` when empty).
@@ -224,7 +270,7 @@ impl Phase<'_> {
     fn best(&mut self, b: &[(usize, f64)]) -> (usize, f64) {
         let n = self.alphas.len();
         self.acc.resize(n, 0.0);
-        values_into(b, &self.at, self.cap, &mut self.acc);
+        values_into(b, &self.at, self.cap, 0, &mut self.acc);
         self.work += (b.len() * n) as u64;
         first_max(&self.acc)
     }
@@ -240,8 +286,69 @@ impl Phase<'_> {
             let mut q: f64 = b.iter().map(|&(s, p)| p * act.reward[s]).sum();
             let mut choice = Vec::with_capacity(no);
             for o in 0..no {
-                values_into(b, &self.g[a * no + o], self.cap, &mut self.acc);
+                values_into(b, &self.g[a * no + o], self.cap, 0, &mut self.acc);
                 let top = first_max(&self.acc);
+                q += self.gamma * top.1;
+                choice.push(top.0);
+            }
+            self.work += (b.len() * no * n) as u64;
+            if q > best.0 {
+                best = (q, a, choice);
+            }
+        }
+        best
+    }
+
+    /// The [`Head`]s of `bs` among the current vectors, on `threads` threads
+    /// (the same whatever their number).
+    fn heads(&self, bs: &[&[(usize, f64)]], threads: usize) -> Vec<Head> {
+        let n = self.alphas.len();
+        let (at, g, cap) = (&self.at[..], &self.g[..], self.cap);
+        if threads <= 1 || bs.len() < 2 {
+            return heads_of(at, g, cap, n, bs);
+        }
+        let per = bs.len().div_ceil(threads);
+        std::thread::scope(|scope| {
+            let mut chunks = bs.chunks(per);
+            let first = chunks.next().unwrap_or(&[]);
+            let handles: Vec<_> = chunks
+                .map(|c| scope.spawn(move || heads_of(at, g, cap, n, c)))
+                .collect();
+            let mut out = heads_of(at, g, cap, n, first);
+            for h in handles {
+                out.extend(h.join().expect("joint phase worker"));
+            }
+            out
+        })
+    }
+
+    /// [`best`](Self::best) from `head`, computed when there were `n0` vectors.
+    fn best_with(&mut self, b: &[(usize, f64)], head: &Head, n0: usize) -> (usize, f64) {
+        let n = self.alphas.len();
+        self.acc.resize(n - n0, 0.0);
+        values_into(b, &self.at, self.cap, n0, &mut self.acc);
+        self.work += (b.len() * n) as u64;
+        first_max_from(head.best, n0, &self.acc)
+    }
+
+    /// [`backup`](Self::backup) from `head`, computed when there were `n0` vectors.
+    fn backup_with(
+        &mut self,
+        b: &[(usize, f64)],
+        head: &Head,
+        n0: usize,
+    ) -> (f64, usize, Vec<usize>) {
+        let t = self.t;
+        let no = t.observations;
+        let n = self.alphas.len();
+        self.acc.resize(n - n0, 0.0);
+        let mut best = (f64::NEG_INFINITY, 0, Vec::new());
+        for (a, act) in t.actions.iter().enumerate() {
+            let mut q: f64 = b.iter().map(|&(s, p)| p * act.reward[s]).sum();
+            let mut choice = Vec::with_capacity(no);
+            for o in 0..no {
+                values_into(b, &self.g[a * no + o], self.cap, n0, &mut self.acc);
+                let top = first_max_from(head.top[a * no + o], n0, &self.acc);
                 q += self.gamma * top.1;
                 choice.push(top.0);
             }
@@ -298,13 +405,14 @@ fn sparse(d: &[f64]) -> Vec<(usize, f64)> {
 }
 
 /// Runs the phase on `set` (the final Perseus set) and returns it with the new
-/// vectors that are best at some joint belief.
+/// vectors that are best at some joint belief. The sweeps' dot products run on
+/// `threads` threads; the result does not depend on their number.
 pub(super) fn joint_phase(
     model: &mut Model,
     tables: &FlatTables,
     gamma: f64,
     set: Vec<Vector>,
-    tol: f64,
+    (tol, threads): (f64, usize),
 ) -> AddResult<Vec<Vector>> {
     if set.is_empty() {
         return Ok(set);
@@ -380,17 +488,28 @@ pub(super) fn joint_phase(
         }
         sweeps += 1;
         let mut improved = false;
-        for b in beliefs.iter().rev() {
+        // The beliefs in batches: each batch's heads against the vectors at
+        // its start, then in turn the newer vectors (Gauss-Seidel, as one
+        // belief at a time against every vector).
+        let order: Vec<&[(usize, f64)]> = beliefs.iter().rev().map(Vec::as_slice).collect();
+        'sweep: for batch in order.chunks(BATCH) {
             if ph.work > WORK {
                 break;
             }
-            let (_, now) = ph.best(b);
-            let (q, a, choice) = ph.backup(b);
-            if q > now + margin {
-                let v = ph.vector(a, &choice);
-                ph.push(v, a);
-                fresh.push(true);
-                improved = true;
+            let n0 = ph.alphas.len();
+            let heads = ph.heads(batch, threads);
+            for (b, head) in batch.iter().zip(&heads) {
+                if ph.work > WORK {
+                    break 'sweep;
+                }
+                let (_, now) = ph.best_with(b, head, n0);
+                let (q, a, choice) = ph.backup_with(b, head, n0);
+                if q > now + margin {
+                    let v = ph.vector(a, &choice);
+                    ph.push(v, a);
+                    fresh.push(true);
+                    improved = true;
+                }
             }
         }
         let mut keep = vec![false; ph.alphas.len()];
