@@ -73,79 +73,286 @@ impl Ord for Pending {
 }
 
 /// The dense state of the phase.
+///
+/// The projections and the vectors are stored with the vectors contiguous
+/// (`[s * cap + k]`), so the value of every vector at a belief is one pass over
+/// the belief's support, each vector's sum added up in the belief's order (the
+/// same sums, bit for bit, as one dot product per vector).
 struct Phase<'t> {
     t: &'t FlatTables,
     gamma: f64,
     /// Dense vectors and their actions.
     alphas: Vec<Vec<f64>>,
     actions: Vec<usize>,
-    /// `g[k][a][o * S + s] = sum_s' T(s'|s,a) O(o|s,s',a) alpha_k(s')`.
-    g: Vec<Vec<Vec<f64>>>,
+    /// Room per row of `at` and `g` (at least the number of vectors).
+    cap: usize,
+    /// `at[s * cap + k] = alpha_k(s)`.
+    at: Vec<f64>,
+    /// `g[a * O + o][s * cap + k] = sum_s' T(s'|s,a) O(o|s,s',a) alpha_k(s')`.
+    g: Vec<Vec<f64>>,
+    /// Scratch: one sum per vector.
+    acc: Vec<f64>,
     work: u64,
 }
 
+/// The value of an empty `f64` sum (the start of every sum below, as in
+/// `Iterator::sum`).
+fn zero() -> f64 {
+    std::iter::empty::<f64>().sum()
+}
+
+/// `out[i] = sum_(s, p) in b p * rows[s * cap + lo + i]` for `i < out.len()`,
+/// each sum in the order of `b`.
+fn values_into(b: &[(usize, f64)], rows: &[f64], cap: usize, lo: usize, out: &mut [f64]) {
+    let n = out.len();
+    out.iter_mut().for_each(|x| *x = zero());
+    for &(s, p) in b {
+        let row = &rows[s * cap + lo..s * cap + lo + n];
+        for (x, &r) in out.iter_mut().zip(row) {
+            *x += p * r;
+        }
+    }
+}
+
+/// Continues `best` (the first largest value among earlier indices) over
+/// `xs`, whose first index is `lo`.
+fn first_max_from(mut best: (usize, f64), lo: usize, xs: &[f64]) -> (usize, f64) {
+    for (i, &x) in xs.iter().enumerate() {
+        if x > best.1 {
+            best = (lo + i, x);
+        }
+    }
+    best
+}
+
+/// A belief's best vector and best projection per (action, observation)
+/// among the first vectors of the phase, computed for a batch of beliefs at a
+/// time (on `--threads` threads).
+struct Head {
+    best: (usize, f64),
+    /// `top[a * O + o]`.
+    top: Vec<(usize, f64)>,
+}
+
+/// Beliefs per batch of [`Head`]s: a batch reads each (action, observation)
+/// block of projections once while it is in the cache.
+const BATCH: usize = 32;
+
+/// The [`Head`]s of `bs` among the first `n` vectors (`at`, `g`: see [`Phase`]).
+fn heads_of(at: &[f64], g: &[Vec<f64>], cap: usize, n: usize, bs: &[&[(usize, f64)]]) -> Vec<Head> {
+    let mut acc = vec![0.0; n];
+    let mut out: Vec<Head> = bs
+        .iter()
+        .map(|b| {
+            values_into(b, at, cap, 0, &mut acc);
+            Head {
+                best: first_max(&acc),
+                top: Vec::with_capacity(g.len()),
+            }
+        })
+        .collect();
+    for rows in g {
+        for (b, h) in bs.iter().zip(&mut out) {
+            values_into(b, rows, cap, 0, &mut acc);
+            h.top.push(first_max(&acc));
+        }
+    }
+    out
+}
+
+/// The first index of the largest value (`(0, -inf)` when empty).
+fn first_max(xs: &[f64]) -> (usize, f64) {
+    let mut best = (0, f64::NEG_INFINITY);
+    for (k, &x) in xs.iter().enumerate() {
+        if x > best.1 {
+            best = (k, x);
+        }
+    }
+    best
+}
+
 impl Phase<'_> {
+    fn new(t: &FlatTables, gamma: f64) -> Phase<'_> {
+        Phase {
+            t,
+            gamma,
+            alphas: Vec::new(),
+            actions: Vec::new(),
+            cap: 0,
+            at: Vec::new(),
+            g: vec![Vec::new(); t.actions.len() * t.observations],
+            acc: Vec::new(),
+            work: 0,
+        }
+    }
+
+    /// Makes room for one more vector in every row.
+    fn grow(&mut self) {
+        let n = self.alphas.len();
+        if n < self.cap {
+            return;
+        }
+        let ns = self.t.states;
+        let cap = (2 * self.cap).max(16);
+        let widen = |old: &[f64], old_cap: usize| -> Vec<f64> {
+            let mut out = vec![0.0; ns * cap];
+            if old_cap > 0 {
+                for s in 0..ns {
+                    out[s * cap..s * cap + n].copy_from_slice(&old[s * old_cap..s * old_cap + n]);
+                }
+            }
+            out
+        };
+        self.at = widen(&self.at, self.cap);
+        for row in &mut self.g {
+            *row = widen(row, self.cap);
+        }
+        self.cap = cap;
+    }
+
+    /// Stores the projections of vector `k` (the last one).
     fn project(&mut self, k: usize) {
         let t = self.t;
-        let (ns, no) = (t.states, t.observations);
-        let mut per_action = Vec::with_capacity(t.actions.len());
-        for act in &t.actions {
-            let mut g = vec![0.0f64; ns * no];
+        let (ns, no, cap) = (t.states, t.observations, self.cap);
+        let alpha = &self.alphas[k];
+        let mut v = Vec::new();
+        for (a, act) in t.actions.iter().enumerate() {
             for s in 0..ns {
-                for (j, &(s2, p)) in act.next[s].iter().enumerate() {
-                    let v = p * self.alphas[k][s2 as usize];
-                    let row = &act.obs[s][j * no..(j + 1) * no];
-                    for (o, &x) in row.iter().enumerate() {
-                        g[o * ns + s] += v * x;
+                v.clear();
+                v.extend(act.next[s].iter().map(|&(s2, p)| p * alpha[s2 as usize]));
+                let obs = &act.obs[s];
+                for o in 0..no {
+                    // 0.0 plus the terms in successor order, as a running sum.
+                    let mut x = 0.0f64;
+                    for (j, &vj) in v.iter().enumerate() {
+                        x += vj * obs[j * no + o];
                     }
+                    self.g[a * no + o][s * cap + k] = x;
                 }
                 self.work += (act.next[s].len() * no) as u64;
             }
-            per_action.push(g);
         }
-        self.g.push(per_action);
     }
 
     fn push(&mut self, alpha: Vec<f64>, action: usize) {
+        self.grow();
+        let k = self.alphas.len();
+        for (s, &x) in alpha.iter().enumerate() {
+            self.at[s * self.cap + k] = x;
+        }
         self.alphas.push(alpha);
         self.actions.push(action);
-        self.project(self.alphas.len() - 1);
+        self.project(k);
+    }
+
+    /// Keeps the vectors `k` with `keep[k]`, in order.
+    fn retain(&mut self, keep: &[bool]) {
+        let kept: Vec<usize> = (0..keep.len()).filter(|&k| keep[k]).collect();
+        let (ns, cap) = (self.t.states, self.cap);
+        let compact = |rows: &mut Vec<f64>| {
+            for s in 0..ns {
+                for (i, &k) in kept.iter().enumerate() {
+                    rows[s * cap + i] = rows[s * cap + k];
+                }
+            }
+        };
+        compact(&mut self.at);
+        for row in &mut self.g {
+            compact(row);
+        }
+        let mut k = 0;
+        self.alphas.retain(|_| (keep[k], k += 1).0);
+        k = 0;
+        self.actions.retain(|_| (keep[k], k += 1).0);
     }
 
     /// The best vector at `b` and its value.
     fn best(&mut self, b: &[(usize, f64)]) -> (usize, f64) {
-        let mut best = (0, f64::NEG_INFINITY);
-        for (k, al) in self.alphas.iter().enumerate() {
-            let x: f64 = b.iter().map(|&(s, p)| p * al[s]).sum();
-            if x > best.1 {
-                best = (k, x);
-            }
-        }
-        self.work += (b.len() * self.alphas.len()) as u64;
-        best
+        let n = self.alphas.len();
+        self.acc.resize(n, 0.0);
+        values_into(b, &self.at, self.cap, 0, &mut self.acc);
+        self.work += (b.len() * n) as u64;
+        first_max(&self.acc)
     }
 
     /// The point backup at `b`: its value, action and per-observation choices.
     fn backup(&mut self, b: &[(usize, f64)]) -> (f64, usize, Vec<usize>) {
         let t = self.t;
-        let (ns, no) = (t.states, t.observations);
+        let no = t.observations;
+        let n = self.alphas.len();
+        self.acc.resize(n, 0.0);
         let mut best = (f64::NEG_INFINITY, 0, Vec::new());
         for (a, act) in t.actions.iter().enumerate() {
             let mut q: f64 = b.iter().map(|&(s, p)| p * act.reward[s]).sum();
             let mut choice = Vec::with_capacity(no);
             for o in 0..no {
-                let mut top = (0usize, f64::NEG_INFINITY);
-                for (k, gk) in self.g.iter().enumerate() {
-                    let row = &gk[a][o * ns..(o + 1) * ns];
-                    let x: f64 = b.iter().map(|&(s, p)| p * row[s]).sum();
-                    if x > top.1 {
-                        top = (k, x);
-                    }
-                }
+                values_into(b, &self.g[a * no + o], self.cap, 0, &mut self.acc);
+                let top = first_max(&self.acc);
                 q += self.gamma * top.1;
                 choice.push(top.0);
             }
-            self.work += (b.len() * no * self.g.len()) as u64;
+            self.work += (b.len() * no * n) as u64;
+            if q > best.0 {
+                best = (q, a, choice);
+            }
+        }
+        best
+    }
+
+    /// The [`Head`]s of `bs` among the current vectors, on `threads` threads
+    /// (the same whatever their number).
+    fn heads(&self, bs: &[&[(usize, f64)]], threads: usize) -> Vec<Head> {
+        let n = self.alphas.len();
+        let (at, g, cap) = (&self.at[..], &self.g[..], self.cap);
+        if threads <= 1 || bs.len() < 2 {
+            return heads_of(at, g, cap, n, bs);
+        }
+        let per = bs.len().div_ceil(threads);
+        std::thread::scope(|scope| {
+            let mut chunks = bs.chunks(per);
+            let first = chunks.next().unwrap_or(&[]);
+            let handles: Vec<_> = chunks
+                .map(|c| scope.spawn(move || heads_of(at, g, cap, n, c)))
+                .collect();
+            let mut out = heads_of(at, g, cap, n, first);
+            for h in handles {
+                out.extend(h.join().expect("joint phase worker"));
+            }
+            out
+        })
+    }
+
+    /// [`best`](Self::best) from `head`, computed when there were `n0` vectors.
+    fn best_with(&mut self, b: &[(usize, f64)], head: &Head, n0: usize) -> (usize, f64) {
+        let n = self.alphas.len();
+        self.acc.resize(n - n0, 0.0);
+        values_into(b, &self.at, self.cap, n0, &mut self.acc);
+        self.work += (b.len() * n) as u64;
+        first_max_from(head.best, n0, &self.acc)
+    }
+
+    /// [`backup`](Self::backup) from `head`, computed when there were `n0` vectors.
+    fn backup_with(
+        &mut self,
+        b: &[(usize, f64)],
+        head: &Head,
+        n0: usize,
+    ) -> (f64, usize, Vec<usize>) {
+        let t = self.t;
+        let no = t.observations;
+        let n = self.alphas.len();
+        self.acc.resize(n - n0, 0.0);
+        let mut best = (f64::NEG_INFINITY, 0, Vec::new());
+        for (a, act) in t.actions.iter().enumerate() {
+            let mut q: f64 = b.iter().map(|&(s, p)| p * act.reward[s]).sum();
+            let mut choice = Vec::with_capacity(no);
+            for o in 0..no {
+                values_into(b, &self.g[a * no + o], self.cap, n0, &mut self.acc);
+                let top = first_max_from(head.top[a * no + o], n0, &self.acc);
+                q += self.gamma * top.1;
+                choice.push(top.0);
+            }
+            self.work += (b.len() * no * n) as u64;
             if q > best.0 {
                 best = (q, a, choice);
             }
@@ -156,13 +363,13 @@ impl Phase<'_> {
     /// The vector of action `a` with choices `choice`.
     fn vector(&mut self, a: usize, choice: &[usize]) -> Vec<f64> {
         let t = self.t;
-        let (ns, no) = (t.states, t.observations);
+        let (ns, no, cap) = (t.states, t.observations, self.cap);
         let reward = &t.actions[a].reward;
         let mut out = Vec::with_capacity(ns);
         for (s, &r) in reward.iter().enumerate().take(ns) {
             let mut x = 0.0;
             for (o, &k) in choice.iter().enumerate() {
-                x += self.g[k][a][o * ns + s];
+                x += self.g[a * no + o][s * cap + k];
             }
             out.push(r + self.gamma * x);
         }
@@ -198,26 +405,20 @@ fn sparse(d: &[f64]) -> Vec<(usize, f64)> {
 }
 
 /// Runs the phase on `set` (the final Perseus set) and returns it with the new
-/// vectors that are best at some joint belief.
+/// vectors that are best at some joint belief. The sweeps' dot products run on
+/// `threads` threads; the result does not depend on their number.
 pub(super) fn joint_phase(
     model: &mut Model,
     tables: &FlatTables,
     gamma: f64,
     set: Vec<Vector>,
-    tol: f64,
+    (tol, threads): (f64, usize),
 ) -> AddResult<Vec<Vector>> {
     if set.is_empty() {
         return Ok(set);
     }
     let cur = model.current_vars();
-    let mut ph = Phase {
-        t: tables,
-        gamma,
-        alphas: Vec::new(),
-        actions: Vec::new(),
-        g: Vec::new(),
-        work: 0,
-    };
+    let mut ph = Phase::new(tables, gamma);
     for v in &set {
         let d = model.mgr.to_dense(v.alpha, &cur)?;
         ph.push(d, v.action);
@@ -269,41 +470,65 @@ pub(super) fn joint_phase(
     // Sweeps, the farthest beliefs first (so that a sweep carries values back
     // to b0), until no belief improves by more than the margin; after each,
     // only the vectors best at some belief stay.
+    let profile = std::env::var_os("SPERSEUS_PROFILE").is_some();
+    if profile {
+        eprintln!(
+            "joint phase: {} beliefs, {} vectors, expansion work {}",
+            beliefs.len(),
+            ph.alphas.len(),
+            ph.work
+        );
+    }
+    let mut sweeps = 0;
     let margin = tol * 1e-6;
     let mut fresh = vec![false; old];
     for _ in 0..MAX_SWEEPS {
         if ph.work > WORK {
             break;
         }
+        sweeps += 1;
         let mut improved = false;
-        for b in beliefs.iter().rev() {
+        // The beliefs in batches: each batch's heads against the vectors at
+        // its start, then in turn the newer vectors (Gauss-Seidel, as one
+        // belief at a time against every vector).
+        let order: Vec<&[(usize, f64)]> = beliefs.iter().rev().map(Vec::as_slice).collect();
+        'sweep: for batch in order.chunks(BATCH) {
             if ph.work > WORK {
                 break;
             }
-            let (_, now) = ph.best(b);
-            let (q, a, choice) = ph.backup(b);
-            if q > now + margin {
-                let v = ph.vector(a, &choice);
-                ph.push(v, a);
-                fresh.push(true);
-                improved = true;
+            let n0 = ph.alphas.len();
+            let heads = ph.heads(batch, threads);
+            for (b, head) in batch.iter().zip(&heads) {
+                if ph.work > WORK {
+                    break 'sweep;
+                }
+                let (_, now) = ph.best_with(b, head, n0);
+                let (q, a, choice) = ph.backup_with(b, head, n0);
+                if q > now + margin {
+                    let v = ph.vector(a, &choice);
+                    ph.push(v, a);
+                    fresh.push(true);
+                    improved = true;
+                }
             }
         }
         let mut keep = vec![false; ph.alphas.len()];
         for b in &beliefs {
             keep[ph.best(b).0] = true;
         }
+        ph.retain(&keep);
         let mut k = 0;
-        ph.alphas.retain(|_| (keep[k], k += 1).0);
-        k = 0;
-        ph.actions.retain(|_| (keep[k], k += 1).0);
-        k = 0;
-        ph.g.retain(|_| (keep[k], k += 1).0);
-        k = 0;
         fresh.retain(|_| (keep[k], k += 1).0);
         if !improved {
             break;
         }
+    }
+    if profile {
+        eprintln!(
+            "joint phase: {sweeps} sweeps, {} vectors, work {}",
+            ph.alphas.len(),
+            ph.work
+        );
     }
     let mut out = set;
     let ir = out[0].ir.clone();
