@@ -34,9 +34,9 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> ExitCode {
     let mut ctrl =
         match super::simulate::load_controller(&args.model, &args.policy, args.belief.into()) {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
+            Ok(c) => c,
+            Err(code) => return code,
+        };
     if let Err(code) = args.lookahead.apply(&mut ctrl, args.seed) {
         return code;
     }
