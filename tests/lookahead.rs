@@ -6,11 +6,8 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use add::Add;
-use common::{project_model, sperseus, temp_dir, text, tiny_finite};
-use sperseus::policy::{
-    AlphaVector, ModelHeader, PolicyBody, PolicyFile, SolverInfo, FORMAT, VERSION,
-};
+use common::{hand_policy, project_model, reward_policy, sperseus, temp_dir, text, tiny_finite};
+use sperseus::policy::PolicyFile;
 use sperseus::run::lookahead::LookaheadOptions;
 use sperseus::run::Controller;
 use sperseus::Model;
@@ -36,59 +33,10 @@ fn simulate_json(model: &Path, policy: &Path, extra: &[&str]) -> serde_json::Val
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
-/// A one-step POMDP policy file holding the given vectors.
-fn hand_policy(model: &Model, vectors: &[(Add, usize)]) -> PolicyFile {
-    let roots: Vec<Add> = vectors.iter().map(|v| v.0).collect();
-    let table = model.mgr.export_packed(&roots).unwrap();
-    PolicyFile {
-        format: FORMAT.to_string(),
-        version: VERSION,
-        model: ModelHeader::of(model, model.discount, model.horizon),
-        solver: SolverInfo {
-            algorithm: "hand".into(),
-            iterations: 0,
-            bellman_error: None,
-            converged: false,
-            stop_reason: "hand-made".into(),
-            error_bound: None,
-            options: vec![],
-            initial_value: None,
-            upper_bound: None,
-            upper_bound_kind: None,
-        },
-        table,
-        body: PolicyBody::Pomdp {
-            steps: vec![vectors
-                .iter()
-                .enumerate()
-                .map(|(k, &(_, action))| AlphaVector {
-                    root: k as u32,
-                    action,
-                    ir: vec![0; model.ir_factors.len()],
-                    strategy: None,
-                })
-                .collect()],
-        },
-    }
-}
-
-/// The myopic policy: one vector per action, its immediate reward (on
-/// Tiger it opens a door once the belief is 0.97 or more, near the optimal
-/// policy; its vectors are no plan's values, so they make poor leaves).
-fn myopic_policy(model: &Model) -> PolicyFile {
-    let v: Vec<(Add, usize)> = model
-        .actions
-        .iter()
-        .enumerate()
-        .map(|(i, a)| (a.reward, i))
-        .collect();
-    hand_policy(model, &v)
-}
-
 fn write_myopic(dir: &Path) -> PathBuf {
     let model = Model::load(&project_model("tiger.sp")).unwrap();
     let p = dir.join("myopic.policy");
-    myopic_policy(&model).write(&p).unwrap();
+    reward_policy(&model).write(&p).unwrap();
     p
 }
 
@@ -147,7 +95,7 @@ fn six_ears() -> String {
 #[test]
 fn depth_1_q_values_by_hand_on_the_myopic_tiger_policy() {
     let mut model = Model::load(&project_model("tiger.sp")).unwrap();
-    let policy = myopic_policy(&model);
+    let policy = reward_policy(&model);
     let listen = model.action_index("listen").unwrap();
     let open_left = model.action_index("openLeft").unwrap();
     let open_right = model.action_index("openRight").unwrap();

@@ -2,13 +2,13 @@
 
 mod common;
 
+use common::{hand_policy, reward_policy};
+use sperseus::policy::{PolicyBody, PolicyFile};
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use add::Add;
-use sperseus::policy::{
-    AlphaVector, ModelHeader, PolicyBody, PolicyFile, SolverInfo, FORMAT, VERSION,
-};
 use sperseus::run::controller::Controller;
 use sperseus::run::simulate::{simulate, SimOptions};
 use sperseus::Model;
@@ -56,53 +56,6 @@ fn simulate_json(model: &Path, policy: &Path, args: &[&str]) -> serde_json::Valu
         String::from_utf8_lossy(&o.stderr)
     );
     serde_json::from_slice(&o.stdout).unwrap()
-}
-
-/// A POMDP policy file holding the given alpha vectors (one stationary step).
-fn hand_policy(model: &Model, vectors: &[(Add, usize)]) -> PolicyFile {
-    let roots: Vec<Add> = vectors.iter().map(|v| v.0).collect();
-    let table = model.mgr.export_packed(&roots).unwrap();
-    PolicyFile {
-        format: FORMAT.to_string(),
-        version: VERSION,
-        model: ModelHeader::of(model, model.discount, model.horizon),
-        solver: SolverInfo {
-            algorithm: "hand".into(),
-            iterations: 0,
-            bellman_error: None,
-            converged: false,
-            stop_reason: "hand-made".into(),
-            error_bound: None,
-            options: vec![],
-            initial_value: None,
-            upper_bound: None,
-            upper_bound_kind: None,
-        },
-        table,
-        body: PolicyBody::Pomdp {
-            steps: vec![vectors
-                .iter()
-                .enumerate()
-                .map(|(k, &(_, action))| AlphaVector {
-                    root: k as u32,
-                    action,
-                    ir: vec![0; model.ir_factors.len()],
-                    strategy: None,
-                })
-                .collect()],
-        },
-    }
-}
-
-/// One vector per action, equal to that action's reward.
-fn reward_policy(model: &Model) -> PolicyFile {
-    let v: Vec<(Add, usize)> = model
-        .actions
-        .iter()
-        .enumerate()
-        .map(|(i, a)| (a.reward, i))
-        .collect();
-    hand_policy(model, &v)
 }
 
 /// Near-optimal Tiger alpha vectors by dense point-based value iteration on a

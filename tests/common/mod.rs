@@ -203,3 +203,59 @@ pub fn assert_held_after_unperceived(
     }
     unperceived
 }
+
+/// A POMDP policy file holding the given alpha vectors `(diagram, action)`
+/// (one stationary step, no strategies).
+pub fn hand_policy(
+    model: &sperseus::Model,
+    vectors: &[(add::Add, usize)],
+) -> sperseus::policy::PolicyFile {
+    use sperseus::policy::{
+        AlphaVector, ModelHeader, PolicyBody, PolicyFile, SolverInfo, FORMAT, VERSION,
+    };
+    let roots: Vec<add::Add> = vectors.iter().map(|v| v.0).collect();
+    let table = model.mgr.export_packed(&roots).unwrap();
+    PolicyFile {
+        format: FORMAT.to_string(),
+        version: VERSION,
+        model: ModelHeader::of(model, model.discount, model.horizon),
+        solver: SolverInfo {
+            algorithm: "hand".into(),
+            iterations: 0,
+            bellman_error: None,
+            converged: false,
+            stop_reason: "hand-made".into(),
+            error_bound: None,
+            options: vec![],
+            initial_value: None,
+            upper_bound: None,
+            upper_bound_kind: None,
+        },
+        table,
+        body: PolicyBody::Pomdp {
+            steps: vec![vectors
+                .iter()
+                .enumerate()
+                .map(|(k, &(_, action))| AlphaVector {
+                    root: k as u32,
+                    action,
+                    ir: vec![0; model.ir_factors.len()],
+                    strategy: None,
+                })
+                .collect()],
+        },
+    }
+}
+
+/// The myopic policy: one vector per action, equal to that action's reward
+/// (on Tiger it opens a door once the belief is 0.97 or more; its vectors are
+/// no plan's values).
+pub fn reward_policy(model: &sperseus::Model) -> sperseus::policy::PolicyFile {
+    let v: Vec<(add::Add, usize)> = model
+        .actions
+        .iter()
+        .enumerate()
+        .map(|(i, a)| (a.reward, i))
+        .collect();
+    hand_policy(model, &v)
+}
