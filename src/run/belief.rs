@@ -400,24 +400,7 @@ fn joint(
         .actions
         .get(action)
         .ok_or(BeliefError::BadAction(action))?;
-    if observation.len() != model.obs_vars.len() {
-        return Err(BeliefError::BadObservation(format!(
-            "{} values given, the model has {} observation variables",
-            observation.len(),
-            model.obs_vars.len()
-        )));
-    }
-    let mut fixed = Vec::with_capacity(observation.len());
-    for (ov, &x) in model.obs_vars.iter().zip(observation) {
-        if x >= ov.values.len() {
-            return Err(BeliefError::BadObservation(format!(
-                "value {x} out of range for `{}` ({} values)",
-                ov.name,
-                ov.values.len()
-            )));
-        }
-        fixed.push((ov.var, x));
-    }
+    let fixed = observed_values(model, observation)?;
     let (cpts, obs) = (act.cpts.clone(), act.obs.clone());
     let mut factors = Vec::with_capacity(1 + plan.cpts.len() + obs.len());
     factors.push(belief.dd);
@@ -711,4 +694,31 @@ pub fn values_of(model: &Model, belief: &Belief, alphas: &[Add]) -> Result<Vec<f
 /// its number of values.
 fn sum_product(mgr: &Manager, f: Add, g: Add, vars: &[Var]) -> Result<f64, BeliefError> {
     Ok(mgr.sum_of_products(f, &[g], vars)?[0])
+}
+
+/// The observation variables fixed to `observation`'s values (one per
+/// observation variable, each in range).
+pub(crate) fn observed_values(
+    model: &Model,
+    observation: &[usize],
+) -> Result<Vec<(Var, usize)>, BeliefError> {
+    if observation.len() != model.obs_vars.len() {
+        return Err(BeliefError::BadObservation(format!(
+            "{} values given, the model has {} observation variables",
+            observation.len(),
+            model.obs_vars.len()
+        )));
+    }
+    let mut fixed = Vec::with_capacity(observation.len());
+    for (ov, &x) in model.obs_vars.iter().zip(observation) {
+        if x >= ov.values.len() {
+            return Err(BeliefError::BadObservation(format!(
+                "value {x} out of range for `{}` ({} values)",
+                ov.name,
+                ov.values.len()
+            )));
+        }
+        fixed.push((ov.var, x));
+    }
+    Ok(fixed)
 }

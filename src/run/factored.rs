@@ -388,7 +388,7 @@ impl FactoredPlan {
             .actions
             .get(action)
             .ok_or(BeliefError::BadAction(action))?;
-        let fixed = check_observation(model, observation)?;
+        let fixed = crate::run::belief::observed_values(model, observation)?;
         let n = model.state_vars.len();
         let mut weights = belief.weights().to_vec();
         let cpts = model.actions[action].cpts.clone();
@@ -670,31 +670,6 @@ fn impossible(model: &Model, action: usize, observation: &[usize]) -> BeliefErro
             .collect::<Vec<_>>()
             .join(" "),
     }
-}
-
-fn check_observation(
-    model: &Model,
-    observation: &[usize],
-) -> Result<Vec<(Var, usize)>, BeliefError> {
-    if observation.len() != model.obs_vars.len() {
-        return Err(BeliefError::BadObservation(format!(
-            "{} values given, the model has {} observation variables",
-            observation.len(),
-            model.obs_vars.len()
-        )));
-    }
-    let mut fixed = Vec::with_capacity(observation.len());
-    for (ov, &x) in model.obs_vars.iter().zip(observation) {
-        if x >= ov.values.len() {
-            return Err(BeliefError::BadObservation(format!(
-                "value {x} out of range for `{}` ({} values)",
-                ov.name,
-                ov.values.len()
-            )));
-        }
-        fixed.push((ov.var, x));
-    }
-    Ok(fixed)
 }
 
 /// `E_b[alpha_k]` for every diagram of `alphas` (over current state variables)
