@@ -397,3 +397,22 @@ fn information_reward_model_runs_with_lookahead() {
     );
     assert_eq!(la["lookahead"]["fallbacks"].as_u64(), Some(0));
 }
+
+#[test]
+fn the_search_needs_exact_beliefs() {
+    use sperseus::run::factored::BeliefMode;
+    let model = Model::load(&project_model("tiger.sp")).unwrap();
+    let policy = reward_policy(&model);
+    let mut c = Controller::with_belief(model, &policy, BeliefMode::Factored).unwrap();
+    let e = c
+        .set_lookahead(Some(LookaheadOptions::new(1)))
+        .expect_err("a factored belief cannot be searched");
+    assert!(e.to_string().contains("exact beliefs"), "{e}");
+    // `auto` on a small model tracks the exact belief, and searches.
+    let model = Model::load(&project_model("tiger.sp")).unwrap();
+    let mut c = Controller::with_belief(model, &policy, BeliefMode::Auto).unwrap();
+    c.set_lookahead(Some(LookaheadOptions::new(1))).unwrap();
+    c.reset().unwrap();
+    c.action().unwrap();
+    assert_eq!(c.lookahead_report().expect("a search").depth, 1);
+}
