@@ -2,10 +2,16 @@
 
 import json
 import os
+import signal
 import subprocess
 from pathlib import Path
 
 import pytest
+
+# A shell that starts the tests in the background (`cmd &` without job
+# control) makes them ignore SIGINT, and Python then installs no
+# KeyboardInterrupt handler: the Ctrl-C tests need Python's own.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "spudd_models"
