@@ -6,11 +6,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
-use add::Add;
 use serde_json::{json, Value};
-use sperseus::policy::{
-    AlphaVector, ModelHeader, PolicyBody, PolicyFile, SolverInfo, FORMAT, VERSION,
-};
 use sperseus::Model;
 
 fn bin() -> Command {
@@ -26,37 +22,7 @@ fn tmp(name: &str) -> PathBuf {
 /// Writes a POMDP policy with one vector per action equal to its reward.
 fn reward_policy(model_path: &Path, out: &Path) {
     let model = Model::load(model_path).unwrap();
-    let roots: Vec<Add> = model.actions.iter().map(|a| a.reward).collect();
-    let table = model.mgr.export_packed(&roots).unwrap();
-    let p = PolicyFile {
-        format: FORMAT.to_string(),
-        version: VERSION,
-        model: ModelHeader::of(&model, model.discount, model.horizon),
-        solver: SolverInfo {
-            algorithm: "hand".into(),
-            iterations: 0,
-            bellman_error: None,
-            converged: false,
-            stop_reason: "hand-made".into(),
-            error_bound: None,
-            options: vec![],
-            initial_value: None,
-            upper_bound: None,
-            upper_bound_kind: None,
-        },
-        table,
-        body: PolicyBody::Pomdp {
-            steps: vec![(0..roots.len())
-                .map(|k| AlphaVector {
-                    root: k as u32,
-                    action: k,
-                    ir: vec![],
-                    strategy: None,
-                })
-                .collect()],
-        },
-    };
-    p.write(out).unwrap();
+    common::reward_policy(&model).write(out).unwrap();
 }
 
 struct Session {
