@@ -1,7 +1,8 @@
 //! The anytime floor of finite-horizon POMDP solves: the decisions that a
 //! solve cut short leaves without point backups take QMDP's vectors (one per
 //! action, `R_a + γ T_a V_{k-1}` with the MDP's exact `k - 1`-step value), and
-//! the reported lower bound stays the point backups' value.
+//! the reported lower bound is a plan's value: one action repeated at those
+//! decisions, then the point backups' best plan.
 
 mod common;
 
@@ -39,7 +40,7 @@ fn envelope_at_states(m: &mut Model, set: &[sperseus::vectors::Vector]) -> Vec<f
 }
 
 #[test]
-fn unsolved_decisions_act_as_qmdp_and_the_bound_stays_the_backups() {
+fn unsolved_decisions_act_as_qmdp_and_the_bound_is_a_plans_value() {
     let mut m = tiger();
     let sol = solve_steps(&mut m, 2);
     assert_eq!(sol.stop_reason, StopReason::IterationLimit);
@@ -87,19 +88,43 @@ fn unsolved_decisions_act_as_qmdp_and_the_bound_stays_the_backups() {
             );
         }
     }
-    // The last two decisions are the point backups' sets, and the lower bound
-    // is the two-step set's value at b0 (not the floor's, an upper bound).
+    // The last two decisions are the point backups' sets. The lower bound is
+    // the value of a plan: one action at the first 6 decisions whatever is
+    // heard, then the two-step set's best plan at b0. On Tiger every action
+    // keeps the uniform b0 uniform (listening changes nothing, opening resets),
+    // so that plan's value is `sum_{j<6} γ^j E_b0[R_a] + γ^6 V_2(b0)`.
     let two = sperseus::vectors::initial_value(&mut m, &sol.steps[H as usize - 2]).unwrap();
-    assert_eq!(sol.initial_value, two);
+    let b0 = Belief::initial(&m);
+    let g = sol.discount;
+    let by_hand = (0..actions)
+        .map(|a| {
+            let reward = m.actions[a].reward;
+            let r = belief::value_of(&mut m, &b0, reward).unwrap();
+            (0..6).map(|j| g.powi(j) * r).sum::<f64>() + g.powi(6) * two
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    let p = sol.prefix.expect("a cut solve's prefix bound");
+    assert_eq!(p.decisions, H - 2);
+    assert!(p.exact);
+    assert_eq!(m.actions[p.action].name, "listen");
+    assert!(
+        (sol.initial_value - by_hand).abs() < 1e-9,
+        "{} vs {by_hand}",
+        sol.initial_value
+    );
+    assert!(sol.initial_value < two, "six listens cost something");
     let floor_value = sperseus::vectors::initial_value(&mut m, &sol.steps[0]).unwrap();
     let (u, _) = sol.upper_bound.expect("the QMDP bound");
     assert!((floor_value - u).abs() < 1e-9, "{floor_value} vs {u}");
     assert!(sol.initial_value < u);
+    let meaning = sol.initial_value_meaning();
     assert!(
-        sol.initial_value_meaning()
-            .contains("first 6 decisions act as QMDP"),
-        "{}",
-        sol.initial_value_meaning()
+        meaning.contains("first 6 decisions act as QMDP"),
+        "{meaning}"
+    );
+    assert!(
+        meaning.contains("a lower bound on the 8-step optimum"),
+        "{meaning}"
     );
 
     // The file is a valid policy, and its controller takes QMDP's action.
@@ -116,5 +141,6 @@ fn a_complete_solve_has_no_floor_decisions() {
     let sol = solve_steps(&mut m, 1000);
     assert_eq!(sol.stop_reason, StopReason::HorizonReached);
     assert_eq!(sol.qmdp_decisions, 0);
+    assert_eq!(sol.prefix, None);
     assert!(sol.initial_value_meaning().contains("lower bound"));
 }

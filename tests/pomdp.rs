@@ -521,11 +521,20 @@ fn finite_horizon_iteration_budget_counts_steps() {
         Some("iteration limit reached")
     );
     assert_eq!(pomdp_steps(&s.file()).len(), 3);
-    let exact = tiger_exact([0.5, 0.5], 2);
+    // The reported lower bound is a 3-step plan's value: one action whatever
+    // is heard (listening, -1, which keeps the uniform belief), then the
+    // optimal 2-step plan; at most the 3-step optimum.
+    let two = tiger_exact([0.5, 0.5], 2);
     assert!(
-        (s.value() - exact).abs() <= 1e-6,
-        "V(b0) {} is the 2-step value {exact}",
+        (s.value() - (two - 1.0)).abs() <= 1e-6,
+        "V(b0) {} is one listen then the 2-step value {two}",
         s.value()
+    );
+    assert!(s.value() <= tiger_exact([0.5, 0.5], 3) + 1e-9);
+    let meaning = s.report["initial_value_meaning"].as_str().unwrap();
+    assert!(
+        meaning.contains("listen at the first decision whatever"),
+        "{meaning}"
     );
 }
 

@@ -211,6 +211,9 @@ impl StopReason {
 pub struct Clock {
     start: Instant,
     limits: Limits,
+    /// Time kept back from the time limit for a last computation
+    /// ([`reserve`](Self::reserve), [`grace`](Self::grace)).
+    reserved: Duration,
     /// Keeps the memory watcher running while a clone of the clock lives.
     _watch: Option<Arc<()>>,
 }
@@ -226,8 +229,26 @@ impl Clock {
         Clock {
             start: Instant::now(),
             limits,
+            reserved: Duration::ZERO,
             _watch: watch,
         }
+    }
+
+    /// Keeps `share` of the time limit, at most `most`, for a last
+    /// computation: [`interrupted`](Self::interrupted) and
+    /// [`deadline`](Self::deadline) come that much earlier, and
+    /// [`grace`](Self::grace) gives the time left to the limit itself.
+    pub fn reserve(&mut self, share: f64, most: Duration) {
+        if let Some(t) = self.limits.time_limit {
+            self.reserved = t.mul_f64(share).min(most);
+        }
+    }
+
+    /// The time limit less the time reserved.
+    fn working_limit(&self) -> Option<Duration> {
+        self.limits
+            .time_limit
+            .map(|t| t.saturating_sub(self.reserved))
     }
 
     /// Seconds since the start.
@@ -244,7 +265,7 @@ impl Clock {
                 StopReason::Interrupted
             });
         }
-        match self.limits.time_limit {
+        match self.working_limit() {
             Some(t) if self.start.elapsed() >= t => Some(StopReason::TimeLimit),
             _ => None,
         }
@@ -252,9 +273,7 @@ impl Clock {
 
     /// The instant the time limit expires, if any.
     pub fn deadline(&self) -> Option<Instant> {
-        self.limits
-            .time_limit
-            .and_then(|t| self.start.checked_add(t))
+        self.working_limit().and_then(|t| self.start.checked_add(t))
     }
 
     /// Makes `model`'s diagram operations fail with `AddError::Interrupted` once
@@ -264,6 +283,19 @@ impl Clock {
         model
             .mgr
             .set_interrupt(self.deadline(), Some(self.limits.stop.flag()));
+    }
+
+    /// Time for a last computation: what is left to the time limit itself
+    /// (the time [`reserve`](Self::reserve)d, once the rest is used); `None`
+    /// without a time limit (the computation then has only its own budget).
+    /// Zero once a stop was requested or memory ran out.
+    pub fn grace(&self) -> Option<Duration> {
+        if self.limits.stop.is_set() {
+            return Some(Duration::ZERO);
+        }
+        self.limits
+            .time_limit
+            .map(|t| t.saturating_sub(self.start.elapsed()))
     }
 
     /// Whether `iterations` reached the iteration limit.

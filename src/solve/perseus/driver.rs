@@ -63,7 +63,14 @@ fn solve_model(
     }
     let (gamma, horizon) = crate::solve::discount_and_horizon(model, opts.discount, opts.horizon)?;
     let tol = opts.tolerance.unwrap_or(model.tolerance);
-    let clock = Clock::start(limits.clone());
+    let mut clock = Clock::start(limits.clone());
+    if horizon.is_some() && super::prefix::applies(model) {
+        // A finite solve cut short computes a lower bound after its backups.
+        clock.reserve(
+            super::prefix::PREFIX_TIME_SHARE,
+            super::prefix::PREFIX_MOST_TIME,
+        );
+    }
     let Qmdp {
         policies: mut qmdp,
         value_range: (lo, hi),

@@ -7,6 +7,7 @@ use rand::rngs::StdRng;
 use super::context::Ctx;
 use super::initial::myopic_set;
 use super::point_backup::{backup, backup_among, prepare_backups};
+use super::prefix::{prefix_bound, PrefixBound};
 use super::projections::Projections;
 use super::sampling::{best_at, sample_beliefs};
 use super::solution::{without_strategies, PerseusSolution};
@@ -181,9 +182,11 @@ pub(super) fn finite(
         }
         let done = by_togo.len() - 1;
         let steps = stored_steps(&by_togo, h as usize, floor);
+        let (value, prefix) = cut_value(model, &by_togo[done], (done, h), ctx.gamma, clock)?;
         let sol = PerseusSolution {
-            // The point backups' value (the floor's vectors are no plans).
-            initial_value: initial_value(model, &by_togo[done])?,
+            // The point backups' plans (the floor's vectors are no plans).
+            initial_value: value,
+            prefix,
             qmdp_decisions: qmdp_decisions(floor, done, h),
             steps,
             iterations: it,
@@ -219,8 +222,10 @@ pub(super) fn finite(
             // its vector, the exact one-step-to-go set) where the floor is not.
             reason = clock.cut_reason();
             let myopic = myopic_set(model);
+            let (value, prefix) = cut_value(model, &myopic, (1, h), ctx.gamma, clock)?;
             let sol = PerseusSolution {
-                initial_value: initial_value(model, &myopic)?,
+                initial_value: value,
+                prefix,
                 qmdp_decisions: qmdp_decisions(floor, 1, h),
                 steps: stored_steps(&[Vec::new(), myopic], h as usize, floor),
                 iterations: 0,
@@ -267,6 +272,28 @@ pub(super) fn stored_steps(
             }
         })
         .collect()
+}
+
+/// The reported lower bound of a finite-horizon solve whose longest set
+/// solved, `solved`, has `done` of the `h` steps to go: its value at `b0` when
+/// complete, else the open-loop-prefix bound ([`prefix`](super::prefix)), which
+/// is a bound on the `h`-step optimum, computed in the time the driver keeps
+/// back from the time limit ([`Clock::grace`]; not for models with information
+/// rewards or action constraints: their plans cannot simply repeat an action;
+/// there it stays the solved set's value, and the report says so).
+fn cut_value(
+    model: &mut Model,
+    solved: &[Vector],
+    (done, h): (usize, u32),
+    gamma: f64,
+    clock: &Clock,
+) -> AddResult<(f64, Option<PrefixBound>)> {
+    let time = clock.grace();
+    if done as u32 >= h || !super::prefix::applies(model) {
+        return Ok((initial_value(model, solved)?, None));
+    }
+    let p = prefix_bound(model, solved, h - done as u32, gamma, time)?;
+    Ok((p.value, Some(p)))
 }
 
 /// How many of the `h` decisions take the floor's vectors when `done` steps

@@ -163,6 +163,7 @@ pub(super) fn infinite(
                 belief_points: points.len(),
                 steps_solved: None,
                 qmdp_decisions: 0,
+                prefix: None,
                 discount: ctx.gamma,
                 horizon: None,
                 upper_bound: upper,
@@ -255,6 +256,7 @@ pub(super) fn infinite(
         belief_points: points.len(),
         steps_solved: None,
         qmdp_decisions: 0,
+        prefix: None,
         discount: ctx.gamma,
         horizon: None,
         upper_bound: {

@@ -57,6 +57,7 @@ mod options;
 mod point_backup;
 mod point_values;
 mod predictive;
+mod prefix;
 mod profile;
 mod projections;
 mod projectors;
@@ -72,5 +73,6 @@ pub use options::{
     PerseusOptions, StrategySearch, TargetGap, AUTO_EXACT_ENTRIES, AUTO_PREDICTIVE_OBSERVATIONS,
     AUTO_PREDICTIVE_STATES, TABLE_ENTRIES, TABLE_OBSERVATIONS,
 };
+pub use prefix::PrefixBound;
 pub use solution::PerseusSolution;
 pub use upper::UpperKind;

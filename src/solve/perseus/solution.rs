@@ -20,7 +20,9 @@ pub struct PerseusSolution {
     pub improvement: f64,
     /// Why the solve stopped.
     pub stop_reason: StopReason,
-    /// `V(b0)`, exact: `max_k sum_s b0(s) alpha_k(s)` with the joint initial belief.
+    /// `V(b0)`, exact: `max_k sum_s b0(s) alpha_k(s)` with the joint initial
+    /// belief; for a finite horizon cut short, the bound of
+    /// [`prefix`](Self::prefix) where there is one.
     pub initial_value: f64,
     /// Belief points in the last round.
     pub belief_points: usize,
@@ -30,6 +32,11 @@ pub struct PerseusSolution {
     /// Finite horizon: how many of the first decisions (those past the steps
     /// solved) take QMDP's vectors, the anytime floor (0 for infinite horizons).
     pub qmdp_decisions: u32,
+    /// Finite horizon cut short: the open-loop-prefix plan whose value is
+    /// `initial_value` (a lower bound on the optimum; see
+    /// [`super::prefix`]); `None` when complete, or for models whose value
+    /// stays the solved set's (information rewards, action constraints).
+    pub prefix: Option<super::prefix::PrefixBound>,
     /// Discount used.
     pub discount: f64,
     /// Horizon used.
@@ -74,6 +81,12 @@ impl PerseusSolution {
     /// What [`initial_value`](Self::initial_value) is, in a sentence (for the
     /// report).
     pub fn initial_value_meaning(&self) -> String {
+        self.initial_value_meaning_with(&|a| format!("action {a}"))
+    }
+
+    /// [`initial_value_meaning`](Self::initial_value_meaning), naming action
+    /// `a` as `name(a)`.
+    pub fn initial_value_meaning_with(&self, name: &dyn Fn(usize) -> String) -> String {
         match (self.horizon, self.steps_solved) {
             (Some(h), Some(k)) if k < h => {
                 let first = match self.qmdp_decisions {
@@ -85,11 +98,29 @@ impl PerseusSolution {
                         h - k
                     ),
                 };
-                format!(
-                    "V(b0) of the vectors with {k} of the {h} steps to go: the value of the \
-                     last {k} decisions' plans from b0, not a bound on the {h}-step policy \
-                     written ({first}; simulate to measure it)"
-                )
+                match self.prefix {
+                    Some(p) => format!(
+                        "a lower bound on the {h}-step optimum: the value from b0 of {} at {} \
+                         whatever is observed, then the best plan of the vectors with {k} steps \
+                         to go{}; not the value of the policy written ({first}; simulate to \
+                         measure it)",
+                        name(p.action),
+                        match p.decisions {
+                            1 => "the first decision".to_string(),
+                            n => format!("the first {n} decisions"),
+                        },
+                        if p.exact {
+                            ""
+                        } else {
+                            " (bounded by the least rewards: the exact value passed its budget)"
+                        },
+                    ),
+                    None => format!(
+                        "V(b0) of the vectors with {k} of the {h} steps to go: the value of the \
+                         last {k} decisions' plans from b0, not a bound on the {h}-step policy \
+                         written ({first}; simulate to measure it)"
+                    ),
+                }
             }
             (Some(h), _) => format!(
                 "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum, \
@@ -172,7 +203,9 @@ impl PerseusSolution {
             vector_nodes: Some(vector_nodes),
             belief_points: Some(sol.belief_points),
             steps_solved: sol.steps_solved,
-            initial_value_meaning: Some(sol.initial_value_meaning()),
+            initial_value_meaning: Some(
+                sol.initial_value_meaning_with(&|a| model.actions[a].name.clone()),
+            ),
             upper_bound: sol.upper_bound.map(|u| u.0),
             upper_bound_kind: sol.upper_bound.map(|u| u.1.name().to_string()),
             gap: sol.gap().map(|g| g.0),
