@@ -73,7 +73,14 @@ fn model_loader_regressions() {
 }
 
 /// The error each regression input must give (absent: it loads).
-const MODEL_ERRORS: &[(&str, &str)] = &[];
+const MODEL_ERRORS: &[(&str, &str)] = &[
+    // `\x06\r`: the error's span starts past the shown line (after its `\r`);
+    // building the diagnostic panicked (found by model_pomdp).
+    (
+        "model_pomdp-span-after-cr",
+        "the preamble has no `discount:` line",
+    ),
+];
 
 fn expected_model_error(name: &str) -> Option<&'static str> {
     MODEL_ERRORS

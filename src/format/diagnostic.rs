@@ -203,7 +203,9 @@ impl Diagnostic {
         if let Some(s) = src.strip_suffix(b"\r") {
             src = s;
         }
-        let end = span.end.clamp(start, line_start + src.len());
+        // A span may start past the line's text (at the `\r` of a `\r\n`, or
+        // of a last line ending in `\r`, which the shown line leaves out).
+        let end = span.end.clamp(start, (line_start + src.len()).max(start));
         let span = Span::new(start, end.max(start));
         Diagnostic {
             severity,
