@@ -632,3 +632,41 @@ fn ir_commits_only_above_the_threshold() {
     simulate(&mut c, &opts, Some(&mut sink)).unwrap();
     assert!(commits > 0 && nulls > 0, "commits {commits}, nulls {nulls}");
 }
+
+#[test]
+fn the_report_says_when_the_last_round_still_raised_the_value() {
+    // patrol-ir with 10 iterations: 5 rounds of 2, each still rising, and a
+    // wide gap between the bounds: a plateau of the iteration budget.
+    let dir = temp_dir("plateau");
+    let s = solve(
+        &common::project_model("patrol-ir.sp"),
+        &dir,
+        "short",
+        &["--iterations", "10"],
+    );
+    let rounds = s.report["rounds"].as_array().expect("rounds");
+    let ends: Vec<u64> = rounds
+        .iter()
+        .map(|r| r["iterations"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ends, [2, 4, 6, 8, 10]);
+    assert!(!rounds[0]["raised"].as_bool().unwrap());
+    for w in rounds.windows(2) {
+        if w[1]["raised"].as_bool().unwrap() {
+            assert!(w[1]["value"].as_f64() > w[0]["value"].as_f64(), "{w:?}");
+        }
+    }
+    assert!(rounds[4]["raised"].as_bool().unwrap(), "{rounds:?}");
+    let note = s.report["plateau"].as_str().expect("a plateau note");
+    assert!(
+        note.contains("still rose in the last of 5 rounds"),
+        "{note}"
+    );
+    assert!(s.report["relative_gap"].as_f64().unwrap() > 1e-4);
+
+    // Tiger's default solve ends with equal bounds: no note, whatever the rounds did.
+    let t = solve(&common::project_model("tiger.sp"), &dir, "tiger", &[]);
+    assert_eq!(t.report["rounds"].as_array().map(Vec::len), Some(5));
+    assert!(t.report["relative_gap"].as_f64().unwrap() <= 1e-4);
+    assert!(t.report.get("plateau").is_none(), "{}", t.report);
+}

@@ -565,6 +565,9 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
             seconds,
             args.output.display()
         );
+        if let Some(p) = &report.plateau {
+            eprintln!("note: {p}");
+        }
     }
     ExitCode::SUCCESS
 }

@@ -735,6 +735,8 @@ impl MdpSolution {
             dense_backups: Some(sol.dense_backups),
             reachable_states: sol.reachable.map(|(_, n)| n),
             initial_value_meaning: None,
+            rounds: Vec::new(),
+            plateau: None,
             upper_bound: None,
             upper_bound_kind: None,
             gap: None,

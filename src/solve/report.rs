@@ -100,7 +100,7 @@ pub struct Report {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub belief_points: Option<usize>,
     /// Finite-horizon POMDP: steps to go solved (below the horizon when stopped
-    /// early; `initial_value` is then that many steps' value).
+    /// early; `initial_value_meaning` then says what `initial_value` is).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub steps_solved: Option<u32>,
     /// POMDP: what `initial_value` is.
@@ -126,6 +126,14 @@ pub struct Report {
     /// then over the first decision's states.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reachable_states: Option<f64>,
+    /// Infinite-horizon POMDP: each belief-sampling round as it ended.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub rounds: Vec<crate::solve::perseus::RoundSummary>,
+    /// Infinite-horizon POMDP: set when the last round's new points still
+    /// raised `V(b0)` before the solve stopped for want of rounds or
+    /// iterations ([`crate::solve::perseus::PerseusSolution::plateau_note`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plateau: Option<String>,
     /// Per iteration: `V(b0)`, the error and the policy's size (what `sperseus
     /// plot convergence` draws); filled by `sperseus solve --report`.
     #[serde(skip_serializing_if = "Vec::is_empty")]

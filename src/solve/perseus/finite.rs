@@ -187,6 +187,7 @@ pub(super) fn finite(
             // The point backups' plans (the floor's vectors are no plans).
             initial_value: value,
             prefix,
+            rounds: Vec::new(),
             qmdp_decisions: qmdp_decisions(floor, done, h),
             steps,
             iterations: it,
@@ -226,6 +227,7 @@ pub(super) fn finite(
             let sol = PerseusSolution {
                 initial_value: value,
                 prefix,
+                rounds: Vec::new(),
                 qmdp_decisions: qmdp_decisions(floor, 1, h),
                 steps: stored_steps(&[Vec::new(), myopic], h as usize, floor),
                 iterations: 0,

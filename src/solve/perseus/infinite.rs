@@ -17,7 +17,7 @@ use super::profile::timed;
 use super::projections::Projections;
 use super::projectors::Projectors;
 use super::sampling::{best_at, sample_beliefs};
-use super::solution::{without_strategies, PerseusSolution};
+use super::solution::{without_strategies, PerseusSolution, RoundSummary};
 use super::strategy::diagram_strategy;
 use super::upper::best;
 use crate::model::Model;
@@ -79,6 +79,9 @@ pub(super) fn infinite(
     let mut points = Vec::new();
     let mut proj = Projections::new(model, ctx.state_table);
     let explorable = exploration::applicable(model, ctx.sawtooth.as_ref());
+    let mut rounds: Vec<RoundSummary> = Vec::new();
+    let mut started = 0usize;
+    let mut last_value = f64::NEG_INFINITY;
     'rounds: for round in 0..opts.rounds.max(1) {
         if let Some(r) = clock.interrupted() {
             reason = r;
@@ -124,6 +127,7 @@ pub(super) fn infinite(
         let rounds_left = (opts.rounds.max(1) - round) as u64;
         let budget = (opts.iterations.saturating_sub(it)).div_ceil(rounds_left);
         let mut quiet = 0u64;
+        started += 1;
         for _ in 0..budget {
             if let Some(r) = clock.interrupted() {
                 reason = r;
@@ -164,10 +168,12 @@ pub(super) fn infinite(
                 steps_solved: None,
                 qmdp_decisions: 0,
                 prefix: None,
+                rounds: Vec::new(),
                 discount: ctx.gamma,
                 horizon: None,
                 upper_bound: upper,
             };
+            last_value = sol.initial_value;
             let nodes = model
                 .mgr
                 .node_count_many(&set.iter().map(|v| v.alpha).collect::<Vec<_>>())?;
@@ -208,6 +214,12 @@ pub(super) fn infinite(
                 quiet = 0;
             }
         }
+        rounds.push(RoundSummary::after(
+            &rounds,
+            (points.len(), it, last_value),
+            quiet >= opts.patience,
+            tol,
+        ));
         if it >= opts.iterations {
             reason = if improvement < tol {
                 StopReason::Converged
@@ -216,6 +228,15 @@ pub(super) fn infinite(
             };
             break;
         }
+    }
+    if rounds.len() < started {
+        // A round cut by a limit or the target gap.
+        rounds.push(RoundSummary::after(
+            &rounds,
+            (points.len(), it, last_value),
+            false,
+            tol,
+        ));
     }
     // The rest must finish: no more interruptions, and room beyond the node limit
     // (after a collection) to build the final strategies.
@@ -257,6 +278,7 @@ pub(super) fn infinite(
         steps_solved: None,
         qmdp_decisions: 0,
         prefix: None,
+        rounds,
         discount: ctx.gamma,
         horizon: None,
         upper_bound: {

@@ -74,5 +74,5 @@ pub use options::{
     AUTO_PREDICTIVE_STATES, TABLE_ENTRIES, TABLE_OBSERVATIONS,
 };
 pub use prefix::PrefixBound;
-pub use solution::PerseusSolution;
+pub use solution::{PerseusSolution, RoundSummary};
 pub use upper::UpperKind;

@@ -27,7 +27,8 @@ pub struct PerseusSolution {
     /// Belief points in the last round.
     pub belief_points: usize,
     /// Finite horizon: steps to go actually solved (less than the horizon when
-    /// the solve was stopped; then `initial_value` is that many steps' value).
+    /// the solve was stopped; then `initial_value` is the bound of
+    /// [`prefix`](Self::prefix), or that many steps' value without one).
     pub steps_solved: Option<u32>,
     /// Finite horizon: how many of the first decisions (those past the steps
     /// solved) take QMDP's vectors, the anytime floor (0 for infinite horizons).
@@ -37,6 +38,9 @@ pub struct PerseusSolution {
     /// [`super::prefix`]); `None` when complete, or for models whose value
     /// stays the solved set's (information rewards, action constraints).
     pub prefix: Option<super::prefix::PrefixBound>,
+    /// Infinite horizon: each belief-sampling round as it ended (empty for
+    /// finite horizons).
+    pub rounds: Vec<RoundSummary>,
     /// Discount used.
     pub discount: f64,
     /// Horizon used.
@@ -46,7 +50,79 @@ pub struct PerseusSolution {
     pub upper_bound: Option<(f64, super::upper::UpperKind)>,
 }
 
+/// How a belief-sampling round of an infinite-horizon solve ended.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct RoundSummary {
+    /// Its belief points.
+    pub points: usize,
+    /// Iterations done by its end (over all rounds).
+    pub iterations: u64,
+    /// `V(b0)` at its end.
+    pub value: f64,
+    /// Whether it ended by the stopping rule (the improvement stayed below the
+    /// tolerance for `patience` iterations), not by its share of the
+    /// iterations or a limit.
+    pub settled: bool,
+    /// Whether its new points raised `V(b0)` above the previous round's end by
+    /// more than the tolerance (always false for the first round).
+    pub raised: bool,
+}
+
+impl RoundSummary {
+    /// The summary of the round after `before`, with `(points, iterations,
+    /// value)` at its end.
+    pub(super) fn after(
+        before: &[RoundSummary],
+        (points, iterations, value): (usize, u64, f64),
+        settled: bool,
+        tol: f64,
+    ) -> RoundSummary {
+        let raised = before.last().is_some_and(|p| value - p.value > tol);
+        RoundSummary {
+            points,
+            iterations,
+            value,
+            settled,
+            raised,
+        }
+    }
+}
+
+/// A relative gap between the bounds at `b0` below which no plateau is
+/// reported (the policy is then within it of optimal anyway).
+pub const PLATEAU_GAP: f64 = 1e-4;
+
 impl PerseusSolution {
+    /// When `V(b0)` still rose in the last round (by more than the tolerance
+    /// over the previous round's end) and the solve then stopped for want of
+    /// rounds or iterations, a sentence saying so: the stopping rule may have
+    /// stopped on a plateau that more iterations or points would break. `None`
+    /// otherwise, and when the bounds' relative gap is within [`PLATEAU_GAP`].
+    pub fn plateau_note(&self) -> Option<String> {
+        if !matches!(
+            self.stop_reason,
+            StopReason::Converged | StopReason::IterationLimit
+        ) || self.gap().is_some_and(|(_, rel)| rel <= PLATEAU_GAP)
+        {
+            return None;
+        }
+        let [.., prev, last] = self.rounds.as_slice() else {
+            return None;
+        };
+        last.raised.then(|| {
+            format!(
+                "V(b0) still rose in the last of {} rounds ({:.6} at its end against {:.6} at \
+                 the previous one's, on {} belief points): the solve may have stopped on a \
+                 plateau; more iterations or points (--iterations, --rounds, --beliefs) may find \
+                 more",
+                self.rounds.len(),
+                last.value,
+                prev.value,
+                last.points
+            )
+        })
+    }
+
     /// This solution as a checkpoint of a solve still running (its stop reason
     /// [`StopReason::Checkpoint`]).
     pub fn as_checkpoint(&self) -> PerseusSolution {
@@ -212,6 +288,8 @@ impl PerseusSolution {
             relative_gap: sol.gap().map(|g| g.1),
             dense_backups: None,
             reachable_states: None,
+            rounds: sol.rounds.clone(),
+            plateau: sol.plateau_note(),
             series: Vec::new(),
         })
     }
