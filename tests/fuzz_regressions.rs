@@ -80,6 +80,9 @@ const MODEL_ERRORS: &[(&str, &str)] = &[
         "model_pomdp-span-after-cr",
         "the preamble has no `discount:` line",
     ),
+    // 361,363 actions of 92 states: the tables alone passed the fuzzer's
+    // 2 GiB (found by model_pomdp as an out-of-memory).
+    ("model_pomdp-many-actions", "92 states times 361363 actions"),
 ];
 
 fn expected_model_error(name: &str) -> Option<&'static str> {

@@ -260,6 +260,19 @@ impl<'a> Parser<'a, '_> {
                 "`sperseus solve` needs `--horizon H` (or `--discount G` below 1) for this model",
             ));
         }
+        let pairs = states.names.len() as u64 * actions.names.len() as u64;
+        if pairs > MAX_STATE_ACTIONS {
+            return Err(self.src.error(
+                ErrorKind::BadNumber,
+                actions.span,
+                format!(
+                    "{} states times {} actions: {pairs} rows of each table",
+                    states.names.len(),
+                    actions.names.len()
+                ),
+                format!("expected at most {MAX_STATE_ACTIONS} state-action pairs"),
+            ));
+        }
         let mut t = Tables::new(
             states.names.len(),
             actions.names.len(),
@@ -856,6 +869,12 @@ impl<'a> Parser<'a, '_> {
 
 /// The most states, actions or observations a file may declare.
 pub const MAX_ELEMENTS: u64 = 1 << 20;
+
+/// The most states times actions a file may declare: every pair is a row of
+/// the transition (and observation) table, built before the entries fill it
+/// (a 252-byte file declaring 361,363 actions of 92 states ran a fuzzer out of
+/// its 2 GiB). 12,800 states may have 163 actions.
+pub const MAX_STATE_ACTIONS: u64 = 1 << 21;
 
 /// The declared elements, for lookups.
 pub(super) struct Ctx<'n> {
