@@ -298,6 +298,12 @@ impl Clock {
             .map(|t| t.saturating_sub(self.start.elapsed()))
     }
 
+    /// The stop flag (set by a stop request or the memory watcher), for an
+    /// interrupt of the caller's own ([`add::Manager::set_interrupt`]).
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        self.limits.stop.flag()
+    }
+
     /// Whether `iterations` reached the iteration limit.
     pub fn out_of_iterations(&self, iterations: u64) -> bool {
         self.limits.max_iterations.is_some_and(|n| iterations >= n)

@@ -129,9 +129,8 @@ pub struct Report {
     /// Infinite-horizon POMDP: each belief-sampling round as it ended.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub rounds: Vec<crate::solve::perseus::RoundSummary>,
-    /// Infinite-horizon POMDP: set when the last round's new points still
-    /// raised `V(b0)` before the solve stopped for want of rounds or
-    /// iterations ([`crate::solve::perseus::PerseusSolution::plateau_note`]).
+    /// Infinite-horizon POMDP: set when the last round still raised `V(b0)`
+    /// before the solve stopped for want of rounds or iterations ([`crate::solve::perseus::PerseusSolution::plateau_note`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plateau: Option<String>,
     /// Per iteration: `V(b0)`, the error and the policy's size (what `sperseus

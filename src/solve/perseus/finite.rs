@@ -294,7 +294,13 @@ fn cut_value(
     if done as u32 >= h || !super::prefix::applies(model) {
         return Ok((initial_value(model, solved)?, None));
     }
-    let p = prefix_bound(model, solved, h - done as u32, gamma, time)?;
+    let p = prefix_bound(
+        model,
+        solved,
+        h - done as u32,
+        gamma,
+        (time, clock.stop_flag()),
+    )?;
     Ok((p.value, Some(p)))
 }
 

@@ -12,14 +12,17 @@
 //!
 //! The plans tried are those of the `k`-step set's vector best at `b0`, for
 //! each action in turn, within a budget of diagram constructions and, when the
-//! solve has a time limit, of time (the solve has used its own when this
-//! runs), both shared equally by the actions. An action whose chain passes its
-//! share gets the bound that needs no diagram:
+//! solve has a time limit, of time (the point backups stop
+//! [`PREFIX_TIME_SHARE`] of the limit early, at most [`PREFIX_MOST_TIME`], to
+//! leave it), both shared equally by the actions. An action whose chain passes
+//! its share gets the bound that needs no diagram:
 //! `sum_j gamma^j min R_a + gamma^{H-k} min alpha`. So the number is always a
 //! lower bound; how tight it is depends on how much an open-loop start loses.
 //! It is not the value of the policy written, whose first decisions act as
 //! QMDP does (the anytime floor): `simulate` measures that.
 
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use add::{AddError, AddResult};
@@ -61,7 +64,8 @@ pub(super) fn applies(model: &Model) -> bool {
 }
 
 /// The best open-loop-prefix plan's value at `b0` (see the module's
-/// documentation) within `time` (if given) and [`PREFIX_BUILD_BUDGET`];
+/// documentation) within `time` (if given) and [`PREFIX_BUILD_BUDGET`], and
+/// until `stop` is set (a stop request, the memory cap);
 /// `solved` must be non-empty and `extra` at least 1. The manager's interrupt
 /// is cleared on return.
 pub(super) fn prefix_bound(
@@ -69,7 +73,7 @@ pub(super) fn prefix_bound(
     solved: &[Vector],
     extra: u32,
     gamma: f64,
-    time: Option<Duration>,
+    (time, stop): (Option<Duration>, Arc<AtomicBool>),
 ) -> AddResult<PrefixBound> {
     let end = time.map(|t| Instant::now() + t);
     // The plan best at b0 starts after the prefix.
@@ -97,7 +101,7 @@ pub(super) fn prefix_bound(
         let chain = (|| -> AddResult<f64> {
             let limit = model.mgr.built().saturating_add(share);
             model.mgr.set_build_limit(Some(limit));
-            model.mgr.set_interrupt(deadline, None);
+            model.mgr.set_interrupt(deadline, Some(stop.clone()));
             let mut v = alpha;
             for _ in 0..extra {
                 let vp = model.mgr.rename(v, &prime)?;

@@ -63,8 +63,9 @@ pub struct RoundSummary {
     /// tolerance for `patience` iterations), not by its share of the
     /// iterations or a limit.
     pub settled: bool,
-    /// Whether its new points raised `V(b0)` above the previous round's end by
-    /// more than the tolerance (always false for the first round).
+    /// Whether `V(b0)` at its end is above the previous round's end by more
+    /// than the tolerance (its points and iterations still found more; always
+    /// false for the first round).
     pub raised: bool,
 }
 
