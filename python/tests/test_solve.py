@@ -175,8 +175,10 @@ def interrupt_after(seconds):
 def test_sigint_stops_a_long_solve_and_returns_the_best_policy(model, cli, tmp_path):
     m = sperseus.load(model)
     values = []
-    timer = interrupt_after(1.5)
+    # The clock starts before the timer, so the interrupt comes at least 1.5 s
+    # after it (with the timer first, CI once measured 1.498 s).
     start = time.monotonic()
+    timer = interrupt_after(1.5)
     try:
         # Without the interrupt this runs for 120 s.
         p = sperseus.solve(
