@@ -117,7 +117,7 @@ fn unsolved_decisions_act_as_qmdp_and_the_bound_is_a_plans_value() {
     let (u, _) = sol.upper_bound.expect("the QMDP bound");
     assert!((floor_value - u).abs() < 1e-9, "{floor_value} vs {u}");
     assert!(sol.initial_value < u);
-    let meaning = sol.initial_value_meaning();
+    let meaning = sol.initial_value_meaning(&m);
     assert!(
         meaning.contains("first 6 decisions act as QMDP"),
         "{meaning}"
@@ -142,5 +142,5 @@ fn a_complete_solve_has_no_floor_decisions() {
     assert_eq!(sol.stop_reason, StopReason::HorizonReached);
     assert_eq!(sol.qmdp_decisions, 0);
     assert_eq!(sol.prefix, None);
-    assert!(sol.initial_value_meaning().contains("lower bound"));
+    assert!(sol.initial_value_meaning(&m).contains("lower bound"));
 }

@@ -156,14 +156,8 @@ impl PerseusSolution {
     }
 
     /// What [`initial_value`](Self::initial_value) is, in a sentence (for the
-    /// report).
-    pub fn initial_value_meaning(&self) -> String {
-        self.initial_value_meaning_with(&|a| format!("action {a}"))
-    }
-
-    /// [`initial_value_meaning`](Self::initial_value_meaning), naming action
-    /// `a` as `name(a)`.
-    pub fn initial_value_meaning_with(&self, name: &dyn Fn(usize) -> String) -> String {
+    /// report), naming actions as `model` does.
+    pub fn initial_value_meaning(&self, model: &Model) -> String {
         match (self.horizon, self.steps_solved) {
             (Some(h), Some(k)) if k < h => {
                 let first = match self.qmdp_decisions {
@@ -181,7 +175,7 @@ impl PerseusSolution {
                          whatever is observed, then the best plan of the vectors with {k} steps \
                          to go{}; not the value of the policy written ({first}; simulate to \
                          measure it)",
-                        name(p.action),
+                        model.actions[p.action].name,
                         match p.decisions {
                             1 => "the first decision".to_string(),
                             n => format!("the first {n} decisions"),
@@ -280,9 +274,7 @@ impl PerseusSolution {
             vector_nodes: Some(vector_nodes),
             belief_points: Some(sol.belief_points),
             steps_solved: sol.steps_solved,
-            initial_value_meaning: Some(
-                sol.initial_value_meaning_with(&|a| model.actions[a].name.clone()),
-            ),
+            initial_value_meaning: Some(sol.initial_value_meaning(model)),
             upper_bound: sol.upper_bound.map(|u| u.0),
             upper_bound_kind: sol.upper_bound.map(|u| u.1.name().to_string()),
             gap: sol.gap().map(|g| g.0),
