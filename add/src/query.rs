@@ -600,6 +600,85 @@ impl Manager {
         }
         Ok(out)
     }
+
+    /// The nonzero entries of `f`'s table over `vars` as `(index, value)`,
+    /// by ascending row-major index (`vars[0]` most significant): the entries
+    /// of [`to_dense`](Self::to_dense) that are not zero, found without
+    /// visiting the zero regions of the diagram, so the cost follows the
+    /// number of nonzero entries, not the table's size; `None` as soon as
+    /// there are more than `limit`. An error when `f` depends on other
+    /// variables or the index would overflow.
+    pub fn to_sparse(
+        &self,
+        f: Add,
+        vars: &[Var],
+        limit: usize,
+    ) -> AddResult<Option<Vec<(usize, f64)>>> {
+        let id = self.raw(f)?;
+        let mut size = 1usize;
+        for &v in vars {
+            self.check_var(v)?;
+            size = size
+                .checked_mul(self.arity(v))
+                .ok_or_else(|| AddError::Invalid("sparse table index too large".into()))?;
+        }
+        // Strides of the caller's order, then the variables in level order.
+        let mut stride = vec![0usize; vars.len()];
+        let mut acc = 1usize;
+        for (i, v) in vars.iter().enumerate().rev() {
+            stride[i] = acc;
+            acc *= self.arity(*v);
+        }
+        let mut order: Vec<(u32, usize)> = vars.iter().map(|v| v.0).zip(stride).collect();
+        order.sort_unstable();
+        if order.windows(2).any(|w| w[0].0 == w[1].0) {
+            return Err(AddError::Invalid(
+                "repeated variable in sparse table".into(),
+            ));
+        }
+        let levels: Vec<u32> = order.iter().map(|x| x.0).collect();
+        if let Some(v) = self.first_level_outside(id, &levels) {
+            return Err(AddError::Invalid(format!(
+                "the diagram depends on `{}`, which is not in the table",
+                self.vars[v as usize].name
+            )));
+        }
+        let mut out = Vec::new();
+        if !self.sparse_rec(id, &order, 0, limit, &mut out) {
+            return Ok(None);
+        }
+        if !vars.iter().map(|v| v.0).eq(levels.iter().copied()) {
+            out.sort_unstable_by_key(|e| e.0);
+        }
+        Ok(Some(out))
+    }
+
+    /// Appends the nonzero entries below `id`; false once past `limit`.
+    fn sparse_rec(
+        &self,
+        id: u32,
+        order: &[(u32, usize)],
+        base: usize,
+        limit: usize,
+        out: &mut Vec<(usize, f64)>,
+    ) -> bool {
+        if Self::is_leaf(id) && self.leaf_value(id) == 0.0 {
+            return true;
+        }
+        let Some((&(level, stride), rest)) = order.split_first() else {
+            out.push((base, self.leaf_value(id)));
+            return out.len() <= limit;
+        };
+        let arity = self.arity_of_level(level);
+        let on_level = !Self::is_leaf(id) && self.level(id) == level;
+        for j in 0..arity {
+            let kid = if on_level { self.kids(id)[j] } else { id };
+            if !self.sparse_rec(kid, rest, base + j * stride, limit, out) {
+                return false;
+            }
+        }
+        true
+    }
 }
 
 #[cfg(test)]

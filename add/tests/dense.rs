@@ -187,3 +187,55 @@ fn tabulated_frontier_matches_combination() {
         assert!(plan.expect_table(&weights, &mut short).is_err());
     }
 }
+
+/// `to_sparse` lists exactly the nonzero entries of `to_dense`, in index
+/// order, for random functions with many zeros (shared operands, products and
+/// sums of them) over random variable orders, supersets of the support included.
+#[test]
+fn sparse_tables_are_the_nonzero_dense_entries() {
+    const ZEROS: [f64; 8] = [0.0, 0.0, 0.0, 0.0, 0.5, 1.0, -2.0, 3.0];
+    let mut entries = 0usize;
+    for seed in 0..60u64 {
+        let mut rng = StdRng::seed_from_u64(9700 + seed);
+        let mut m = Manager::new();
+        let s = Space::random(&mut m, &mut rng, 2, 7);
+        let f = s.random_add(&mut m, &mut rng, 3, &ZEROS).0;
+        let g = s.random_add(&mut m, &mut rng, 3, &ZEROS).0;
+        let fg = m.times(f, g).unwrap();
+        let sum = m.plus(fg, f).unwrap();
+        for h in [f, fg, sum] {
+            let mut order: Vec<usize> = (0..s.vars.len()).collect();
+            order.shuffle(&mut rng);
+            let vars = s.vars_of(&order);
+            let dense = m.to_dense(h, &vars).unwrap();
+            let want: Vec<(usize, f64)> = dense
+                .iter()
+                .enumerate()
+                .filter(|e| *e.1 != 0.0)
+                .map(|(i, &x)| (i, x))
+                .collect();
+            let got = m.to_sparse(h, &vars, usize::MAX).unwrap().unwrap();
+            assert_eq!(got, want, "seed {seed}");
+            // A limit below the count gives up; at the count, all.
+            if let Some(n) = want.len().checked_sub(1) {
+                assert_eq!(m.to_sparse(h, &vars, n).unwrap(), None, "seed {seed}");
+            }
+            assert_eq!(
+                m.to_sparse(h, &vars, want.len()).unwrap(),
+                Some(want),
+                "seed {seed}"
+            );
+            entries += got.len();
+        }
+        // A variable the function depends on, left out: an error, as to_dense.
+        let support = m.support(sum).unwrap();
+        if let Some(&v) = support.first() {
+            let rest: Vec<Var> = s.vars.iter().copied().filter(|&w| w != v).collect();
+            assert!(m.to_sparse(sum, &rest, usize::MAX).is_err(), "seed {seed}");
+        }
+    }
+    assert!(
+        entries > 1000,
+        "the functions had too few nonzero entries: {entries}"
+    );
+}
