@@ -387,3 +387,43 @@ fn discount_one_needs_a_horizon() {
         .fold(f64::NEG_INFINITY, f64::max);
     assert!((v - best).abs() < 1e-9, "ejs1 horizon 1: {v} vs {best}");
 }
+
+/// TagAvoid (870 states, 870 joint observations in POMDPX) is too large for dense flat tables
+/// (870^3 entries per action) but sparse (about 2 successor-observation pairs per state and
+/// action): it gets the sawtooth bound over FIB corners and bound-guided trials, which add
+/// belief points beyond the random walks' 100. The bound holds SARSOP's lower bound (-5.959
+/// after 60 s, MANIFEST.md) and the solve's own value.
+#[test]
+fn sparse_large_flat_model_gets_a_sawtooth_bound_and_trials() {
+    let Some(root) = common::flat_models() else {
+        return;
+    };
+    let model = root.join("sarsop/pomdpx/TagAvoid.pomdpx");
+    let dir = std::env::temp_dir().join(format!("sperseus-flat-tag-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = dir.join("tag.json");
+    let out = Command::new(BIN)
+        .arg("solve")
+        .arg(&model)
+        .arg("-o")
+        .arg(dir.join("tag.policy"))
+        .args(["--quiet", "--rounds", "1", "--iterations", "3", "--report"])
+        .arg(&report)
+        .output()
+        .expect("run sperseus");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let kind = v["upper_bound_kind"].as_str().expect("an upper bound");
+    assert!(kind == "sawtooth" || kind == "fib", "{kind}");
+    let upper = v["upper_bound"].as_f64().unwrap();
+    let lower = v["initial_value"].as_f64().unwrap();
+    println!("TagAvoid.pomdpx: V(b0) {lower}, {kind} bound {upper}");
+    assert!(upper >= -5.959 && upper >= lower, "{upper} {lower}");
+    let points = v["belief_points"].as_u64().unwrap();
+    assert!(points > 100, "only the random walks' points: {points}");
+}

@@ -7,9 +7,11 @@
 //!
 //! Deterministic (no random choice; ties go to the first action and
 //! observation). Only models with an upper bound over belief points (flat
-//! tables), at most [`MAX_JOINT_OBSERVATIONS`] joint observations, no action
-//! constraints and no information rewards explore (on patrol-ir, trials lowered
-//! V(b0) of the snapshot solve from 4.453 to 4.132).
+//! tables), no action constraints and no information rewards explore (on
+//! patrol-ir, trials lowered V(b0) of the snapshot solve from 4.453 to
+//! 4.132), and of those the small ones (at most [`MAX_STATES`] states and
+//! [`MAX_JOINT_OBSERVATIONS`] joint observations) and the sparse ones (at
+//! most [`MAX_FAN_OUT`] successor-observation pairs per state and action).
 
 use add::AddResult;
 
@@ -19,15 +21,25 @@ use crate::solve::factored::FactoredBelief;
 use crate::solve::Clock;
 use crate::vectors::Vector;
 
-/// Most joint observations for which trials enumerate them at every step.
+/// Most joint observations of a model of at most [`MAX_STATES`] states for
+/// trials (larger models: see [`MAX_FAN_OUT`]).
 pub(super) const MAX_JOINT_OBSERVATIONS: u128 = 64;
 
-/// Most joint states for trials: each step computes the upper bound's
-/// Q-values (all actions, all successors), too slow above this for the gain
-/// (measured, default options: cycle4 (16 states) V(b0) 43.6214 without, 43.6231
-/// with a quarter of the points from trials; cycle7 (128 states) 61.297 in 3.8 s
-/// without, 61.395 in 6.0 s with).
+/// Most joint states for trials on any model: each step computes the upper
+/// bound's Q-values (all actions, all successors), too slow above this for the
+/// gain on densely connected models (measured, default options: cycle4 (16
+/// states) V(b0) 43.6214 without, 43.6231 with a quarter of the points from
+/// trials; cycle7 (128 states, 256 successor-observation pairs per state and
+/// action) 61.297 in 3.8 s without, 61.395 in 6.0 s with).
 pub(super) const MAX_STATES: u128 = 64;
+
+/// Larger models explore when their flat tables have at most this many
+/// (successor, observation) pairs per state and action on average
+/// ([`FlatTables::fan_out`](super::flat_tables::FlatTables::fan_out)): a
+/// trial step then costs about the belief's support times this, not states
+/// squared (TagAvoid, 870 states, fan-out 2.1: V(b0) -7.371 without trials,
+/// -6.579 with, in 27 s).
+pub(super) const MAX_FAN_OUT: f64 = 8.0;
 
 /// A round's trials add at most its belief count divided by this.
 pub(super) const SHARE: usize = 4;
@@ -47,11 +59,14 @@ pub(super) struct Trials {
 
 /// Whether the model can be explored (see the module's documentation).
 pub(super) fn applicable(model: &Model, sawtooth: Option<&Sawtooth>) -> bool {
-    sawtooth.is_some()
-        && model.constraints.is_none()
+    let Some(st) = sawtooth else {
+        return false;
+    };
+    let small = model.state_count() <= MAX_STATES
+        && model.joint_observation_count() <= MAX_JOINT_OBSERVATIONS;
+    model.constraints.is_none()
         && model.ir_factors.is_empty()
-        && model.state_count() <= MAX_STATES
-        && model.joint_observation_count() <= MAX_JOINT_OBSERVATIONS
+        && (small || st.tables().fan_out() <= MAX_FAN_OUT)
 }
 
 /// Runs trials from `b0` and returns the new points (each farther than `1e-3`
@@ -95,7 +110,6 @@ pub(super) fn explore(
         .filter(|&(_, p)| p > 0.0)
         .map(|(s, p)| (s as u32, p))
         .collect();
-    let (ns, no) = (sawtooth.tables().states, sawtooth.tables().observations);
     let mut added: Vec<FactoredBelief> = Vec::new();
     let mut barren = 0;
     let mut trial = 0usize;
@@ -122,27 +136,8 @@ pub(super) fn explore(
             };
             // Unnormalised posteriors per observation.
             let act = &sawtooth.tables().actions[action];
-            let mut nb = vec![0.0f64; no * ns];
-            for &(s, p) in &b {
-                let s = s as usize;
-                for (j, &(s2, q)) in act.next[s].iter().enumerate() {
-                    let row = &act.obs[s][j * no..(j + 1) * no];
-                    for (o, &x) in row.iter().enumerate() {
-                        nb[o * ns + s2 as usize] += p * q * x;
-                    }
-                }
-            }
             let mut next: Option<(Vec<(u32, f64)>, f64)> = None;
-            for o in 0..no {
-                let un: Vec<(u32, f64)> = nb[o * ns..(o + 1) * ns]
-                    .iter()
-                    .enumerate()
-                    .filter(|&(_, &x)| x > 0.0)
-                    .map(|(s, &x)| (s as u32, x))
-                    .collect();
-                if un.is_empty() {
-                    continue;
-                }
+            for (_, un) in act.posteriors(&b) {
                 // Homogeneous bounds: P(o) (U - L)(b^{a,o}) at the unnormalised posterior.
                 let l = if set.is_empty() { 0.0 } else { lower(&un).1 };
                 let score = sawtooth.value_of(&un) - l;

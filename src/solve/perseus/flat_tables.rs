@@ -5,20 +5,76 @@
 //! in declaration order (the first most significant), like
 //! [`crate::solve::factored::FactoredBelief::joint_support`].
 
-use add::{Add, AddResult, Var};
+use add::{Add, AddError, AddResult, Var};
 
 use crate::model::Model;
 
+/// Diagram constructions one action's `T * O` may take (about a second).
+const JOINT_BUILD_BUDGET: u64 = 1 << 22;
+
 /// One action's transitions and observations: per state `s`, the successors
-/// `s'` with `T(s'|s,a) > 0`, and per successor the joint-observation
-/// probabilities `O(o | s, s', a)`.
+/// `s'` with `T(s'|s,a) > 0`, and per successor the joint observations `o`
+/// with `O(o | s, s', a) > 0`.
 pub(super) struct ActionTables {
-    /// `next[s]`: `(s', T(s'|s,a))`.
+    /// `next[s]`: `(s', T(s'|s,a))`, by ascending `s'`.
     pub(super) next: Vec<Vec<(u32, f64)>>,
-    /// `obs[s]`: for the `k`-th successor of `s`, `obs[s][k * O .. (k + 1) * O]`.
-    pub(super) obs: Vec<Vec<f64>>,
+    /// `obs[s]`: the `(o, O(o | s, s', a))` of every successor of `s` in
+    /// turn, each successor's by ascending `o`; see [`Self::observations`].
+    obs: Vec<Vec<(u32, f64)>>,
+    /// `obs_at[s][k] .. obs_at[s][k + 1]`: the `k`-th successor's range of `obs[s]`.
+    obs_at: Vec<Vec<u32>>,
     /// `R_a(s)`.
     pub(super) reward: Vec<f64>,
+}
+
+impl ActionTables {
+    /// The nonzero `(o, O(o | s, s', a))` of the `k`-th successor `s'` of `s`,
+    /// by ascending `o`.
+    #[inline]
+    pub(super) fn observations(&self, s: usize, k: usize) -> &[(u32, f64)] {
+        let at = &self.obs_at[s];
+        &self.obs[s][at[k] as usize..at[k + 1] as usize]
+    }
+
+    /// The unnormalised posteriors of the sparse belief `b` after this action,
+    /// `b^{o}(s') = sum_s b(s) T(s'|s) O(o|s,s')`, for every observation of
+    /// positive probability: `(o, posterior)` by ascending `o`, each posterior
+    /// sparse by ascending `s'`. Each entry sums its terms in the order of
+    /// `b`, then of the successors (as a dense accumulation would).
+    pub(super) fn posteriors(&self, b: &[(u32, f64)]) -> Vec<(u32, Vec<(u32, f64)>)> {
+        let mut terms: Vec<(u32, u32, f64)> = Vec::new();
+        for &(s, p) in b {
+            let s = s as usize;
+            for (k, &(s2, q)) in self.next[s].iter().enumerate() {
+                let w = p * q;
+                for &(o, x) in self.observations(s, k) {
+                    terms.push((o, s2, w * x));
+                }
+            }
+        }
+        // Stable: equal (o, s') keep the order of their terms.
+        terms.sort_by_key(|t| (t.0, t.1));
+        let mut out: Vec<(u32, Vec<(u32, f64)>)> = Vec::new();
+        for (o, s2, x) in terms {
+            match out.last_mut() {
+                Some((lo, post)) if *lo == o => match post.last_mut() {
+                    Some((ls, acc)) if *ls == s2 => *acc += x,
+                    _ => post.push((s2, x)),
+                },
+                _ => out.push((o, vec![(s2, x)])),
+            }
+        }
+        for (_, post) in &mut out {
+            post.retain(|e| e.1 > 0.0);
+        }
+        out.retain(|(_, post)| !post.is_empty());
+        out
+    }
+
+    /// Nonzero observation entries in all.
+    fn entries(&self) -> usize {
+        self.obs.iter().map(Vec::len).sum()
+    }
 }
 
 /// Flat tables of a model.
@@ -37,18 +93,22 @@ pub(super) struct FlatTables {
 }
 
 impl FlatTables {
-    /// The tables of `model`, or `None` when some action's dense table of
-    /// `T * O` over (states, next states, observations) would exceed
-    /// `max_entries`.
-    pub(super) fn build(model: &mut Model, max_entries: u128) -> AddResult<Option<FlatTables>> {
+    /// The tables of `model`, or `None` when it has more than `max_states`
+    /// joint states or some action's `T * O` has more than `max_entries`
+    /// nonzero entries over (states, next states, observations).
+    pub(super) fn build(
+        model: &mut Model,
+        max_states: u128,
+        max_entries: usize,
+    ) -> AddResult<Option<FlatTables>> {
         let states = model.state_count();
         let observations = model.joint_observation_count();
-        if states.saturating_mul(states).saturating_mul(observations) > max_entries {
+        if states > max_states || states.saturating_mul(observations) > u32::MAX as u128 {
             return Ok(None);
         }
         let (ns, no) = (states as usize, observations as usize);
-        // Level order: cur0 next0 cur1 next1 ... obs0 obs1 ... (the fast path
-        // of `to_dense`), with the digit positions of each.
+        // Level order: cur0 next0 cur1 next1 ... obs0 obs1 ... (the usual
+        // order of the diagrams), with the digit positions of each.
         let mut vars: Vec<Var> = Vec::new();
         let mut radix: Vec<usize> = Vec::new();
         for sv in &model.state_vars {
@@ -66,59 +126,58 @@ impl FlatTables {
         let mut actions = Vec::with_capacity(model.actions.len());
         for a in 0..model.actions.len() {
             let act = model.actions[a].clone();
-            let mut joint = model.mgr.one();
-            for &f in act.cpts.iter().chain(&act.obs) {
-                joint = model.mgr.times(joint, f)?;
-            }
-            let table = model.mgr.to_dense(joint, &vars)?;
-            let mut next: Vec<Vec<(u32, f64)>> = vec![Vec::new(); ns];
-            let mut obs: Vec<Vec<f64>> = vec![Vec::new(); ns];
-            // Decode each entry's digits into (s, s', o).
-            let mut digits = vec![0usize; radix.len()];
-            let mut last: Vec<Option<u32>> = vec![None; ns];
+            let Some(joint) = Self::joint(model, &act.cpts, &act.obs)? else {
+                return Ok(None);
+            };
             // Row-major over the level order: for one (s, s') pair, the
             // observation digits vary fastest, so its observations are
-            // consecutive entries.
-            for &p in &table {
-                if p != 0.0 {
-                    let (mut s, mut s2, mut o) = (0usize, 0usize, 0usize);
-                    for i in 0..nsv {
-                        s = s * radix[2 * i] + digits[2 * i];
-                        s2 = s2 * radix[2 * i + 1] + digits[2 * i + 1];
-                    }
-                    for (j, d) in digits[2 * nsv..].iter().enumerate() {
-                        o = o * radix[2 * nsv + j] + d;
-                    }
-                    if last[s] != Some(s2 as u32) {
-                        next[s].push((s2 as u32, 0.0));
-                        obs[s].extend(std::iter::repeat_n(0.0, no));
-                        last[s] = Some(s2 as u32);
-                    }
-                    let k = next[s].len() - 1;
-                    obs[s][k * no + o] = p;
+            // consecutive entries, and the successors of one s ascend.
+            let Some(table) = model.mgr.to_sparse(joint, &vars, max_entries)? else {
+                return Ok(None);
+            };
+            let mut next: Vec<Vec<(u32, f64)>> = vec![Vec::new(); ns];
+            let mut obs: Vec<Vec<(u32, f64)>> = vec![Vec::new(); ns];
+            let mut obs_at: Vec<Vec<u32>> = vec![vec![0]; ns];
+            let mut digits = vec![0usize; radix.len()];
+            for &(idx, p) in &table {
+                let mut rest = idx;
+                for (d, &r) in digits.iter_mut().zip(&radix).rev() {
+                    *d = rest % r;
+                    rest /= r;
                 }
-                // Next digits (last fastest).
-                for i in (0..digits.len()).rev() {
-                    digits[i] += 1;
-                    if digits[i] < radix[i] {
-                        break;
-                    }
-                    digits[i] = 0;
+                let (mut s, mut s2, mut o) = (0usize, 0usize, 0usize);
+                for i in 0..nsv {
+                    s = s * radix[2 * i] + digits[2 * i];
+                    s2 = s2 * radix[2 * i + 1] + digits[2 * i + 1];
                 }
+                for (j, d) in digits[2 * nsv..].iter().enumerate() {
+                    o = o * radix[2 * nsv + j] + d;
+                }
+                if next[s].last().map(|e| e.0) != Some(s2 as u32) {
+                    next[s].push((s2 as u32, 0.0));
+                    obs_at[s].push(obs[s].len() as u32);
+                }
+                obs[s].push((o as u32, p));
+                *obs_at[s].last_mut().expect("pushed") += 1;
             }
             // T(s'|s) = sum_o T O; O = T O / T.
             for s in 0..ns {
                 for (k, e) in next[s].iter_mut().enumerate() {
-                    let row = &mut obs[s][k * no..(k + 1) * no];
-                    let t: f64 = row.iter().sum();
+                    let row = &mut obs[s][obs_at[s][k] as usize..obs_at[s][k + 1] as usize];
+                    let t: f64 = row.iter().map(|x| x.1).sum();
                     e.1 = t;
                     if t > 0.0 {
-                        row.iter_mut().for_each(|x| *x /= t);
+                        row.iter_mut().for_each(|x| x.1 /= t);
                     }
                 }
             }
             let reward = model.mgr.to_dense(act.reward, &cur)?;
-            actions.push(ActionTables { next, obs, reward });
+            actions.push(ActionTables {
+                next,
+                obs,
+                obs_at,
+                reward,
+            });
         }
         let mut ir = Vec::with_capacity(model.ir_factors.len());
         let mut ir_max = vec![0.0; ns];
@@ -139,6 +198,35 @@ impl FlatTables {
             ir_max,
             ir,
         }))
+    }
+
+    /// `prod T * prod O` of one action, or `None` past [`JOINT_BUILD_BUDGET`]
+    /// diagram constructions (a model whose joint is that large has too many
+    /// entries for the tables anyway: sysadmin with 10 machines and 2^10
+    /// observations passed the default node limit building it).
+    fn joint(model: &mut Model, cpts: &[Add], obs: &[Add]) -> AddResult<Option<Add>> {
+        let limit = model.mgr.built().saturating_add(JOINT_BUILD_BUDGET);
+        model.mgr.set_build_limit(Some(limit));
+        let joint = (|| {
+            let mut joint = model.mgr.one();
+            for &f in cpts.iter().chain(obs) {
+                joint = model.mgr.times(joint, f)?;
+            }
+            Ok(joint)
+        })();
+        model.mgr.set_build_limit(None);
+        match joint {
+            Ok(j) => Ok(Some(j)),
+            Err(AddError::BuildLimit { .. }) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// The mean number of (successor, observation) entries per state and
+    /// action: what one state of a belief costs a posterior computation.
+    pub(super) fn fan_out(&self) -> f64 {
+        let entries: usize = self.actions.iter().map(ActionTables::entries).sum();
+        entries as f64 / (self.states.max(1) * self.actions.len().max(1)) as f64
     }
 
     /// A diagram over current state variables as a dense vector over states.

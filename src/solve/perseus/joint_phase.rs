@@ -216,17 +216,21 @@ impl Phase<'_> {
         let (ns, no, cap) = (t.states, t.observations, self.cap);
         let alpha = &self.alphas[k];
         let mut v = Vec::new();
+        let mut acc: Vec<f64> = Vec::with_capacity(no);
         for (a, act) in t.actions.iter().enumerate() {
             for s in 0..ns {
                 v.clear();
                 v.extend(act.next[s].iter().map(|&(s2, p)| p * alpha[s2 as usize]));
-                let obs = &act.obs[s];
-                for o in 0..no {
-                    // 0.0 plus the terms in successor order, as a running sum.
-                    let mut x = 0.0f64;
-                    for (j, &vj) in v.iter().enumerate() {
-                        x += vj * obs[j * no + o];
+                // Per observation, 0.0 plus the terms in successor order, as a
+                // running sum.
+                acc.clear();
+                acc.resize(no, 0.0);
+                for (j, &vj) in v.iter().enumerate() {
+                    for &(o, x) in act.observations(s, j) {
+                        acc[o as usize] += vj * x;
                     }
+                }
+                for (o, &x) in acc.iter().enumerate() {
                     self.g[a * no + o][s * cap + k] = x;
                 }
                 self.work += (act.next[s].len() * no) as u64;
@@ -385,9 +389,8 @@ impl Phase<'_> {
         let mut nb = vec![vec![0.0f64; ns]; no];
         for &(s, p) in b {
             for (j, &(s2, q)) in act.next[s].iter().enumerate() {
-                let row = &act.obs[s][j * no..(j + 1) * no];
-                for (o, &x) in row.iter().enumerate() {
-                    nb[o][s2 as usize] += p * q * x;
+                for &(o, x) in act.observations(s, j) {
+                    nb[o as usize][s2 as usize] += p * q * x;
                 }
             }
             self.work += (act.next[s].len() * no) as u64;

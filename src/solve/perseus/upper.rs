@@ -17,8 +17,9 @@
 //!   P(o | b_i, a) U(b_i^{a,o}))`. Each backup keeps `v_i >= V*(b_i)`, so `U`
 //!   stays an upper bound while it tightens.
 //!
-//! FIB and the sawtooth need the model as flat tables ([`FlatTables`]): small
-//! models only (at most [`MAX_TABLE_ENTRIES`] entries of `T * O` per action).
+//! FIB and the sawtooth need the model as sparse flat tables ([`FlatTables`]):
+//! at most [`MAX_TABLE_STATES`] joint states and [`MAX_TABLE_ENTRIES`] nonzero
+//! entries of `T * O` per action.
 //! The sawtooth's refinement does a bounded amount of work per iteration
 //! ([`WORK_PER_REFINEMENT`] table entries), visiting the points in turn, so the
 //! bound is deterministic and its cost stays a fraction of the solve's.
@@ -29,9 +30,12 @@ use super::flat_tables::FlatTables;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
 
-/// Most entries of an action's dense `T * O` table over (states, next states,
+/// Most joint states for FIB and the sawtooth bound.
+pub(super) const MAX_TABLE_STATES: u128 = 1 << 14;
+
+/// Most nonzero entries of an action's `T * O` over (states, next states,
 /// observations) for FIB and the sawtooth bound.
-pub(super) const MAX_TABLE_ENTRIES: u128 = 1 << 22;
+pub(super) const MAX_TABLE_ENTRIES: usize = 1 << 21;
 
 /// Table entries the sawtooth refinement may visit per call (one Perseus
 /// iteration): about a millisecond.
@@ -100,7 +104,7 @@ impl Sawtooth {
         q: &[Vec<f64>],
         tol: f64,
     ) -> AddResult<Option<Sawtooth>> {
-        let Some(tables) = FlatTables::build(model, MAX_TABLE_ENTRIES)? else {
+        let Some(tables) = FlatTables::build(model, MAX_TABLE_STATES, MAX_TABLE_ENTRIES)? else {
             return Ok(None);
         };
         let (ns, na, no) = (tables.states, tables.actions.len(), tables.observations);
@@ -114,13 +118,20 @@ impl Sawtooth {
                 .fold(f64::NEG_INFINITY, f64::max);
             vec![vec![rmax / (1.0 - gamma); ns]; na]
         };
-        let mut vals = vec![0.0f64; na];
+        // The budget counts each (state, successor) pair as visiting every
+        // observation (the cost of dense rows), as it did before the tables
+        // were sparse, so small models sweep as many times as then.
         let nnz: u64 = tables
             .actions
             .iter()
             .flat_map(|t| t.next.iter().map(|r| r.len() as u64))
             .sum();
         let per_sweep = nnz * (no * na) as u64;
+        // Per observation, the actions' sums; `seen` lists the observations
+        // touched, ascending before use.
+        let mut vals = vec![0.0f64; no * na];
+        let mut touched = vec![false; no];
+        let mut seen: Vec<u32> = Vec::new();
         let mut work = 0u64;
         for _ in 0..FIB_SWEEPS {
             if work + per_sweep > FIB_WORK && work > 0 {
@@ -131,19 +142,29 @@ impl Sawtooth {
             let mut next = alpha.clone();
             for (a, t) in tables.actions.iter().enumerate() {
                 for s in 0..ns {
-                    let mut future = 0.0;
-                    for o in 0..no {
-                        vals.iter_mut().for_each(|v| *v = 0.0);
-                        for (k, &(s2, p)) in t.next[s].iter().enumerate() {
-                            let w = p * t.obs[s][k * no + o];
-                            if w != 0.0 {
-                                for (v, al) in vals.iter_mut().zip(&alpha) {
-                                    *v += w * al[s2 as usize];
-                                }
+                    for (k, &(s2, p)) in t.next[s].iter().enumerate() {
+                        for &(o, x) in t.observations(s, k) {
+                            let w = p * x;
+                            let o = o as usize;
+                            if !touched[o] {
+                                touched[o] = true;
+                                seen.push(o as u32);
+                            }
+                            for (v, al) in vals[o * na..(o + 1) * na].iter_mut().zip(&alpha) {
+                                *v += w * al[s2 as usize];
                             }
                         }
-                        future += vals.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
                     }
+                    seen.sort_unstable();
+                    let mut future = 0.0;
+                    for &o in &seen {
+                        let o = o as usize;
+                        let row = &mut vals[o * na..(o + 1) * na];
+                        future += row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                        row.iter_mut().for_each(|v| *v = 0.0);
+                        touched[o] = false;
+                    }
+                    seen.clear();
                     let x = t.reward[s] + tables.ir_max[s] + gamma * future;
                     // Every iterate is an upper bound: keep the smaller.
                     if x < next[a][s] {
@@ -285,7 +306,7 @@ impl Sawtooth {
     /// `Q_U(b, a)` of every action and the table entries visited.
     fn q_values(&self, b: &[(u32, f64)]) -> (Vec<f64>, u64) {
         let t = &self.tables;
-        let (ns, no) = (t.states, t.observations);
+        let no = t.observations;
         let mut work = 0u64;
         // IR: each factor's best value at b.
         let mut ir = 0.0;
@@ -296,34 +317,14 @@ impl Sawtooth {
                 .fold(f64::NEG_INFINITY, f64::max);
         }
         let mut qs = Vec::with_capacity(t.actions.len());
-        let mut nb = vec![0.0f64; no * ns];
         for act in &t.actions {
-            nb.iter_mut().for_each(|x| *x = 0.0);
-            for &(s, p) in b {
-                let s = s as usize;
-                for (k, &(s2, q)) in act.next[s].iter().enumerate() {
-                    let w = p * q;
-                    let row = &act.obs[s][k * no..(k + 1) * no];
-                    for (o, &x) in row.iter().enumerate() {
-                        if x != 0.0 {
-                            nb[o * ns + s2 as usize] += w * x;
-                        }
-                    }
-                    work += no as u64;
-                }
+            // Counted as dense rows of observations, as before the tables were
+            // sparse (the refinement budget is in these units).
+            for &(s, _) in b {
+                work += (act.next[s as usize].len() * no) as u64;
             }
             let mut future = 0.0;
-            for o in 0..no {
-                let row = &nb[o * ns..(o + 1) * ns];
-                let sb: Sparse = row
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &x)| x > 0.0)
-                    .map(|(s, &x)| (s as u32, x))
-                    .collect();
-                if sb.is_empty() {
-                    continue;
-                }
+            for (_, sb) in act.posteriors(b) {
                 // The sawtooth is homogeneous: P(o) U(b^{a,o}) = U(unnormalised).
                 let (u, w) = self.value_counted(&sb);
                 future += u;
