@@ -391,7 +391,7 @@ fn discount_one_needs_a_horizon() {
 /// TagAvoid (870 states, 870 joint observations in POMDPX) is too large for dense flat tables
 /// (870^3 entries per action) but sparse (about 2 successor-observation pairs per state and
 /// action): it gets the sawtooth bound over FIB corners and bound-guided trials, which add
-/// belief points beyond the random walks' 100. The bound holds SARSOP's lower bound (-5.959
+/// belief points beyond the random walks' 100 (as many as `--trials` allows). The bound holds SARSOP's lower bound (-5.959
 /// after 60 s, MANIFEST.md) and the solve's own value.
 #[test]
 fn sparse_large_flat_model_gets_a_sawtooth_bound_and_trials() {
@@ -401,23 +401,29 @@ fn sparse_large_flat_model_gets_a_sawtooth_bound_and_trials() {
     let model = root.join("sarsop/pomdpx/TagAvoid.pomdpx");
     let dir = std::env::temp_dir().join(format!("sperseus-flat-tag-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let report = dir.join("tag.json");
-    let out = Command::new(BIN)
-        .arg("solve")
-        .arg(&model)
-        .arg("-o")
-        .arg(dir.join("tag.policy"))
-        .args(["--quiet", "--rounds", "1", "--iterations", "3", "--report"])
-        .arg(&report)
-        .output()
-        .expect("run sperseus");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let solve = |extra: &[&str]| -> serde_json::Value {
+        let report = dir.join("tag.json");
+        let out = Command::new(BIN)
+            .arg("solve")
+            .arg(&model)
+            .arg("-o")
+            .arg(dir.join("tag.policy"))
+            .args(["--quiet", "--rounds", "1", "--iterations", "3", "--report"])
+            .arg(&report)
+            .args(extra)
+            .output()
+            .expect("run sperseus");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap()
+    };
+    // `--trials 0`: the random walks' points only.
+    let none = solve(&["--trials", "0"]);
+    assert!(none["belief_points"].as_u64().unwrap() <= 100, "{none}");
+    let v = solve(&[]);
     let kind = v["upper_bound_kind"].as_str().expect("an upper bound");
     assert!(kind == "sawtooth" || kind == "fib", "{kind}");
     let upper = v["upper_bound"].as_f64().unwrap();
@@ -426,4 +432,11 @@ fn sparse_large_flat_model_gets_a_sawtooth_bound_and_trials() {
     assert!(upper >= -5.959 && upper >= lower, "{upper} {lower}");
     let points = v["belief_points"].as_u64().unwrap();
     assert!(points > 100, "only the random walks' points: {points}");
+    // `--trials N` sets how many trials may add (a quarter of the 100 beliefs by default).
+    let more = solve(&["--trials", "60"]);
+    let more_points = more["belief_points"].as_u64().unwrap();
+    assert!(
+        more_points > points && more_points <= 160,
+        "{points} {more_points}"
+    );
 }

@@ -271,6 +271,7 @@ def solve(
     max_vectors: Optional[int] = None,
     episode_length: Optional[int] = None,
     explore: Optional[float] = None,
+    trials: Optional[int] = None,
     threads: int = 1,
     resume: Optional[Union[Policy, _Path]] = None,
     strategy_search: Literal["exact", "predictive", "auto"] = "auto",

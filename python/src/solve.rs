@@ -322,7 +322,7 @@ fn solve_pomdp(
 ///
 /// The CLI's `solve` options are keyword arguments (`time_limit`,
 /// `iterations`, `tolerance`, `discount`, `horizon`, `seed`, `rounds`,
-/// `beliefs`, `max_vectors`, `episode_length`, `explore`, `threads`,
+/// `beliefs`, `max_vectors`, `episode_length`, `explore`, `trials`, `threads`,
 /// `strategy_search`, `max_nodes`, `max_error`, `merge_inside`, `reachable`,
 /// `backups`, `ignore_constraints`, `resume`; see `solve_options()`); `None`
 /// means the default. `progress(iteration, value, seconds)` is called on the

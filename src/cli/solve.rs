@@ -87,6 +87,11 @@ pub struct SolveArgs {
     /// POMDPs: probability of a random action while sampling beliefs.
     #[arg(long)]
     pub explore: Option<f64>,
+    /// POMDPs: most belief points per round from bound-guided trials toward the
+    /// initial belief, on models that have them (small or sparse ones, see the
+    /// README); default a quarter of `--beliefs`, 0 for none.
+    #[arg(long)]
+    pub trials: Option<usize>,
     /// Threads, each with its own copy of the model's diagrams: MDP value
     /// iteration (and a POMDP's QMDP bound) splits each backup's actions among
     /// them (dense backups share their tables, without copies); Perseus with
@@ -246,6 +251,7 @@ impl SolveArgs {
         put("max_vectors", self.max_vectors.map(|x| x.to_string()));
         put("episode_length", self.episode_length.map(|x| x.to_string()));
         put("explore", self.explore.map(|x| x.to_string()));
+        put("trials", self.trials.map(|x| x.to_string()));
         if self.backups != BackupArg::Auto {
             put(
                 "backups",
@@ -324,6 +330,7 @@ impl SolveArgs {
             max_vectors: self.max_vectors.unwrap_or(d.max_vectors),
             episode_length: self.episode_length.unwrap_or(d.episode_length),
             explore: self.explore.unwrap_or(d.explore),
+            trials: self.trials,
             tolerance: self.tolerance,
             discount: self.discount,
             horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),

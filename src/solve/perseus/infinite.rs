@@ -109,10 +109,12 @@ pub(super) fn infinite(
         if let Some(st) = ctx.sawtooth.as_mut() {
             timed(|t| &mut t.add_points, || st.add_points(&points));
         }
-        if explorable {
+        if explorable && opts.trials != Some(0) {
             let st = ctx.sawtooth.as_mut().expect("explorable");
             let trials = Trials {
-                points: opts.beliefs.div_ceil(exploration::SHARE),
+                points: opts
+                    .trials
+                    .unwrap_or(opts.beliefs.div_ceil(exploration::SHARE)),
                 depth: opts.episode_length,
                 epsilon: tol,
             };

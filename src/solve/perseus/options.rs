@@ -18,6 +18,9 @@ pub struct PerseusOptions {
     pub episode_length: usize,
     /// Probability of a uniformly random action while sampling.
     pub explore: f64,
+    /// Most belief points per round from bound-guided trials, on models that
+    /// have them (`None`: a quarter of `beliefs`; `0`: none).
+    pub trials: Option<usize>,
     /// Probability that a sampling episode follows the QMDP policy at a sampled
     /// true state (otherwise the current alpha-vector policy).
     pub qmdp_episodes: f64,
@@ -124,6 +127,7 @@ impl Default for PerseusOptions {
             max_vectors: 100,
             episode_length: 50,
             explore: 0.4,
+            trials: None,
             qmdp_episodes: 0.5,
             tolerance: None,
             patience: 5,
