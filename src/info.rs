@@ -91,6 +91,10 @@ pub struct Info {
     /// names), which a constraint-compliant solve keeps a vector for.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub restricted_sets: Vec<Vec<String>>,
+    /// State variables whose value the agent knows at step 0
+    /// ([`Model::known_at_start`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub known_at_start: Vec<String>,
 }
 
 /// The states reachable from the initial state ([`crate::solve::reach`]).
@@ -238,6 +242,11 @@ impl Info {
             observations_on_transitions: on_transitions,
             constraints: model.constraint_statements(),
             restricted_sets,
+            known_at_start: model
+                .known_at_start
+                .iter()
+                .map(|&i| model.state_vars[i].name.clone())
+                .collect(),
         })
     }
 
@@ -353,6 +362,14 @@ impl Info {
                 );
             }
             None => {}
+        }
+        if !self.known_at_start.is_empty() {
+            let _ = writeln!(
+                s,
+                "  known at step 0: {} (fully observed; the start is the initial belief given \
+                 their values, as in SARSOP's MOMDPs)",
+                self.known_at_start.join(", ")
+            );
         }
         if self.warnings.is_empty() {
             let _ = writeln!(s, "  warnings: none");

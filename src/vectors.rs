@@ -26,12 +26,28 @@ impl Roots for Vector {
     }
 }
 
-/// Exact `V(b0)` of a vector set.
+/// Exact `V(b0)` of a vector set; with values known at start
+/// ([`Model::known_at_start`]), the sum over the start beliefs of the best
+/// vector at each ([`Model::start_beliefs`]).
 pub fn initial_value(model: &mut Model, vectors: &[Vector]) -> AddResult<f64> {
+    let starts = model.start_beliefs()?;
+    if starts.is_empty() {
+        return best_at(model, model.init, vectors);
+    }
+    // Values known at start: the agent picks its vector for each.
+    let mut total = 0.0;
+    for f in starts {
+        total += best_at(model, f, vectors)?;
+    }
+    Ok(total)
+}
+
+/// `max_alpha sum_s b(s) alpha(s)` (for an unnormalised `b` too).
+fn best_at(model: &mut Model, b: add::Add, vectors: &[Vector]) -> AddResult<f64> {
     let cur = model.current_vars();
     let mut best = f64::NEG_INFINITY;
     for v in vectors {
-        let x = model.mgr.mul_sum_out(model.init, v.alpha, &cur)?;
+        let x = model.mgr.mul_sum_out(b, v.alpha, &cur)?;
         best = best.max(model.mgr.constant_value(x)?.unwrap_or(f64::NEG_INFINITY));
     }
     Ok(best)

@@ -130,8 +130,8 @@ pub enum ErrorKind {
     /// Warning: a `.pomdp` file with discount 1, which has no way to give a horizon: solving needs
     /// `--horizon H` (or `--discount G < 1`).
     UndiscountedWithoutHorizon,
-    /// Warning: a POMDPX variable declared fully observable (`fullyObs="true"`) becomes an observation
-    /// of its next value; noted when its initial value is uncertain (SARSOP would know it at step 0).
+    /// Warning: every state variable of a POMDPX file is declared fully observable
+    /// (`fullyObs="true"`): the model is an MDP and its observations are ignored.
     FullyObservedStart,
     /// Warning: a decision node leaves some values out (they mean 0).
     OmittedValues,

@@ -28,6 +28,8 @@ pub(super) struct Parts {
     pub obs_vars: Vec<ObsVar>,
     pub actions: Vec<Action>,
     pub init: Add,
+    /// State variables known before the first decision (see [`Model::known_at_start`]).
+    pub known_at_start: Vec<usize>,
     pub discount: f64,
     pub warnings: Vec<Diagnostic>,
 }
@@ -45,6 +47,7 @@ pub(super) fn assemble(p: Parts) -> Result<Model, AddError> {
         obs_vars,
         actions,
         init,
+        known_at_start,
         discount,
         warnings,
     } = p;
@@ -64,6 +67,7 @@ pub(super) fn assemble(p: Parts) -> Result<Model, AddError> {
         ir_factors: Vec::new(),
         init,
         extra_inits: Vec::new(),
+        known_at_start,
         adjuncts: Vec::new(),
         discount,
         tolerance,

@@ -530,6 +530,7 @@ pub fn compile(ast: &ModelAst) -> Result<Model, Diagnostic> {
         ir_factors,
         init,
         extra_inits,
+        known_at_start: Vec::new(),
         adjuncts,
         discount: ast.discount,
         tolerance,

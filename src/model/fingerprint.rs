@@ -51,6 +51,13 @@ pub fn fingerprint(model: &Model) -> String {
         roots.extend_from_slice(&f.rewards);
     }
     roots.push(model.init);
+    // Only when present, so other models keep their fingerprint.
+    if !model.known_at_start.is_empty() {
+        h.str("known at start");
+        for &i in &model.known_at_start {
+            h.write(&(i as u64).to_le_bytes());
+        }
+    }
     // Constraints only when present, so models without them keep their fingerprint.
     if let Some(c) = &model.constraints {
         h.str("constraints");

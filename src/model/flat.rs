@@ -87,6 +87,7 @@ pub fn build(f: &FlatPomdp) -> AddResult<Model> {
         obs_vars,
         actions,
         init,
+        known_at_start: Vec::new(),
         discount: f.discount,
         warnings: f.warnings.clone(),
     })

@@ -12,6 +12,7 @@ pub mod export;
 mod fingerprint;
 pub mod flat;
 pub mod pomdpx;
+mod start;
 
 use std::path::Path;
 
@@ -93,6 +94,12 @@ pub struct Model {
     pub init: Add,
     /// Extra initial beliefs given as `adjunct init...` (name, distribution).
     pub extra_inits: Vec<(String, Add)>,
+    /// State variables (indices into `state_vars`) whose value the agent knows
+    /// before its first decision, as SARSOP reads a POMDPX `fullyObs` variable
+    /// that the initial belief leaves uncertain: the start is then `init` given
+    /// their values, each episode's known to the agent, and a policy's value is
+    /// the mean over them ([`Model::start_beliefs`]). Empty for other models.
+    pub known_at_start: Vec<usize>,
     /// Other adjuncts (name, diagram).
     pub adjuncts: Vec<(String, Add)>,
     /// Discount factor in (0, 1].
@@ -289,6 +296,7 @@ impl Model {
             ir_factors: self.ir_factors.clone(),
             init: self.init,
             extra_inits: self.extra_inits.clone(),
+            known_at_start: self.known_at_start.clone(),
             adjuncts: self.adjuncts.clone(),
             discount: self.discount,
             tolerance: self.tolerance,

@@ -4,10 +4,11 @@
 //! `<RewardVar>`s are summed.
 //!
 //! A fully observed state variable (`fullyObs="true"`) becomes a partially observed one plus an
-//! observation variable named by its `vnameCurr` that shows its next value exactly; SARSOP's
-//! MOMDPs also know its value at step 0, which the model cannot say: when the initial belief
-//! leaves it uncertain, a warning says so. When every state variable is fully observed, the model
-//! is an MDP (declared observations are then ignored, with a warning).
+//! observation variable named by its `vnameCurr` that shows its next value exactly. As in
+//! SARSOP's MOMDPs, the agent also knows its value at step 0: when the initial belief leaves it
+//! uncertain, it is one of the model's [`Model::known_at_start`] variables. When every state
+//! variable is fully observed, the model is an MDP (declared observations are then ignored, with
+//! a warning).
 //!
 //! Checks, each positioned: unknown variable or value names, instances of the wrong length, tables
 //! of the wrong size, negative probabilities, distributions that do not sum to 1 within
@@ -523,6 +524,8 @@ pub fn build(ast: &PomdpxAst) -> R<Model> {
             .scale(init, 1.0 / total)
             .map_err(|x| ctx.add(x, isec))?;
     }
+    // Fully observed variables that the start leaves uncertain are known at step 0.
+    let mut known_at_start = Vec::new();
     for (i, d) in ast.state_vars.iter().enumerate() {
         if !d.fully_observed || all_observed {
             continue;
@@ -538,19 +541,7 @@ pub fn build(ast: &PomdpxAst) -> R<Model> {
             .map_err(|x| ctx.add(x, isec))?;
         let hi = ctx.mgr.leaf_max(marginal).map_err(|x| ctx.add(x, isec))?;
         if hi < 1.0 - 1e-12 {
-            let span = covered[i].unwrap_or(isec);
-            ctx.warnings.push(Diagnostic::new(
-                Severity::Warning,
-                ErrorKind::FullyObservedStart,
-                &ast.file,
-                &ast.source,
-                span,
-                format!(
-                    "`{}` is fully observed but its initial value is uncertain: sperseus reveals it from the first observation on, SARSOP knows it at step 0",
-                    d.prev.text
-                ),
-                "an uncertain start of a fully observed variable",
-            ));
+            known_at_start.push(i);
         }
     }
 
@@ -697,6 +688,7 @@ pub fn build(ast: &PomdpxAst) -> R<Model> {
         obs_vars: obs,
         actions,
         init,
+        known_at_start,
         discount: ast.discount,
         warnings,
     })

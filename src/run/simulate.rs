@@ -588,9 +588,19 @@ pub fn simulate_hooked(
             Some(sc) => sc.initial_belief(ctrl.model_mut())?,
             None => None,
         };
+        // Values known at start (POMDPX fully observed variables): the
+        // agent starts from the initial belief given this episode's.
+        let known = if b0.is_none() && !ctrl.is_mdp() {
+            ctrl.model_mut().start_given(&s)?
+        } else {
+            None
+        };
         if ctrl.is_mdp() {
             ctrl.reset_to_state(&s)?;
         } else if let Some(b) = b0 {
+            ctrl.reset_to_belief(b)?;
+        } else if let Some(f) = known {
+            let b = Belief::from_add(ctrl.model_mut(), f).map_err(ControlError::from)?;
             ctrl.reset_to_belief(b)?;
         } else {
             ctrl.reset()?;

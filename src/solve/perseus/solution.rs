@@ -158,6 +158,25 @@ impl PerseusSolution {
     /// What [`initial_value`](Self::initial_value) is, in a sentence (for the
     /// report), naming actions as `model` does.
     pub fn initial_value_meaning(&self, model: &Model) -> String {
+        let text = self.plain_meaning(model);
+        if model.known_at_start.is_empty() {
+            return text;
+        }
+        let names: Vec<&str> = model
+            .known_at_start
+            .iter()
+            .map(|&i| model.state_vars[i].name.as_str())
+            .collect();
+        format!(
+            "{text}; with {} known at step 0 (as in SARSOP's MOMDPs), b0 given each value, \
+             averaged over b0",
+            names.join(", ")
+        )
+    }
+
+    /// [`initial_value_meaning`](Self::initial_value_meaning) without the
+    /// values known at start.
+    fn plain_meaning(&self, model: &Model) -> String {
         match (self.horizon, self.steps_solved) {
             (Some(h), Some(k)) if k < h => {
                 let first = match self.qmdp_decisions {

@@ -84,6 +84,10 @@ pub(super) struct Sawtooth {
     corners: Vec<f64>,
     /// `(b_i, v_i)`; the first is the initial belief.
     points: Vec<(Sparse, f64)>,
+    /// With values known at start ([`Model::start_beliefs`]), the start
+    /// beliefs, unnormalised: the bound at the start is the sum of `U` at
+    /// each (the bound is homogeneous). Empty otherwise.
+    starts: Vec<Sparse>,
     /// `c.b_i` of each point.
     corner_values: Vec<f64>,
     /// The next point to refine.
@@ -188,20 +192,30 @@ impl Sawtooth {
             .collect();
         let b0 = sparse(&FlatTables::dense(model, model.init)?);
         let v0 = dot(&b0, &corners);
+        let mut starts = Vec::new();
+        for f in model.start_beliefs()? {
+            starts.push(sparse(&FlatTables::dense(model, f)?));
+        }
         Ok(Some(Sawtooth {
             tables,
             gamma,
             corners,
             points: vec![(b0, v0)],
             corner_values: vec![v0],
+            starts,
             cursor: 0,
             refined: false,
         }))
     }
 
-    /// The bound at the initial belief, and which bound it is.
+    /// The bound at the initial belief (with values known at start, the sum
+    /// over the start beliefs), and which bound it is.
     pub(super) fn at_b0(&self) -> (f64, UpperKind) {
-        let v = self.value(&self.points[0].0);
+        let v = if self.starts.is_empty() {
+            self.value(&self.points[0].0)
+        } else {
+            self.starts.iter().map(|b| self.value(b)).sum()
+        };
         let kind = if self.refined {
             UpperKind::Sawtooth
         } else {
@@ -229,8 +243,18 @@ impl Sawtooth {
         self.refine_for(WORK_PER_REFINEMENT);
     }
 
-    /// The final refinement of a solve: [`FINAL_REFINEMENT`] entries.
+    /// The final refinement of a solve: [`FINAL_REFINEMENT`] entries, after
+    /// adding the start beliefs (normalised) as points, backed up first. (Only then: as points
+    /// during the solve they steer the trials away from what raises the lower
+    /// bound; measured on TagAvoid.pomdpx, `--trials 100`: V -6.628 with, -6.142
+    /// without.)
     pub(super) fn finish(&mut self) {
+        let from = self.points.len();
+        for b in self.starts.clone() {
+            let total: f64 = b.iter().map(|e| e.1).sum();
+            self.add_joint(b.iter().map(|&(s, p)| (s, p / total)).collect());
+        }
+        self.refine_from(from);
         self.refine_for(FINAL_REFINEMENT);
     }
 

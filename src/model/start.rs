@@ -1,0 +1,87 @@
+//! Starts with values known to the agent ([`Model::known_at_start`]): the
+//! initial belief split by the values of those variables.
+
+use add::{Add, AddResult};
+
+use super::Model;
+
+/// Most joint values of the known variables that the start is split into;
+/// past this, [`Model::start_beliefs`] gives none and values are taken at the
+/// initial belief itself (a lower bound of the split value).
+pub const MAX_KNOWN_STARTS: usize = 1024;
+
+impl Model {
+    /// `init` times the indicator of each joint value of the known-at-start
+    /// variables that has positive probability (unnormalised: each sums to the
+    /// probability of its value), in row-major order of the values (the first
+    /// variable most significant). Empty when no variable is known at start or
+    /// when there are more than [`MAX_KNOWN_STARTS`] joint values.
+    ///
+    /// A policy's value of such a start is `sum_x max_alpha E[f_x alpha]`:
+    /// the agent picks its vector knowing `x`. Since the maximum of a sum is at
+    /// most the sum of the maxima, the value at `init` alone never exceeds it.
+    pub fn start_beliefs(&mut self) -> AddResult<Vec<Add>> {
+        let radix: Vec<usize> = self
+            .known_at_start
+            .iter()
+            .map(|&i| self.state_vars[i].values.len())
+            .collect();
+        let count = radix
+            .iter()
+            .try_fold(1usize, |acc, &n| acc.checked_mul(n))
+            .unwrap_or(usize::MAX);
+        if radix.is_empty() || count > MAX_KNOWN_STARTS {
+            return Ok(Vec::new());
+        }
+        let cur = self.current_vars();
+        let mut out = Vec::new();
+        let mut digits = vec![0usize; radix.len()];
+        for _ in 0..count {
+            let mut f = self.init;
+            for (k, &i) in self.known_at_start.iter().enumerate() {
+                let var = self.state_vars[i].var;
+                let kids: Vec<Add> = (0..radix[k])
+                    .map(|j| self.mgr.constant(if j == digits[k] { 1.0 } else { 0.0 }))
+                    .collect::<AddResult<_>>()?;
+                let ind = self.mgr.decision(var, &kids)?;
+                f = self.mgr.times(f, ind)?;
+            }
+            let mass = self.mgr.sum_out(f, &cur)?;
+            if self.mgr.constant_value(mass)?.is_some_and(|m| m > 0.0) {
+                out.push(f);
+            }
+            for k in (0..digits.len()).rev() {
+                digits[k] += 1;
+                if digits[k] < radix[k] {
+                    break;
+                }
+                digits[k] = 0;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The initial belief given the known-at-start values of the state
+    /// `state` (value indices of every state variable), normalised; `None`
+    /// when no variable is known at start (or the state has probability 0).
+    pub fn start_given(&mut self, state: &[usize]) -> AddResult<Option<Add>> {
+        if self.known_at_start.is_empty() {
+            return Ok(None);
+        }
+        let mut f = self.init;
+        for &i in &self.known_at_start.clone() {
+            let n = self.state_vars[i].values.len();
+            let kids: Vec<Add> = (0..n)
+                .map(|j| self.mgr.constant(if j == state[i] { 1.0 } else { 0.0 }))
+                .collect::<AddResult<_>>()?;
+            let ind = self.mgr.decision(self.state_vars[i].var, &kids)?;
+            f = self.mgr.times(f, ind)?;
+        }
+        let cur = self.current_vars();
+        let mass = self.mgr.sum_out(f, &cur)?;
+        match self.mgr.constant_value(mass)? {
+            Some(m) if m > 0.0 => Ok(Some(self.mgr.scale(f, 1.0 / m)?)),
+            _ => Ok(None),
+        }
+    }
+}
