@@ -131,7 +131,9 @@ pub enum ErrorKind {
     /// `--horizon H` (or `--discount G < 1`).
     UndiscountedWithoutHorizon,
     /// Warning: every state variable of a POMDPX file is declared fully observable
-    /// (`fullyObs="true"`): the model is an MDP and its observations are ignored.
+    /// (`fullyObs="true"`): the model is an MDP and its observations are ignored; or fully
+    /// observed variables start uncertain with too many joint values to be known at step 0
+    /// ([`crate::model::MAX_KNOWN_STARTS`]).
     FullyObservedStart,
     /// Warning: a decision node leaves some values out (they mean 0).
     OmittedValues,

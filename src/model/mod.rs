@@ -13,6 +13,7 @@ mod fingerprint;
 pub mod flat;
 pub mod pomdpx;
 mod start;
+pub use start::MAX_KNOWN_STARTS;
 
 use std::path::Path;
 

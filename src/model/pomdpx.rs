@@ -544,6 +544,30 @@ pub fn build(ast: &PomdpxAst) -> R<Model> {
             known_at_start.push(i);
         }
     }
+    let joint_values = known_at_start.iter().try_fold(1usize, |acc, &i| {
+        acc.checked_mul(ast.state_vars[i].values.len())
+    });
+    if joint_values.is_none_or(|n| n > crate::model::MAX_KNOWN_STARTS) {
+        // Too many joint values to split the start into: the agent learns them
+        // from the first observation, which the warning says.
+        for i in known_at_start.drain(..) {
+            ctx.warnings.push(Diagnostic::new(
+                Severity::Warning,
+                ErrorKind::FullyObservedStart,
+                &ast.file,
+                &ast.source,
+                covered[i].unwrap_or(isec),
+                format!(
+                    "`{}` is fully observed but its initial value is uncertain, and the fully \
+                     observed variables have more than {} joint values: sperseus reveals it \
+                     from the first observation on, SARSOP knows it at step 0",
+                    ast.state_vars[i].prev.text,
+                    crate::model::MAX_KNOWN_STARTS
+                ),
+                "an uncertain start of a fully observed variable",
+            ));
+        }
+    }
 
     // Rewards: every reward variable's functions, summed.
     let rsec = ast.reward.1.unwrap_or(ast.root_span);

@@ -1,7 +1,7 @@
 //! Starts with values known to the agent ([`Model::known_at_start`]): the
 //! initial belief split by the values of those variables.
 
-use add::{Add, AddResult};
+use add::{Add, AddError, AddResult};
 
 use super::Model;
 
@@ -64,9 +64,22 @@ impl Model {
     /// The initial belief given the known-at-start values of the state
     /// `state` (value indices of every state variable), normalised; `None`
     /// when no variable is known at start (or the state has probability 0).
+    /// An error when `state` does not give a value of every state variable.
     pub fn start_given(&mut self, state: &[usize]) -> AddResult<Option<Add>> {
         if self.known_at_start.is_empty() {
             return Ok(None);
+        }
+        let valid = state.len() == self.state_vars.len()
+            && state
+                .iter()
+                .zip(&self.state_vars)
+                .all(|(&x, v)| x < v.values.len());
+        if !valid {
+            return Err(AddError::Invalid(format!(
+                "a state gives {} values in range, expected one for each of the {} state variables",
+                state.len(),
+                self.state_vars.len()
+            )));
         }
         let mut f = self.init;
         for &i in &self.known_at_start.clone() {

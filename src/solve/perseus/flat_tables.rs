@@ -9,8 +9,19 @@ use add::{Add, AddError, AddResult, Var};
 
 use crate::model::Model;
 
-/// Diagram constructions one action's `T * O` may take (about a second).
+/// Diagram constructions the actions' `T * O` may take in all (about a
+/// second), on models above [`DENSE_ENTRIES`].
 const JOINT_BUILD_BUDGET: u64 = 1 << 22;
+
+/// Models with at most this many dense entries `states^2 * observations`
+/// per action were tabled densely before the tables were sparse: they build
+/// their joints without a budget and count work in dense units (every
+/// observation of each (state, successor) pair), so their bounds and trials
+/// are as they were. Larger ones count nonzero entries.
+pub(super) const DENSE_ENTRIES: u128 = 1 << 22;
+
+/// Most joint observations (FIB keeps one sum per observation and action).
+const MAX_OBSERVATIONS: u128 = 1 << 16;
 
 /// One action's transitions and observations: per state `s`, the successors
 /// `s'` with `T(s'|s,a) > 0`, and per successor the joint observations `o`
@@ -72,7 +83,7 @@ impl ActionTables {
     }
 
     /// Nonzero observation entries in all.
-    fn entries(&self) -> usize {
+    pub(super) fn entries(&self) -> usize {
         self.obs.iter().map(Vec::len).sum()
     }
 }
@@ -90,6 +101,8 @@ pub(super) struct FlatTables {
     pub(super) ir_max: Vec<f64>,
     /// `ir[f][v][s]`: information rewards.
     pub(super) ir: Vec<Vec<Vec<f64>>>,
+    /// Whether work is counted in dense units (see [`DENSE_ENTRIES`]).
+    pub(super) dense_units: bool,
 }
 
 impl FlatTables {
@@ -103,9 +116,15 @@ impl FlatTables {
     ) -> AddResult<Option<FlatTables>> {
         let states = model.state_count();
         let observations = model.joint_observation_count();
-        if states > max_states || states.saturating_mul(observations) > u32::MAX as u128 {
+        if states > max_states
+            || observations > MAX_OBSERVATIONS
+            || states.saturating_mul(observations) > u32::MAX as u128
+        {
             return Ok(None);
         }
+        let dense_units =
+            states.saturating_mul(states).saturating_mul(observations) <= DENSE_ENTRIES;
+        let limit = (!dense_units).then(|| model.mgr.built().saturating_add(JOINT_BUILD_BUDGET));
         let (ns, no) = (states as usize, observations as usize);
         // Level order: cur0 next0 cur1 next1 ... obs0 obs1 ... (the usual
         // order of the diagrams), with the digit positions of each.
@@ -126,7 +145,7 @@ impl FlatTables {
         let mut actions = Vec::with_capacity(model.actions.len());
         for a in 0..model.actions.len() {
             let act = model.actions[a].clone();
-            let Some(joint) = Self::joint(model, &act.cpts, &act.obs)? else {
+            let Some(joint) = Self::joint(model, &act.cpts, &act.obs, limit)? else {
                 return Ok(None);
             };
             // Row-major over the level order: for one (s, s') pair, the
@@ -197,16 +216,22 @@ impl FlatTables {
             actions,
             ir_max,
             ir,
+            dense_units,
         }))
     }
 
-    /// `prod T * prod O` of one action, or `None` past [`JOINT_BUILD_BUDGET`]
-    /// diagram constructions (a model whose joint is that large has too many
-    /// entries for the tables anyway: sysadmin with 10 machines and 2^10
-    /// observations passed the default node limit building it).
-    fn joint(model: &mut Model, cpts: &[Add], obs: &[Add]) -> AddResult<Option<Add>> {
-        let limit = model.mgr.built().saturating_add(JOINT_BUILD_BUDGET);
-        model.mgr.set_build_limit(Some(limit));
+    /// `prod T * prod O` of one action, or `None` once the manager's
+    /// constructions pass `limit` or its node limit or memory run out (a
+    /// model whose joint is that large has too many entries for the tables
+    /// anyway: sysadmin with 10 machines and 2^10 observations passed the
+    /// default node limit building it).
+    fn joint(
+        model: &mut Model,
+        cpts: &[Add],
+        obs: &[Add],
+        limit: Option<u64>,
+    ) -> AddResult<Option<Add>> {
+        model.mgr.set_build_limit(limit);
         let joint = (|| {
             let mut joint = model.mgr.one();
             for &f in cpts.iter().chain(obs) {
@@ -217,7 +242,11 @@ impl FlatTables {
         model.mgr.set_build_limit(None);
         match joint {
             Ok(j) => Ok(Some(j)),
-            Err(AddError::BuildLimit { .. }) => Ok(None),
+            Err(
+                AddError::BuildLimit { .. }
+                | AddError::NodeLimit { .. }
+                | AddError::OutOfMemory { .. },
+            ) => Ok(None),
             Err(e) => Err(e),
         }
     }

@@ -34,8 +34,9 @@ use crate::solve::factored::FactoredBelief;
 pub(super) const MAX_TABLE_STATES: u128 = 1 << 14;
 
 /// Most nonzero entries of an action's `T * O` over (states, next states,
-/// observations) for FIB and the sawtooth bound.
-pub(super) const MAX_TABLE_ENTRIES: usize = 1 << 21;
+/// observations) for FIB and the sawtooth bound (as many as the dense tables
+/// of before could hold, so every model that had them still has).
+pub(super) const MAX_TABLE_ENTRIES: usize = 1 << 22;
 
 /// Table entries the sawtooth refinement may visit per call (one Perseus
 /// iteration): about a millisecond.
@@ -122,15 +123,21 @@ impl Sawtooth {
                 .fold(f64::NEG_INFINITY, f64::max);
             vec![vec![rmax / (1.0 - gamma); ns]; na]
         };
-        // The budget counts each (state, successor) pair as visiting every
-        // observation (the cost of dense rows), as it did before the tables
-        // were sparse, so small models sweep as many times as then.
-        let nnz: u64 = tables
-            .actions
-            .iter()
-            .flat_map(|t| t.next.iter().map(|r| r.len() as u64))
-            .sum();
-        let per_sweep = nnz * (no * na) as u64;
+        // Small models count each (state, successor) pair as visiting every
+        // observation (the cost of dense rows), as before the tables were
+        // sparse, so they sweep as many times as then; larger ones count the
+        // entries visited.
+        let per_sweep = if tables.dense_units {
+            let pairs: u64 = tables
+                .actions
+                .iter()
+                .flat_map(|t| t.next.iter().map(|r| r.len() as u64))
+                .sum();
+            pairs * (no * na) as u64
+        } else {
+            let entries: u64 = tables.actions.iter().map(|t| t.entries() as u64).sum();
+            entries * na as u64
+        };
         // Per observation, the actions' sums; `seen` lists the observations
         // touched, ascending before use.
         let mut vals = vec![0.0f64; no * na];
@@ -342,10 +349,11 @@ impl Sawtooth {
         }
         let mut qs = Vec::with_capacity(t.actions.len());
         for act in &t.actions {
-            // Counted as dense rows of observations, as before the tables were
-            // sparse (the refinement budget is in these units).
+            // Small models: counted as dense rows of observations, as before
+            // the tables were sparse (see `DENSE_ENTRIES`); others: successors.
+            let per_pair = if t.dense_units { no } else { 1 };
             for &(s, _) in b {
-                work += (act.next[s as usize].len() * no) as u64;
+                work += (act.next[s as usize].len() * per_pair) as u64;
             }
             let mut future = 0.0;
             for (_, sb) in act.posteriors(b) {
