@@ -109,3 +109,32 @@ fn the_value_and_the_simulation_count_the_side_known_at_step_0() {
     let mean = sim["mean_discounted"].as_f64().unwrap();
     assert!((mean - want).abs() < 1e-9, "mean {mean}, want {want}");
 }
+
+/// Past `MAX_KNOWN_STARTS` joint values the start is not split: the variable is learned from the
+/// first observation, and a warning says so (with its position).
+#[test]
+fn too_many_known_values_keep_the_warning() {
+    let n = sperseus::model::MAX_KNOWN_STARTS + 1;
+    let values: Vec<String> = (0..n).map(|i| format!("v{i}")).collect();
+    let text = std::fs::read_to_string(door())
+        .unwrap()
+        .replace("<ValueEnum>left right</ValueEnum>", &format!("<ValueEnum>{}</ValueEnum>", values.join(" ")))
+        .replace(
+            "<Instance>-</Instance><ProbTable>0.5 0.5</ProbTable></Entry></Parameter></CondProb>\n<CondProb><Var>coin_0</Var>",
+            "<Instance>-</Instance><ProbTable>uniform</ProbTable></Entry></Parameter></CondProb>\n<CondProb><Var>coin_0</Var>",
+        )
+        .replace("<Instance>go-left left</Instance>", "<Instance>go-left v0</Instance>")
+        .replace("<Instance>go-left right</Instance>", "<Instance>go-left v1</Instance>")
+        .replace("<Instance>go-right left</Instance>", "<Instance>go-right v0</Instance>")
+        .replace("<Instance>go-right right</Instance>", "<Instance>go-right v1</Instance>");
+    let m = Model::from_bytes("many.pomdpx", text.as_bytes()).unwrap();
+    assert!(m.known_at_start.is_empty());
+    assert_eq!(m.warnings.len(), 1, "{:?}", m.warnings);
+    let w = &m.warnings[0];
+    assert!(
+        w.message.contains("more than 1024 joint values"),
+        "{}",
+        w.message
+    );
+    assert!(w.line > 1, "{}:{}", w.line, w.column);
+}

@@ -15,10 +15,8 @@ const JOINT_BUILD_BUDGET: u64 = 1 << 22;
 
 /// Models with at most this many dense entries `states^2 * observations`
 /// per action were tabled densely before the tables were sparse: they build
-/// their joints without a budget and count work in dense units (every
-/// observation of each (state, successor) pair), so their bounds and trials
-/// are as they were. Larger ones count nonzero entries.
-pub(super) const DENSE_ENTRIES: u128 = 1 << 22;
+/// their joints without a budget, as then, so they keep their tables.
+const DENSE_ENTRIES: u128 = 1 << 22;
 
 /// Most joint observations (FIB keeps one sum per observation and action).
 const MAX_OBSERVATIONS: u128 = 1 << 16;
@@ -83,7 +81,7 @@ impl ActionTables {
     }
 
     /// Nonzero observation entries in all.
-    pub(super) fn entries(&self) -> usize {
+    fn entries(&self) -> usize {
         self.obs.iter().map(Vec::len).sum()
     }
 }
@@ -101,8 +99,6 @@ pub(super) struct FlatTables {
     pub(super) ir_max: Vec<f64>,
     /// `ir[f][v][s]`: information rewards.
     pub(super) ir: Vec<Vec<Vec<f64>>>,
-    /// Whether work is counted in dense units (see [`DENSE_ENTRIES`]).
-    pub(super) dense_units: bool,
 }
 
 impl FlatTables {
@@ -122,9 +118,8 @@ impl FlatTables {
         {
             return Ok(None);
         }
-        let dense_units =
-            states.saturating_mul(states).saturating_mul(observations) <= DENSE_ENTRIES;
-        let limit = (!dense_units).then(|| model.mgr.built().saturating_add(JOINT_BUILD_BUDGET));
+        let dense = states.saturating_mul(states).saturating_mul(observations) <= DENSE_ENTRIES;
+        let limit = (!dense).then(|| model.mgr.built().saturating_add(JOINT_BUILD_BUDGET));
         let (ns, no) = (states as usize, observations as usize);
         // Level order: cur0 next0 cur1 next1 ... obs0 obs1 ... (the usual
         // order of the diagrams), with the digit positions of each.
@@ -216,7 +211,6 @@ impl FlatTables {
             actions,
             ir_max,
             ir,
-            dense_units,
         }))
     }
 

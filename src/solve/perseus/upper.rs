@@ -123,21 +123,20 @@ impl Sawtooth {
                 .fold(f64::NEG_INFINITY, f64::max);
             vec![vec![rmax / (1.0 - gamma); ns]; na]
         };
-        // Small models count each (state, successor) pair as visiting every
+        // The budget counts each (state, successor) pair as visiting every
         // observation (the cost of dense rows), as before the tables were
-        // sparse, so they sweep as many times as then; larger ones count the
-        // entries visited.
-        let per_sweep = if tables.dense_units {
-            let pairs: u64 = tables
-                .actions
-                .iter()
-                .flat_map(|t| t.next.iter().map(|r| r.len() as u64))
-                .sum();
-            pairs * (no * na) as u64
-        } else {
-            let entries: u64 = tables.actions.iter().map(|t| t.entries() as u64).sum();
-            entries * na as u64
-        };
+        // sparse, so small models sweep as many times as then. (Counting the
+        // nonzero entries instead, on the models that only sparse tables
+        // admit, gave TagAvoid.pomdpx more sweeps and refinements and a
+        // tighter bound, 0.24 against 0.87, but trials that found worse
+        // points: V(b0) -7.451 against -6.579 by default, -6.724 against
+        // -6.457 with `--trials 100`.)
+        let pairs: u64 = tables
+            .actions
+            .iter()
+            .flat_map(|t| t.next.iter().map(|r| r.len() as u64))
+            .sum();
+        let per_sweep = pairs * (no * na) as u64;
         // Per observation, the actions' sums; `seen` lists the observations
         // touched, ascending before use.
         let mut vals = vec![0.0f64; no * na];
@@ -349,11 +348,10 @@ impl Sawtooth {
         }
         let mut qs = Vec::with_capacity(t.actions.len());
         for act in &t.actions {
-            // Small models: counted as dense rows of observations, as before
-            // the tables were sparse (see `DENSE_ENTRIES`); others: successors.
-            let per_pair = if t.dense_units { no } else { 1 };
+            // Counted as dense rows of observations, as before the tables were
+            // sparse (the refinement budget is in these units; see FIB's).
             for &(s, _) in b {
-                work += (act.next[s as usize].len() * per_pair) as u64;
+                work += (act.next[s as usize].len() * no) as u64;
             }
             let mut future = 0.0;
             for (_, sb) in act.posteriors(b) {
