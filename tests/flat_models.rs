@@ -292,7 +292,8 @@ fn convert_round_trips_on_every_flat_file() {
     assert!(same_fingerprint >= 8, "{same_fingerprint}");
 }
 
-fn solve_value(model: &Path, extra: &[&str]) -> (f64, f64) {
+/// `sperseus solve model -o P --quiet --report R extra...`, and the report.
+fn solve_report(model: &Path, extra: &[&str]) -> serde_json::Value {
     let dir = std::env::temp_dir().join(format!("sperseus-flat-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let stem = model.file_name().unwrap().to_string_lossy().to_string();
@@ -314,8 +315,11 @@ fn solve_value(model: &Path, extra: &[&str]) -> (f64, f64) {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap()
+}
+
+fn solve_value(model: &Path, extra: &[&str]) -> (f64, f64) {
+    let v = solve_report(model, extra);
     (
         v["initial_value"].as_f64().expect("initial_value"),
         v["seconds"].as_f64().expect("seconds"),
@@ -399,26 +403,10 @@ fn sparse_large_flat_model_gets_a_sawtooth_bound_and_trials() {
         return;
     };
     let model = root.join("sarsop/pomdpx/TagAvoid.pomdpx");
-    let dir = std::env::temp_dir().join(format!("sperseus-flat-tag-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let solve = |extra: &[&str]| -> serde_json::Value {
-        let report = dir.join("tag.json");
-        let out = Command::new(BIN)
-            .arg("solve")
-            .arg(&model)
-            .arg("-o")
-            .arg(dir.join("tag.policy"))
-            .args(["--quiet", "--rounds", "1", "--iterations", "3", "--report"])
-            .arg(&report)
-            .args(extra)
-            .output()
-            .expect("run sperseus");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap()
+    let solve = |extra: &[&str]| {
+        let mut args = vec!["--rounds", "1", "--iterations", "3"];
+        args.extend_from_slice(extra);
+        solve_report(&model, &args)
     };
     // `--trials 0`: the random walks' points only.
     let none = solve(&["--trials", "0"]);

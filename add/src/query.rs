@@ -560,22 +560,24 @@ impl Manager {
         self.mux_rec(v.0, &kids)
     }
 
-    /// The dense table of `f` over `vars` (row-major, `vars[0]` most significant).
-    /// An error when `f` depends on other variables.
-    pub fn to_dense(&self, f: Add, vars: &[Var]) -> AddResult<Vec<f64>> {
-        let id = self.raw(f)?;
+    /// The size of a table of `f` over `vars` and their levels, sorted; an
+    /// error (naming the `what` table) for an unknown or repeated variable, a
+    /// size past `usize`, or a variable of `f` that is not in `vars`.
+    fn table_levels(&self, id: u32, vars: &[Var], what: &str) -> AddResult<(usize, Vec<u32>)> {
         let mut size = 1usize;
         for &v in vars {
             self.check_var(v)?;
             size = size
                 .checked_mul(self.arity(v))
-                .ok_or_else(|| AddError::Invalid("dense table too large".into()))?;
+                .ok_or_else(|| AddError::Invalid(format!("{what} table too large")))?;
         }
         let mut levels: Vec<u32> = vars.iter().map(|v| v.0).collect();
         levels.sort_unstable();
         levels.dedup();
         if levels.len() != vars.len() {
-            return Err(AddError::Invalid("repeated variable in dense table".into()));
+            return Err(AddError::Invalid(format!(
+                "repeated variable in {what} table"
+            )));
         }
         if let Some(v) = self.first_level_outside(id, &levels) {
             return Err(AddError::Invalid(format!(
@@ -583,6 +585,14 @@ impl Manager {
                 self.vars[v as usize].name
             )));
         }
+        Ok((size, levels))
+    }
+
+    /// The dense table of `f` over `vars` (row-major, `vars[0]` most significant).
+    /// An error when `f` depends on other variables.
+    pub fn to_dense(&self, f: Add, vars: &[Var]) -> AddResult<Vec<f64>> {
+        let id = self.raw(f)?;
+        let (size, levels) = self.table_levels(id, vars, "dense")?;
         if vars.iter().map(|v| v.0).eq(levels.iter().copied()) {
             return Ok(self.table_of(id, &levels).data);
         }
@@ -615,13 +625,7 @@ impl Manager {
         limit: usize,
     ) -> AddResult<Option<Vec<(usize, f64)>>> {
         let id = self.raw(f)?;
-        let mut size = 1usize;
-        for &v in vars {
-            self.check_var(v)?;
-            size = size
-                .checked_mul(self.arity(v))
-                .ok_or_else(|| AddError::Invalid("sparse table index too large".into()))?;
-        }
+        let (_, levels) = self.table_levels(id, vars, "sparse")?;
         // Strides of the caller's order, then the variables in level order.
         let mut stride = vec![0usize; vars.len()];
         let mut acc = 1usize;
@@ -631,18 +635,6 @@ impl Manager {
         }
         let mut order: Vec<(u32, usize)> = vars.iter().map(|v| v.0).zip(stride).collect();
         order.sort_unstable();
-        if order.windows(2).any(|w| w[0].0 == w[1].0) {
-            return Err(AddError::Invalid(
-                "repeated variable in sparse table".into(),
-            ));
-        }
-        let levels: Vec<u32> = order.iter().map(|x| x.0).collect();
-        if let Some(v) = self.first_level_outside(id, &levels) {
-            return Err(AddError::Invalid(format!(
-                "the diagram depends on `{}`, which is not in the table",
-                self.vars[v as usize].name
-            )));
-        }
         let mut out = Vec::new();
         if !self.sparse_rec(id, &order, 0, limit, &mut out) {
             return Ok(None);
