@@ -130,7 +130,7 @@ impl Sawtooth {
         // admit, gave TagAvoid.pomdpx more sweeps and refinements and a
         // tighter bound, 0.24 against 0.87, but trials that found worse
         // points: V(b0) -7.451 against -6.579 by default, -6.724 against
-        // -6.457 with `--trials 100`.)
+        // -6.203 with `--trials 100`, both with `--time-limit 60`.)
         let pairs: u64 = tables
             .actions
             .iter()
