@@ -33,21 +33,11 @@ impl Model {
         if radix.is_empty() || count > MAX_KNOWN_STARTS {
             return Ok(Vec::new());
         }
-        let cur = self.current_vars();
         let mut out = Vec::new();
         let mut digits = vec![0usize; radix.len()];
         for _ in 0..count {
-            let mut f = self.init;
-            for (k, &i) in self.known_at_start.iter().enumerate() {
-                let var = self.state_vars[i].var;
-                let kids: Vec<Add> = (0..radix[k])
-                    .map(|j| self.mgr.constant(if j == digits[k] { 1.0 } else { 0.0 }))
-                    .collect::<AddResult<_>>()?;
-                let ind = self.mgr.decision(var, &kids)?;
-                f = self.mgr.times(f, ind)?;
-            }
-            let mass = self.mgr.sum_out(f, &cur)?;
-            if self.mgr.constant_value(mass)?.is_some_and(|m| m > 0.0) {
+            let (f, mass) = self.init_given(&digits)?;
+            if mass > 0.0 {
                 out.push(f);
             }
             for k in (0..digits.len()).rev() {
@@ -81,20 +71,27 @@ impl Model {
                 self.state_vars.len()
             )));
         }
+        let values: Vec<usize> = self.known_at_start.iter().map(|&i| state[i]).collect();
+        match self.init_given(&values)? {
+            (f, m) if m > 0.0 => Ok(Some(self.mgr.scale(f, 1.0 / m)?)),
+            _ => Ok(None),
+        }
+    }
+
+    /// `init` times the indicator of `values` (one per known-at-start
+    /// variable, in order), unnormalised, and its mass.
+    fn init_given(&mut self, values: &[usize]) -> AddResult<(Add, f64)> {
         let mut f = self.init;
-        for &i in &self.known_at_start.clone() {
+        for (&i, &x) in self.known_at_start.iter().zip(values) {
             let n = self.state_vars[i].values.len();
             let kids: Vec<Add> = (0..n)
-                .map(|j| self.mgr.constant(if j == state[i] { 1.0 } else { 0.0 }))
+                .map(|j| self.mgr.constant(if j == x { 1.0 } else { 0.0 }))
                 .collect::<AddResult<_>>()?;
             let ind = self.mgr.decision(self.state_vars[i].var, &kids)?;
             f = self.mgr.times(f, ind)?;
         }
         let cur = self.current_vars();
         let mass = self.mgr.sum_out(f, &cur)?;
-        match self.mgr.constant_value(mass)? {
-            Some(m) if m > 0.0 => Ok(Some(self.mgr.scale(f, 1.0 / m)?)),
-            _ => Ok(None),
-        }
+        Ok((f, self.mgr.constant_value(mass)?.unwrap_or(0.0)))
     }
 }
