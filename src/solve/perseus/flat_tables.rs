@@ -34,6 +34,25 @@ pub(super) struct ActionTables {
     obs_at: Vec<Vec<u32>>,
     /// `R_a(s)`.
     pub(super) reward: Vec<f64>,
+    /// The number of joint observations.
+    observations_count: usize,
+}
+
+/// Most `(o, s')` cells of the dense scratch table of
+/// [`ActionTables::posteriors`] (8 MB of sums); larger models sort their terms.
+const MAX_SCRATCH_CELLS: usize = 1 << 20;
+
+/// The per-thread scratch table of [`ActionTables::posteriors`]: every cell
+/// is zero-flagged (`seen` false) between calls.
+#[derive(Default)]
+struct Scratch {
+    sums: Vec<f64>,
+    seen: Vec<bool>,
+    touched: Vec<u32>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
 impl ActionTables {
@@ -51,6 +70,71 @@ impl ActionTables {
     /// sparse by ascending `s'`. Each entry sums its terms in the order of
     /// `b`, then of the successors (as a dense accumulation would).
     pub(super) fn posteriors(&self, b: &[(u32, f64)]) -> Vec<(u32, Vec<(u32, f64)>)> {
+        let cells = self.observations_count * self.next.len();
+        if cells <= MAX_SCRATCH_CELLS {
+            SCRATCH.with(|scratch| self.posteriors_dense(b, &mut scratch.borrow_mut()))
+        } else {
+            self.posteriors_sorted(b)
+        }
+    }
+
+    /// [`Self::posteriors`] by accumulating into a dense `(o, s')` scratch
+    /// table and reading back only the cells touched (sorted: at most one per
+    /// distinct pair, far fewer than the terms on dense models).
+    fn posteriors_dense(
+        &self,
+        b: &[(u32, f64)],
+        scratch: &mut Scratch,
+    ) -> Vec<(u32, Vec<(u32, f64)>)> {
+        let ns = self.next.len();
+        let cells = self.observations_count * ns;
+        if scratch.sums.len() < cells {
+            scratch.sums.resize(cells, 0.0);
+            scratch.seen.resize(cells, false);
+        }
+        let Scratch {
+            sums,
+            seen,
+            touched,
+        } = scratch;
+        touched.clear();
+        for &(s, p) in b {
+            let s = s as usize;
+            for (k, &(s2, q)) in self.next[s].iter().enumerate() {
+                let w = p * q;
+                for &(o, x) in self.observations(s, k) {
+                    let cell = o as usize * ns + s2 as usize;
+                    if seen[cell] {
+                        sums[cell] += w * x;
+                    } else {
+                        seen[cell] = true;
+                        sums[cell] = w * x;
+                        touched.push(cell as u32);
+                    }
+                }
+            }
+        }
+        touched.sort_unstable();
+        let mut out: Vec<(u32, Vec<(u32, f64)>)> = Vec::new();
+        for &cell in touched.iter() {
+            let cell = cell as usize;
+            let x = sums[cell];
+            seen[cell] = false;
+            if x <= 0.0 {
+                continue;
+            }
+            let (o, s2) = ((cell / ns) as u32, (cell % ns) as u32);
+            match out.last_mut() {
+                Some((lo, post)) if *lo == o => post.push((s2, x)),
+                _ => out.push((o, vec![(s2, x)])),
+            }
+        }
+        out
+    }
+
+    /// [`Self::posteriors`] by sorting the terms (models whose `(o, s')`
+    /// table is too large for a scratch table).
+    fn posteriors_sorted(&self, b: &[(u32, f64)]) -> Vec<(u32, Vec<(u32, f64)>)> {
         let mut terms: Vec<(u32, u32, f64)> = Vec::new();
         for &(s, p) in b {
             let s = s as usize;
@@ -191,6 +275,7 @@ impl FlatTables {
                 obs,
                 obs_at,
                 reward,
+                observations_count: no,
             });
         }
         let mut ir = Vec::with_capacity(model.ir_factors.len());
