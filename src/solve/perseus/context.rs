@@ -46,6 +46,9 @@ pub(super) struct Ctx<'a> {
     /// Observation strategies by predicted beliefs ([`super::predictive`])
     /// instead of exact back-projections.
     pub(super) predictive: bool,
+    /// Backups on the sparse flat tables ([`super::table_backup`]): exact
+    /// strategies without back-projection diagrams.
+    pub(super) tabled: bool,
     /// With action constraints and observation tables: per action `a`, per
     /// action `b`, per joint observation, whether `b` may follow `a` and it
     /// ([`super::compliance::allowed_tables`]).

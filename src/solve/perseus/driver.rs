@@ -128,6 +128,7 @@ fn solve_model(
                     && predictive::applicable(model)?
             }
         },
+        tabled: false,
         allowed_obs: None,
         upper_qmdp: upper_at_b0,
         sawtooth: None,
@@ -143,6 +144,10 @@ fn solve_model(
             |t| &mut t.fib,
             || super::upper::Sawtooth::new(model, gamma, &q, tol),
         )?;
+    }
+    if super::table_backup::applicable(model, &ctx) {
+        ctx.tabled = true;
+        ctx.predictive = false;
     }
     if ctx.obs_table > 0 {
         ctx.allowed_obs = allowed_tables(model)?;
@@ -179,7 +184,8 @@ fn solve_model(
     }
     clock.arm(model);
     let r = std::thread::scope(|scope| {
-        let projectors = if opts.threads > 1 && !ctx.predictive && horizon.is_none() {
+        let projectors = if opts.threads > 1 && !ctx.predictive && !ctx.tabled && horizon.is_none()
+        {
             Some(Projectors::start(
                 scope,
                 model,

@@ -377,7 +377,14 @@ pub(super) fn with_strategies(
             }
             continue;
         }
-        match unless_interrupted(diagram_strategy(model, ctx, v.action, &set, proj, b))? {
+        let found = if ctx.tabled {
+            let dense = (&set[..], &mut proj.dense);
+            let mut joint = None;
+            super::table_backup::strategy(model, ctx, v.action, dense, b, &mut joint)
+        } else {
+            diagram_strategy(model, ctx, v.action, &set, proj, b)
+        };
+        match unless_interrupted(found)? {
             Some((_, sigma)) => v.strategy = Some(sigma),
             None => return Ok(out),
         }

@@ -95,7 +95,11 @@ pub(super) fn perseus_iteration(
     // Every vector of the set is back-projected through every action up front
     // (backups would ask for all of them anyway; measured: the QMDP bound skips
     // almost no action), so that garbage can be collected between projections.
-    let eager = if ctx.predictive { 0 } else { set.len() };
+    let eager = if ctx.predictive || ctx.tabled {
+        0
+    } else {
+        set.len()
+    };
     proj.project_batches(model, &set[..eager])?;
     if let Some(p) = projectors {
         project_on_workers(model, p, &set[..eager], proj)?;

@@ -92,7 +92,42 @@ struct Phase<'t> {
     g: Vec<Vec<f64>>,
     /// Scratch: one sum per vector.
     acc: Vec<f64>,
+    /// Per action, the projection terms by row `(s, o)`.
+    rows: Vec<ProjectionRows>,
     work: u64,
+}
+
+/// One action's `T * O` by rows `(s, o)` (`s * O + o`): the terms
+/// `(s', T(s'|s,a), O(o|s,s',a))` of each row by ascending `s'`, so that a
+/// projection is one pass over contiguous terms, each row summed in the order
+/// of the successors (as the nested tables are read).
+struct ProjectionRows {
+    /// `start[r] .. start[r + 1]`: row `r`'s range of `terms`.
+    start: Vec<u32>,
+    terms: Vec<(u32, f64, f64)>,
+}
+
+impl ProjectionRows {
+    fn new(t: &FlatTables, a: usize) -> ProjectionRows {
+        let (ns, no) = (t.states, t.observations);
+        let act = &t.actions[a];
+        let mut rows: Vec<Vec<(u32, f64, f64)>> = vec![Vec::new(); ns * no];
+        for s in 0..ns {
+            for (j, &(s2, p)) in act.next[s].iter().enumerate() {
+                for &(o, x) in act.observations(s, j) {
+                    rows[s * no + o as usize].push((s2, p, x));
+                }
+            }
+        }
+        let mut start = Vec::with_capacity(rows.len() + 1);
+        start.push(0u32);
+        let mut terms = Vec::new();
+        for r in rows {
+            terms.extend(r);
+            start.push(terms.len() as u32);
+        }
+        ProjectionRows { start, terms }
+    }
 }
 
 /// The value of an empty `f64` sum (the start of every sum below, as in
@@ -182,6 +217,9 @@ impl Phase<'_> {
             at: Vec::new(),
             g: vec![Vec::new(); t.actions.len() * t.observations],
             acc: Vec::new(),
+            rows: (0..t.actions.len())
+                .map(|a| ProjectionRows::new(t, a))
+                .collect(),
             work: 0,
         }
     }
@@ -215,22 +253,16 @@ impl Phase<'_> {
         let t = self.t;
         let (ns, no, cap) = (t.states, t.observations, self.cap);
         let alpha = &self.alphas[k];
-        let mut v = Vec::new();
-        let mut acc: Vec<f64> = Vec::with_capacity(no);
-        for (a, act) in t.actions.iter().enumerate() {
+        for (a, (act, rows)) in t.actions.iter().zip(&self.rows).enumerate() {
             for s in 0..ns {
-                v.clear();
-                v.extend(act.next[s].iter().map(|&(s2, p)| p * alpha[s2 as usize]));
-                // Per observation, 0.0 plus the terms in successor order, as a
-                // running sum.
-                acc.clear();
-                acc.resize(no, 0.0);
-                for (j, &vj) in v.iter().enumerate() {
-                    for &(o, x) in act.observations(s, j) {
-                        acc[o as usize] += vj * x;
+                for o in 0..no {
+                    let r = s * no + o;
+                    let terms = &rows.terms[rows.start[r] as usize..rows.start[r + 1] as usize];
+                    // 0.0 plus the terms in successor order, as a running sum.
+                    let mut x = 0.0;
+                    for &(s2, p, q) in terms {
+                        x += p * alpha[s2 as usize] * q;
                     }
-                }
-                for (o, &x) in acc.iter().enumerate() {
                     self.g[a * no + o][s * cap + k] = x;
                 }
                 self.work += (act.next[s].len() * no) as u64;

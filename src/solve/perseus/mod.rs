@@ -65,6 +65,7 @@ mod qmdp;
 mod sampling;
 mod solution;
 mod strategy;
+mod table_backup;
 mod upper;
 
 pub use crate::vectors::{initial_value, Vector};

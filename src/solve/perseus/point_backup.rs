@@ -14,6 +14,7 @@ use super::predictive::Tree;
 use super::profile::{timed, TIMERS};
 use super::projections::{project, Projections};
 use super::strategy::{diagram_strategy, table_strategy};
+use super::table_backup;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
 use crate::vectors::Vector;
@@ -57,6 +58,11 @@ pub(super) fn prepare_backups(
         ctx.lookahead = model.mgr.flatten(&[u])?;
         let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
         ctx.flat = model.mgr.flatten(&alphas)?;
+        return Ok(());
+    }
+    if ctx.tabled {
+        let bounds = table_backup::lookahead_bounds(model, ctx, (set, &mut proj.dense))?;
+        ctx.lookahead = model.mgr.flatten(&bounds)?;
         return Ok(());
     }
     let mut bounds = Vec::with_capacity(model.actions.len());
@@ -157,6 +163,7 @@ pub(super) fn backup_among(
     let floor = wanted.map_or(f64::NEG_INFINITY, |w| w - 1e-9 * w.abs().max(1.0));
     // `b`'s nonzero joint probabilities, for tabled projections (once per backup).
     let mut joint = None;
+    let mut joint_u32 = None;
     for c in order {
         let (a, ub) = (c.action, c.bound);
         let bar = match &best {
@@ -170,6 +177,11 @@ pub(super) fn backup_among(
         let mut q = c.reward;
         let sigma = if set.is_empty() {
             model.mgr.zero()
+        } else if ctx.tabled {
+            let dense = (set, &mut proj.dense);
+            let (sum, sigma) = table_backup::strategy(model, ctx, a, dense, b, &mut joint_u32)?;
+            q += ctx.gamma * sum;
+            sigma
         } else if ctx.obs_table > 0 {
             let (sum, sigma) = table_strategy(model, ctx, a, set, proj, (b, &mut joint))?;
             q += ctx.gamma * sum;
@@ -196,6 +208,14 @@ pub(super) fn backup_among(
     // alpha = R_a + IR + gamma * sum_o sum_k [sigma(o) = k] g_ak(s, o)
     let t_new = Instant::now();
     TIMERS.with(|x| x.borrow_mut().backups += 1);
+    if ctx.tabled && !set.is_empty() {
+        let dense = (set, &mut proj.dense);
+        let t = table_backup::vector_table(model, ctx, a, dense, sigma, ir_diagram)?;
+        let alpha = model.mgr.from_dense(&ctx.cur, &t)?;
+        let v = merged_vector(model, ctx, a, alpha, ir_choice, sigma)?;
+        TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
+        return Ok((Some(v), q));
+    }
     if ctx.state_table {
         let choice = model.mgr.to_dense(sigma, &ctx.obs)?;
         let alphas: Vec<Add> = choice.iter().map(|&k| set[k as usize].alpha).collect();

@@ -27,6 +27,8 @@ pub(crate) struct Projections {
     matrices: std::collections::HashMap<usize, (Vec<Add>, Vec<f64>)>,
     /// Compiled dense projections (see [`project_table`]).
     eliminators: std::collections::HashMap<(usize, Vec<bool>), Option<add::DenseEliminator>>,
+    /// The set's vectors as dense tables, for table backups ([`super::table_backup`]).
+    pub(super) dense: super::table_backup::DenseSet,
 }
 
 /// One back-projection `g_a(alpha)` with its compiled frontier (built when first
@@ -54,6 +56,7 @@ impl Roots for Projections {
                 plan.for_each_root(f);
             }
         }
+        self.dense.for_each_root(f);
     }
 }
 
@@ -74,6 +77,7 @@ impl Projections {
             over,
             matrices: Default::default(),
             eliminators: Default::default(),
+            dense: Default::default(),
         }
     }
 
