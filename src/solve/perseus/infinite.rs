@@ -46,7 +46,12 @@ pub(super) fn infinite(
             |t| &mut t.pure,
             || {
                 let gamma = ctx.gamma;
-                pure_strategies(model, gamma, tol, clock, &mut *qmdp)
+                let tables = ctx
+                    .sawtooth
+                    .as_ref()
+                    .filter(|_| ctx.tabled)
+                    .map(|s| s.tables());
+                pure_strategies(model, gamma, tol, clock, (&mut *qmdp, tables))
             },
         ))? {
             Some(v) => v,

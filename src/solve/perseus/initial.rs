@@ -4,6 +4,7 @@
 use add::{Add, AddResult, Roots};
 
 use super::compliance::uncovered;
+use super::flat_tables::{ActionTables, FlatTables};
 use super::ir::worst_case_ir;
 use super::iteration::gc_trigger;
 use super::options::TABLE_ENTRIES;
@@ -25,12 +26,17 @@ pub(super) const PURE_WORK: u64 = 30_000_000;
 /// values of best worst case), by iteration from a constant lower bound, so each
 /// iterate is a lower bound of that policy's value. Pointwise-dominated vectors
 /// are dropped.
+///
+/// With `tables` (models with table backups, see `table_backup`), each
+/// evaluation sweeps the sparse transitions instead of a dense regression
+/// (TagAvoid's one 870-valued variable made that a dense 870 x 870 product per
+/// sweep: 4.9 s of a 20-iteration solve).
 pub(super) fn pure_strategies(
     model: &mut Model,
     gamma: f64,
     tol: f64,
     clock: &Clock,
-    extra: &mut dyn Roots,
+    (extra, tables): (&mut dyn Roots, Option<&FlatTables>),
 ) -> AddResult<Vec<Vector>> {
     let mut out: Vec<Vector> = Vec::new();
     let (ir_choice, ir_rewards, _) = worst_case_ir(model)?;
@@ -62,6 +68,17 @@ pub(super) fn pure_strategies(
             continue;
         }
         let lo = model.mgr.leaf_min(r)?;
+        if let Some(t) = tables {
+            let alpha =
+                pure_strategy_sparse(model, &t.actions[a], r, lo / (1.0 - gamma), gamma, tol)?;
+            out.push(Vector {
+                alpha,
+                action: a,
+                ir: ir_choice.clone(),
+                strategy: None,
+            });
+            continue;
+        }
         let started = model.mgr.work();
         let budget = PURE_WORK / model.actions.len() as u64;
         if let Some(v) =
@@ -180,6 +197,37 @@ pub(super) fn pure_strategy_dense(
         }
     }
     Ok(Some(model.mgr.from_dense(&cur, &v)?))
+}
+
+/// The value of always doing the action of `act` with reward `r`, by at most
+/// [`PURE_ITERATIONS`] sweeps of its sparse transitions from the constant lower
+/// bound `start` (each sweep keeps a lower bound), until a sweep changes no
+/// state by more than `tol`.
+fn pure_strategy_sparse(
+    model: &mut Model,
+    act: &ActionTables,
+    r: Add,
+    start: f64,
+    gamma: f64,
+    tol: f64,
+) -> AddResult<Add> {
+    let cur = model.current_vars();
+    let rt = model.mgr.to_dense(r, &cur)?;
+    let mut v = vec![start; rt.len()];
+    let mut nv = v.clone();
+    for _ in 0..PURE_ITERATIONS {
+        let mut change = 0.0f64;
+        for (s, (x, &rx)) in nv.iter_mut().zip(&rt).enumerate() {
+            let e: f64 = act.next[s].iter().map(|&(s2, p)| p * v[s2 as usize]).sum();
+            *x = rx + gamma * e;
+            change = change.max((*x - v[s]).abs());
+        }
+        std::mem::swap(&mut v, &mut nv);
+        if change <= tol {
+            break;
+        }
+    }
+    model.mgr.from_dense(&cur, &v)
 }
 
 /// One constant vector per action: `min_s R_a(s) / (1 - gamma)`, a lower bound
