@@ -428,3 +428,51 @@ fn sparse_large_flat_model_gets_a_sawtooth_bound_and_trials() {
         "{points} {more_points}"
     );
 }
+
+/// Table backups (`--strategy-search tables`, and auto on a sparse `.pomdp`
+/// model such as TagAvoid's) find the strategies and vectors of the predictive
+/// tree on a one-variable model, keep V(b0) a lower bound below the upper
+/// bound on a factored one, and are refused where there are no flat tables.
+#[test]
+fn table_backups_match_predictive_trees_and_keep_the_bounds() {
+    let Some(root) = common::flat_models() else {
+        return;
+    };
+    let short = ["--rounds", "1", "--iterations", "3"];
+    fn with<'a>(short: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        let mut args = short.to_vec();
+        args.extend_from_slice(extra);
+        args
+    }
+    let flat = root.join("sarsop/pomdp/TagAvoid.pomdp");
+    let auto = solve_report(&flat, &short);
+    let tree = solve_report(&flat, &with(&short, &["--strategy-search", "predictive"]));
+    let (a, p) = (
+        auto["initial_value"].as_f64().unwrap(),
+        tree["initial_value"].as_f64().unwrap(),
+    );
+    println!("TagAvoid.pomdp, 3 iterations: tables {a}, predictive {p}");
+    assert!((a - p).abs() <= 1e-9 * p.abs().max(1.0), "{a} vs {p}");
+    assert_eq!(auto["vectors"], tree["vectors"]);
+    let factored = root.join("sarsop/pomdpx/TagAvoid.pomdpx");
+    let v = solve_report(&factored, &with(&short, &["--strategy-search", "tables"]));
+    let (lower, upper) = (
+        v["initial_value"].as_f64().unwrap(),
+        v["upper_bound"].as_f64().unwrap(),
+    );
+    println!("TagAvoid.pomdpx, 3 iterations with tables: V(b0) {lower}, upper {upper}");
+    assert!(lower <= upper && upper >= -5.959, "{lower} {upper}");
+    assert!(lower > -20.0, "no better than the worst constant: {lower}");
+    let dir = std::env::temp_dir().join(format!("sperseus-flat-tables-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = Command::new(BIN)
+        .arg("solve")
+        .arg(root.join("cassandra/tiger.95.POMDP"))
+        .args(["-o", dir.join("t.policy").to_str().unwrap(), "--quiet"])
+        .args(["--horizon", "5", "--strategy-search", "tables"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--strategy-search tables needs"), "{err}");
+}

@@ -199,8 +199,12 @@ pub enum StrategyArg {
     /// Predicted beliefs on an observation tree.
     Predictive,
     /// Predictive above 64 joint observations, or from 128 states when states
-    /// times joint observations exceed 1024 (when the model allows it).
+    /// times joint observations exceed 1024 (when the model allows it); on
+    /// `.pomdp` models with sparse transitions, tables instead.
     Auto,
+    /// Exact strategies on sparse flat tables of the joint states (infinite
+    /// horizons, at most 16,384 states).
+    Tables,
 }
 
 impl From<StrategyArg> for perseus::StrategySearch {
@@ -209,6 +213,7 @@ impl From<StrategyArg> for perseus::StrategySearch {
             StrategyArg::Exact => perseus::StrategySearch::Exact,
             StrategyArg::Predictive => perseus::StrategySearch::Predictive,
             StrategyArg::Auto => perseus::StrategySearch::Auto,
+            StrategyArg::Tables => perseus::StrategySearch::Tables,
         }
     }
 }

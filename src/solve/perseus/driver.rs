@@ -101,7 +101,7 @@ fn solve_model(
             && model.joint_observation_count() * model.state_count() <= TABLE_ENTRIES,
         merge_eps,
         predictive: match opts.strategy_search {
-            StrategySearch::Exact => false,
+            StrategySearch::Exact | StrategySearch::Tables => false,
             StrategySearch::Predictive => {
                 if model.constraints.is_some() {
                     return Err(SolveError::Options(
@@ -145,7 +145,17 @@ fn solve_model(
             || super::upper::Sawtooth::new(model, gamma, &q, tol),
         )?;
     }
-    if super::table_backup::applicable(model, &ctx) {
+    if opts.strategy_search == StrategySearch::Tables {
+        if ctx.sawtooth.is_none() || model.constraints.is_some() {
+            return Err(SolveError::Options(
+                "--strategy-search tables needs an infinite horizon, flat tables (at most 16,384 \
+                 joint states and 2^22 nonzero entries of T * O per action) and no action \
+                 constraints: use auto"
+                    .into(),
+            ));
+        }
+        ctx.tabled = true;
+    } else if super::table_backup::applicable(model, &ctx) {
         ctx.tabled = true;
         ctx.predictive = false;
     }

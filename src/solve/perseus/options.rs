@@ -85,6 +85,11 @@ pub enum StrategySearch {
     /// states times joint observations; else exact.
     #[default]
     Auto,
+    /// Exact strategies on the sparse flat tables, without back-projection
+    /// diagrams (models with flat tables, an infinite horizon and no action
+    /// constraints; see the `table_backup` module). Auto uses them on flat
+    /// one-variable models where it would choose predictive strategies.
+    Tables,
 }
 
 /// Joint observation count above which [`StrategySearch::Auto`] is predictive.
