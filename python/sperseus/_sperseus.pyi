@@ -274,7 +274,7 @@ def solve(
     trials: Optional[int] = None,
     threads: int = 1,
     resume: Optional[Union[Policy, _Path]] = None,
-    strategy_search: Literal["exact", "predictive", "auto"] = "auto",
+    strategy_search: Literal["exact", "predictive", "tables", "auto"] = "auto",
     max_nodes: int = 60_000_000,
     target_gap: Optional[Union[float, str]] = None,
     backups: Literal["auto", "diagrams", "dense"] = "auto",
