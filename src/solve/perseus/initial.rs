@@ -69,8 +69,14 @@ pub(super) fn pure_strategies(
         }
         let lo = model.mgr.leaf_min(r)?;
         if let Some(t) = tables {
-            let alpha =
-                pure_strategy_sparse(model, &t.actions[a], r, lo / (1.0 - gamma), gamma, tol)?;
+            let alpha = pure_strategy_sparse(
+                model,
+                &t.actions[a],
+                r,
+                lo / (1.0 - gamma),
+                (gamma, tol),
+                clock,
+            )?;
             out.push(Vector {
                 alpha,
                 action: a,
@@ -202,20 +208,23 @@ pub(super) fn pure_strategy_dense(
 /// The value of always doing the action of `act` with reward `r`, by at most
 /// [`PURE_ITERATIONS`] sweeps of its sparse transitions from the constant lower
 /// bound `start` (each sweep keeps a lower bound), until a sweep changes no
-/// state by more than `tol`.
+/// state by more than `tol` or the solve is stopped.
 fn pure_strategy_sparse(
     model: &mut Model,
     act: &ActionTables,
     r: Add,
     start: f64,
-    gamma: f64,
-    tol: f64,
+    (gamma, tol): (f64, f64),
+    clock: &Clock,
 ) -> AddResult<Add> {
     let cur = model.current_vars();
     let rt = model.mgr.to_dense(r, &cur)?;
     let mut v = vec![start; rt.len()];
     let mut nv = v.clone();
     for _ in 0..PURE_ITERATIONS {
+        if clock.interrupted().is_some() {
+            break;
+        }
         let mut change = 0.0f64;
         for (s, (x, &rx)) in nv.iter_mut().zip(&rt).enumerate() {
             let e: f64 = act.next[s].iter().map(|&(s2, p)| p * v[s2 as usize]).sum();
