@@ -670,3 +670,34 @@ fn the_report_says_when_the_last_round_still_raised_the_value() {
     assert!(t.report["relative_gap"].as_f64().unwrap() <= 1e-4);
     assert!(t.report.get("plateau").is_none(), "{}", t.report);
 }
+
+/// Models with bound-guided trials (Tiger) keep each round's points for the
+/// rounds after it by default; `--keep-points false` backs up only the last
+/// round's, and the choice is recorded in the policy's options.
+#[test]
+fn rounds_keep_their_points_where_trials_run() {
+    let dir = temp_dir("keep-points");
+    let tiger = common::project_model("tiger.sp");
+    let args = ["--rounds", "3", "--beliefs", "10", "--iterations", "30"];
+    let points = |s: &Solved| s.report["belief_points"].as_u64().expect("points");
+    let kept = solve(&tiger, &dir, "kept", &args);
+    let mut fresh_args = args.to_vec();
+    fresh_args.extend(["--keep-points", "false"]);
+    let fresh = solve(&tiger, &dir, "fresh", &fresh_args);
+    println!("points kept {} fresh {}", points(&kept), points(&fresh));
+    assert!(points(&fresh) <= 10 + 10 / 4 + 1, "{}", fresh.report);
+    assert!(
+        points(&kept) > points(&fresh),
+        "{} {}",
+        kept.report,
+        fresh.report
+    );
+    let options = fresh.file().solver.options;
+    assert!(
+        options
+            .iter()
+            .any(|(k, v)| k == "keep_points" && v == "false"),
+        "{options:?}"
+    );
+    assert!(kept.value() <= 19.3714 + 1e-6 && fresh.value() <= 19.3714 + 1e-6);
+}

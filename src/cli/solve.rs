@@ -92,6 +92,12 @@ pub struct SolveArgs {
     /// README); default a quarter of `--beliefs`, 0 for none.
     #[arg(long)]
     pub trials: Option<usize>,
+    /// POMDPs: whether each round backs up the points of the rounds before it
+    /// too, as SARSOP keeps its sampled beliefs (`true`), or only its own
+    /// (`false`, as Symbolic Perseus); default: kept on the models that have
+    /// bound-guided trials.
+    #[arg(long)]
+    pub keep_points: Option<bool>,
     /// Threads, each with its own copy of the model's diagrams: MDP value
     /// iteration (and a POMDP's QMDP bound) splits each backup's actions among
     /// them (dense backups share their tables, without copies); Perseus with
@@ -257,6 +263,7 @@ impl SolveArgs {
         put("episode_length", self.episode_length.map(|x| x.to_string()));
         put("explore", self.explore.map(|x| x.to_string()));
         put("trials", self.trials.map(|x| x.to_string()));
+        put("keep_points", self.keep_points.map(|x| x.to_string()));
         if self.backups != BackupArg::Auto {
             put(
                 "backups",
@@ -336,6 +343,7 @@ impl SolveArgs {
             episode_length: self.episode_length.unwrap_or(d.episode_length),
             explore: self.explore.unwrap_or(d.explore),
             trials: self.trials,
+            keep_points: self.keep_points,
             tolerance: self.tolerance,
             discount: self.discount,
             horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),

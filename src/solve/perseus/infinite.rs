@@ -87,6 +87,16 @@ pub(super) fn infinite(
     let mut rounds: Vec<RoundSummary> = Vec::new();
     let mut started = 0usize;
     let mut last_value = f64::NEG_INFINITY;
+    // SARSOP keeps every belief it samples; Symbolic Perseus samples a new
+    // set each round. Kept, a round backs up its points and every earlier
+    // round's (measured, default options otherwise, V(b0) fresh / kept:
+    // Hallway.pomdp 0.9514 / 0.9972 in 14 / 35 s, TagAvoid.pomdp -6.473 /
+    // -6.244 in 5 / 8 s, cycle4 43.6259 / 43.6276; on models without trials
+    // the values rise too, but the time grows 2-7x: cppo3 15.317 / 15.817 in
+    // 1.4 / 10.8 s, coffee3po 10.970 / 11.027 in 2.5 / 6.3 s, so they do not
+    // keep them by default).
+    let keep = opts.keep_points.unwrap_or(explorable);
+    let mut kept: Vec<FactoredBelief> = Vec::new();
     'rounds: for round in 0..opts.rounds.max(1) {
         if let Some(r) = clock.interrupted() {
             reason = r;
@@ -111,6 +121,11 @@ pub(super) fn infinite(
                 )
             },
         )?;
+        if keep {
+            let mut all = std::mem::take(&mut kept);
+            all.extend(points);
+            points = all;
+        }
         if let Some(st) = ctx.sawtooth.as_mut() {
             timed(|t| &mut t.add_points, || st.add_points(&points));
         }
@@ -128,6 +143,9 @@ pub(super) fn infinite(
                 || explore(model, st, ctx.gamma, &set, &points, &trials, clock),
             )?;
             points.extend(extra);
+        }
+        if keep {
+            kept = points.clone();
         }
         // Values at the points of this round.
         let mut pv = PointValues::new(model, &points, ctx.state_table);

@@ -21,6 +21,9 @@ pub struct PerseusOptions {
     /// Most belief points per round from bound-guided trials, on models that
     /// have them (`None`: a quarter of `beliefs`; `0`: none).
     pub trials: Option<usize>,
+    /// Whether a round's points join those of the rounds before it (`None`:
+    /// on the models that have bound-guided trials, see `exploration`).
+    pub keep_points: Option<bool>,
     /// Probability that a sampling episode follows the QMDP policy at a sampled
     /// true state (otherwise the current alpha-vector policy).
     pub qmdp_episodes: f64,
@@ -133,6 +136,7 @@ impl Default for PerseusOptions {
             episode_length: 50,
             explore: 0.4,
             trials: None,
+            keep_points: None,
             qmdp_episodes: 0.5,
             tolerance: None,
             patience: 5,
