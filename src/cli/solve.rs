@@ -206,7 +206,7 @@ pub enum StrategyArg {
     Predictive,
     /// Predictive above 64 joint observations, or from 128 states when states
     /// times joint observations exceed 1024 (when the model allows it); on
-    /// `.pomdp` models with sparse transitions, tables instead.
+    /// models with sparse flat tables (and no IR or constraints), tables instead.
     Auto,
     /// Exact strategies on sparse flat tables of the joint states (infinite
     /// horizons, at most 16,384 states).

@@ -90,8 +90,8 @@ pub enum StrategySearch {
     Auto,
     /// Exact strategies on the sparse flat tables, without back-projection
     /// diagrams (models with flat tables, an infinite horizon and no action
-    /// constraints; see the `table_backup` module). Auto uses them on flat
-    /// one-variable models where it would choose predictive strategies.
+    /// constraints; see the `table_backup` module). Auto uses them where it
+    /// would choose predictive strategies on a model whose tables are sparse.
     Tables,
 }
 

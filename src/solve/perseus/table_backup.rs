@@ -25,23 +25,25 @@ use crate::vectors::Vector;
 /// the factored structure (the networks: fan-out 188).
 pub(super) const MAX_FAN_OUT: f64 = 8.0;
 
-/// Whether `model`'s backups run on its flat tables: where the automatic
-/// strategy search chose predictive strategies (`ctx.predictive`) on a model of
-/// one state variable and one observation variable (a `.pomdp` file), with
-/// flat tables (`ctx.sawtooth`) that are sparse, and no action constraints.
-/// There the predictive tree's beliefs are exact and it splits the one
-/// observation variable fully: table backups find the same strategies and
-/// vectors (TagAvoid.pomdp: byte-identical policies, 3.4x faster). On factored
-/// models their exact strategies at product-of-marginals beliefs did worse in
-/// a minute than the predictive trees, and cost more where the joint support
-/// is large (measured with `--time-limit 60`: TagAvoid.pomdpx V(b0) -6.971
-/// against -6.242, RockSample_7_8 17.71 against 18.30), so those keep them.
+/// Whether `model`'s backups run on its flat tables by default: where the
+/// automatic strategy search chose predictive strategies (`ctx.predictive`),
+/// the model has flat tables (`ctx.sawtooth`) that are sparse, and neither
+/// action constraints nor information rewards. On a model of one state
+/// variable and one observation variable (a `.pomdp` file) the predictive
+/// tree's beliefs are exact and it splits the observation fully: table
+/// backups find the same vectors (TagAvoid.pomdp: byte-identical policies,
+/// 3.4x faster). On factored models they find exact strategies at the
+/// product-of-marginals points, which the trees approximate: with the points
+/// of every round kept (the default on these models), measured with default
+/// options and `--time-limit 60`, TagAvoid.pomdpx V(b0) -6.068 in 5.4 s
+/// against -6.168 at the time limit, RockSample_7_8 20.507 in 53 s against
+/// 18.846 at the time limit. (With fresh points each round, the trees did
+/// better at 100 points: -6.242 against -6.971, 18.30 against 17.71.)
 pub(super) fn applicable(model: &Model, ctx: &Ctx) -> bool {
     ctx.opts.strategy_search == StrategySearch::Auto
         && ctx.predictive
-        && model.state_vars.len() == 1
-        && model.obs_vars.len() == 1
         && model.constraints.is_none()
+        && model.ir_factors.is_empty()
         && ctx
             .sawtooth
             .as_ref()
