@@ -272,6 +272,7 @@ def solve(
     episode_length: Optional[int] = None,
     explore: Optional[float] = None,
     trials: Optional[int] = None,
+    keep_points: Optional[bool] = None,
     threads: int = 1,
     resume: Optional[Union[Policy, _Path]] = None,
     strategy_search: Literal["exact", "predictive", "tables", "auto"] = "auto",

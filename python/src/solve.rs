@@ -47,6 +47,9 @@ struct Keyword {
     long: String,
     /// Whether the option is a flag (a `bool` keyword).
     flag: bool,
+    /// Whether the option takes `true` or `false` (a `bool` keyword too,
+    /// passed as its value).
+    boolean: bool,
     /// Its help text.
     help: String,
 }
@@ -70,6 +73,15 @@ fn keywords() -> Vec<Keyword> {
                 name,
                 long: long.to_string(),
                 flag: !a.get_action().takes_values(),
+                boolean: {
+                    let mut values: Vec<String> = a
+                        .get_possible_values()
+                        .iter()
+                        .map(|v| v.get_name().to_string())
+                        .collect();
+                    values.sort();
+                    values == ["false", "true"]
+                },
                 help: a.get_help().map(|h| h.to_string()).unwrap_or_default(),
             })
         })
@@ -134,6 +146,9 @@ fn parse_options(
                     return Err(PyTypeError::new_err(format!(
                         "solve(): `{name}` is a flag: pass True or False"
                     )))
+                }
+                (false, true) if kw.boolean => {
+                    argv.push(format!("--{}={}", kw.long, v.extract::<bool>()?));
                 }
                 (false, true) => {
                     return Err(PyTypeError::new_err(format!(

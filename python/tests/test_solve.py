@@ -110,6 +110,9 @@ def test_option_errors():
         sperseus.solve(m, iteration=3)
     with pytest.raises(TypeError, match="not True or False"):
         sperseus.solve(m, seed=True)
+    # An option that takes true or false takes a Python bool.
+    p = sperseus.solve(m, iterations=3, keep_points=False)
+    assert p.options["keep_points"] == "false"
     with pytest.raises(TypeError, match="flag"):
         sperseus.solve(m, ignore_constraints=1)
     with pytest.raises(ValueError, match="strategy-search"):
