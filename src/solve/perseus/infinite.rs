@@ -96,12 +96,17 @@ pub(super) fn infinite(
     // 1.4 / 10.8 s, coffee3po 10.970 / 11.027 in 2.5 / 6.3 s, so they do not
     // keep them by default).
     let keep = opts.keep_points.unwrap_or(explorable);
-    let mut kept: Vec<FactoredBelief> = Vec::new();
     'rounds: for round in 0..opts.rounds.max(1) {
         if let Some(r) = clock.interrupted() {
             reason = r;
             break;
         }
+        // The rounds before's points (the last round's set holds them all).
+        let earlier = if keep {
+            std::mem::take(&mut points)
+        } else {
+            Vec::new()
+        };
         points = timed(
             |t| &mut t.sampling,
             || {
@@ -122,7 +127,7 @@ pub(super) fn infinite(
             },
         )?;
         if keep {
-            let mut all = std::mem::take(&mut kept);
+            let mut all = earlier;
             all.extend(points);
             points = all;
         }
@@ -143,9 +148,6 @@ pub(super) fn infinite(
                 || explore(model, st, ctx.gamma, &set, &points, &trials, clock),
             )?;
             points.extend(extra);
-        }
-        if keep {
-            kept = points.clone();
         }
         // Values at the points of this round.
         let mut pv = PointValues::new(model, &points, ctx.state_table);
