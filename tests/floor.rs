@@ -19,9 +19,14 @@ fn tiger() -> Model {
 }
 
 fn solve_steps(m: &mut Model, steps: u64) -> PerseusSolution {
+    solve_with(m, steps, false)
+}
+
+fn solve_with(m: &mut Model, steps: u64, complete_cut: bool) -> PerseusSolution {
     let opts = PerseusOptions {
         horizon: Some(Some(H)),
         iterations: steps,
+        complete_cut,
         ..Default::default()
     };
     perseus::solve(m, &opts, &Limits::default(), &mut |_| {}, &mut |_, _| {}).unwrap()
@@ -133,6 +138,93 @@ fn unsolved_decisions_act_as_qmdp_and_the_bound_is_a_plans_value() {
     ctrl.reset().unwrap();
     let listen = ctrl.model().action_index("listen").unwrap();
     assert_eq!(ctrl.action().unwrap().action, listen);
+}
+
+/// The exact expected discounted return from belief `b` at decision `t` of
+/// the controller's rule on `steps` (the vector best at the belief, the first
+/// of equals), over the whole tree of observations.
+fn exact_return(
+    m: &mut Model,
+    steps: &[Vec<sperseus::vectors::Vector>],
+    t: usize,
+    b: &Belief,
+    gamma: f64,
+) -> f64 {
+    if t == steps.len() {
+        return 0.0;
+    }
+    let set = &steps[t];
+    let mut best = (0, f64::NEG_INFINITY);
+    for (k, v) in set.iter().enumerate() {
+        let x = belief::value_of(m, b, v.alpha).unwrap();
+        if x > best.1 {
+            best = (k, x);
+        }
+    }
+    let a = set[best.0].action;
+    let reward = m.actions[a].reward;
+    let mut total = belief::value_of(m, b, reward).unwrap();
+    let sizes: Vec<usize> = m.obs_vars.iter().map(|o| o.values.len()).collect();
+    assert_eq!(sizes.len(), 1, "one observation variable");
+    for o in 0..sizes[0] {
+        let p = belief::observation_probability(m, b, a, &[o]).unwrap();
+        if p > 0.0 {
+            let next = belief::update(m, b, a, &[o]).unwrap();
+            total += gamma * p * exact_return(m, steps, t + 1, &next, gamma);
+        }
+    }
+    total
+}
+
+#[test]
+fn a_cut_solve_completed_by_plans_reports_the_written_policys_value() {
+    let mut mf = tiger();
+    let floor = solve_with(&mut mf, 2, false);
+    let mut m = tiger();
+    let sol = solve_with(&mut m, 2, true);
+    assert_eq!(sol.stop_reason, StopReason::IterationLimit);
+    let c = sol.completion.expect("a completion");
+    assert!(c.written, "{c:?}");
+    assert_eq!((c.solved, c.decisions), (2, H - 2));
+    assert_eq!(sol.qmdp_decisions, 0);
+    assert_eq!(sol.prefix, None);
+    assert_eq!(c.certified, Some(sol.initial_value));
+    // Every step's strategies index the next step's set.
+    for t in 0..H as usize - 1 {
+        let next = sol.steps[t + 1].len() as f64;
+        for v in &sol.steps[t] {
+            let s = v.strategy.expect("a plan's strategy");
+            for k in m.mgr.leaf_values(s).unwrap() {
+                assert!(k >= 0.0 && k < next, "decision {t}: leaf {k} of {next}");
+            }
+        }
+    }
+    // The value reported is a lower bound on what the written policy gains
+    // (the controller's rule, evaluated exactly), and far above the floor
+    // solve's open-loop-prefix bound.
+    let b0 = Belief::initial(&m);
+    let exact = exact_return(&mut m, &sol.steps, 0, &b0, sol.discount);
+    assert!(
+        sol.initial_value <= exact + 1e-9,
+        "reported {} > exact {exact}",
+        sol.initial_value
+    );
+    assert!(
+        sol.initial_value > floor.initial_value + 1.0,
+        "{} vs the prefix bound {}",
+        sol.initial_value,
+        floor.initial_value
+    );
+    let meaning = sol.initial_value_meaning(&m);
+    assert!(
+        meaning.contains("on the value of the policy written"),
+        "{meaning}"
+    );
+    // The file loads and its controller acts.
+    let f = sol.to_policy(&m, vec![]).unwrap();
+    let mut ctrl = sperseus::run::Controller::new(m, &f).unwrap();
+    ctrl.reset().unwrap();
+    ctrl.action().unwrap();
 }
 
 #[test]

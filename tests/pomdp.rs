@@ -513,7 +513,12 @@ fn finite_horizon_iteration_budget_counts_steps() {
     let dir = temp_dir("finite-budget");
     let model = dir.join("tiger3.sp");
     std::fs::write(&model, TIGER_FINITE).unwrap();
-    let s = solve(&model, &dir, "two", &["--iterations", "2"]);
+    let s = solve(
+        &model,
+        &dir,
+        "two",
+        &["--iterations", "2", "--complete-cut", "false"],
+    );
     assert_eq!(s.report["iterations"].as_u64(), Some(2));
     assert_eq!(s.report["steps_solved"].as_u64(), Some(2));
     assert_eq!(
@@ -534,6 +539,31 @@ fn finite_horizon_iteration_budget_counts_steps() {
     let meaning = s.report["initial_value_meaning"].as_str().unwrap();
     assert!(
         meaning.contains("listen at the first decision whatever"),
+        "{meaning}"
+    );
+    // With --complete-cut the first decision is completed by a backup at b0
+    // against the 2-step set, written where the episodes find it at least as
+    // good as QMDP: the value is then the written policy's, at least the
+    // prefix bound and at most the 3-step optimum.
+    let c = solve(
+        &model,
+        &dir,
+        "completed",
+        &["--iterations", "2", "--complete-cut", "true"],
+    );
+    assert_eq!(c.report["iterations"].as_u64(), Some(2));
+    assert_eq!(c.report["steps_solved"].as_u64(), Some(2));
+    assert_eq!(pomdp_steps(&c.file()).len(), 3);
+    assert!(
+        c.value() >= s.value() - 1e-9,
+        "{} < {}",
+        c.value(),
+        s.value()
+    );
+    assert!(c.value() <= tiger_exact([0.5, 0.5], 3) + 1e-9);
+    let meaning = c.report["initial_value_meaning"].as_str().unwrap();
+    assert!(
+        meaning.contains("on the value of the policy written"),
         "{meaning}"
     );
 }

@@ -273,6 +273,7 @@ def solve(
     explore: Optional[float] = None,
     trials: Optional[int] = None,
     keep_points: Optional[bool] = None,
+    complete_cut: Optional[bool] = None,
     threads: int = 1,
     resume: Optional[Union[Policy, _Path]] = None,
     strategy_search: Literal["exact", "predictive", "tables", "auto"] = "auto",

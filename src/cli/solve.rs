@@ -98,6 +98,14 @@ pub struct SolveArgs {
     /// bound-guided trials.
     #[arg(long)]
     pub keep_points: Option<bool>,
+    /// Finite-horizon POMDPs cut short (time or iteration limit): whether the
+    /// decisions without point backups are completed by backups at the
+    /// beliefs of QMDP episodes, written where those episodes find them at
+    /// least as good as QMDP (the reported value is then the written
+    /// policy's), or act as QMDP does (`false`, the default: the episodes and
+    /// the time kept for them cost point backups; see the README).
+    #[arg(long)]
+    pub complete_cut: Option<bool>,
     /// Threads, each with its own copy of the model's diagrams: MDP value
     /// iteration (and a POMDP's QMDP bound) splits each backup's actions among
     /// them (dense backups share their tables, without copies); Perseus with
@@ -264,6 +272,7 @@ impl SolveArgs {
         put("explore", self.explore.map(|x| x.to_string()));
         put("trials", self.trials.map(|x| x.to_string()));
         put("keep_points", self.keep_points.map(|x| x.to_string()));
+        put("complete_cut", self.complete_cut.map(|x| x.to_string()));
         if self.backups != BackupArg::Auto {
             put(
                 "backups",
@@ -344,6 +353,7 @@ impl SolveArgs {
             explore: self.explore.unwrap_or(d.explore),
             trials: self.trials,
             keep_points: self.keep_points,
+            complete_cut: self.complete_cut.unwrap_or(d.complete_cut),
             tolerance: self.tolerance,
             discount: self.discount,
             horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),

@@ -4,13 +4,14 @@
 use add::{Add, AddResult};
 use rand::rngs::StdRng;
 
+use super::completion::{complete, floor_episodes, FloorEpisodes, COMPLETION_EPISODES};
 use super::context::Ctx;
 use super::initial::myopic_set;
 use super::point_backup::{backup, backup_among, prepare_backups};
 use super::prefix::{prefix_bound, PrefixBound};
 use super::projections::Projections;
 use super::sampling::{best_at, sample_beliefs};
-use super::solution::{without_strategies, PerseusSolution};
+use super::solution::{without_strategies, Completion, PerseusSolution};
 use super::upper::UpperKind;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
@@ -30,6 +31,23 @@ pub(super) fn finite(
     on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
 ) -> Result<PerseusSolution, SolveError> {
     let opts = ctx.opts;
+    // The floor's episodes, for a completion if the solve is cut short.
+    let episodes = if opts.complete_cut && super::completion::applies(model) && h >= 2 {
+        // At most EPISODES_TIME_SHARE of the time limit.
+        let share = clock
+            .grace()
+            .map(|t| std::time::Instant::now() + t.mul_f64(EPISODES_TIME_SHARE));
+        let deadline = match (share, clock.deadline()) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        model.mgr.set_interrupt(deadline, Some(clock.stop_flag()));
+        let f = floor_episodes(model, (opts.seed, ctx.gamma, h as usize), b0, (floor, qmdp));
+        clock.arm(model);
+        Some(f?)
+    } else {
+        None
+    };
     let mut best: Option<PerseusSolution> = None;
     let mut it = 0u64;
     let mut reason = StopReason::HorizonReached;
@@ -68,10 +86,18 @@ pub(super) fn finite(
         };
         let mut by_togo: Vec<Vec<Vector>> = vec![zeros];
         let mut interrupted = None;
+        // Seconds per point backup of the last step (for the completion's time).
+        let mut per_point: Option<f64> = None;
         for k in 1..=h {
             if let Some(r) = clock.interrupted() {
                 interrupted = Some(r);
                 break;
+            }
+            if let Some(e) = &episodes {
+                if leaves_no_time_to_complete(clock, (per_point, points.len()), e, (h - k, h)) {
+                    interrupted = Some(StopReason::TimeLimit);
+                    break;
+                }
             }
             if it >= opts.iterations {
                 // The budget counts backed-up steps, also within a round (a
@@ -90,6 +116,7 @@ pub(super) fn finite(
                     break;
                 }
             }
+            let t_step = std::time::Instant::now();
             for b in &points {
                 if clock.interrupted().is_some() {
                     cut = true;
@@ -107,6 +134,9 @@ pub(super) fn finite(
                 {
                     set.push(v);
                 }
+            }
+            if !cut {
+                per_point = Some(t_step.elapsed().as_secs_f64() / points.len().max(1) as f64);
             }
             if set.len() > opts.max_vectors {
                 set = best_at_most_points(model, &points, set, opts.max_vectors)?;
@@ -180,6 +210,13 @@ pub(super) fn finite(
             let myopic = myopic_set(model);
             by_togo.push(myopic);
         }
+        let completion = match &episodes {
+            Some(e) if by_togo.len() <= h as usize => {
+                let mut roots = (&mut *qmdp, &mut best, &mut *floor);
+                complete_cut(model, ctx, (&mut by_togo, &mut roots), (h, b0), e, clock)?
+            }
+            _ => None,
+        };
         let done = by_togo.len() - 1;
         let steps = stored_steps(&by_togo, h as usize, floor);
         let (value, prefix) = cut_value(model, &by_togo[done], (done, h), ctx.gamma, clock)?;
@@ -189,12 +226,14 @@ pub(super) fn finite(
             prefix,
             rounds: Vec::new(),
             qmdp_decisions: qmdp_decisions(floor, done, h),
+            completion,
             steps,
             iterations: it,
             improvement: 0.0,
             stop_reason: interrupted.unwrap_or(StopReason::HorizonReached),
             belief_points: points.len(),
-            steps_solved: Some(done as u32),
+            // The point backups' steps (the completion's are told apart).
+            steps_solved: Some(completion.map_or(done as u32, |c| c.solved)),
             discount: ctx.gamma,
             horizon: Some(h),
             upper_bound: ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
@@ -229,6 +268,7 @@ pub(super) fn finite(
                 prefix,
                 rounds: Vec::new(),
                 qmdp_decisions: qmdp_decisions(floor, 1, h),
+                completion: None,
                 steps: stored_steps(&[Vec::new(), myopic], h as usize, floor),
                 iterations: 0,
                 improvement: 0.0,
@@ -249,6 +289,77 @@ pub(super) fn finite(
     sol.iterations = it;
     Ok(sol)
 }
+
+/// [`complete`](super::completion::complete)s a cut solve within most of the
+/// time left ([`COMPLETION_SHARE`]; the rest is for the prefix bound if it
+/// does not finish), or until a stop request. The plans replace the floor
+/// only when every decision was completed and the comparison (which needs
+/// enough episodes) finds them at least as good. Returns the
+/// completion (`None` when it did not finish). The manager's interrupt is
+/// cleared on return.
+fn complete_cut(
+    model: &mut Model,
+    ctx: &mut Ctx,
+    (by_togo, roots): (&mut Vec<Vec<Vector>>, &mut dyn add::Roots),
+    (h, b0): (u32, &FactoredBelief),
+    episodes: &FloorEpisodes,
+    clock: &Clock,
+) -> AddResult<Option<Completion>> {
+    let deadline = clock
+        .grace()
+        .map(|t| std::time::Instant::now() + t.mul_f64(COMPLETION_SHARE));
+    model.mgr.set_interrupt(deadline, Some(clock.stop_flag()));
+    let solved = by_togo.len() - 1;
+    let r = complete(model, ctx, (&mut *by_togo, roots), h as usize, b0, episodes);
+    model.mgr.set_interrupt(None, None);
+    let (added, comparison) = r?;
+    if by_togo.len() < h as usize + 1 {
+        // Out of time: the floor stays at every decision the point backups
+        // did not reach.
+        by_togo.truncate(solved + 1);
+        return Ok(None);
+    }
+    let certified = initial_value(model, &by_togo[h as usize])?;
+    // Plans are written only where the episodes compared them with the floor
+    // and found them at least as good.
+    let written = comparison.is_some_and(|c| !c.floor_wins());
+    if !written {
+        by_togo.truncate(solved + 1);
+    }
+    Ok(Some(Completion {
+        decisions: added as u32,
+        solved: solved as u32,
+        written,
+        certified: Some(certified),
+        comparison,
+    }))
+}
+
+/// Whether a time-limited solve should stop before a step with `after` of
+/// the `h` steps to go left after it: when the step's `points` backups, the
+/// completion of the `after` steps ([`COMPLETION_EPISODES`] backups each, at
+/// `per_point` seconds per backup, the last step's) and the plans' episodes
+/// (about as long as the floor's `episodes` over as many decisions) would take
+/// more than the time left.
+fn leaves_no_time_to_complete(
+    clock: &Clock,
+    (per_point, points): (Option<f64>, usize),
+    episodes: &FloorEpisodes,
+    (after, h): (u32, u32),
+) -> bool {
+    let (Some(left), Some(per_point)) = (clock.grace(), per_point) else {
+        return false;
+    };
+    let backups = points + after as usize * COMPLETION_EPISODES;
+    let plans = episodes.seconds * f64::from(after + 1) / f64::from(h);
+    left.as_secs_f64() < per_point * backups as f64 + plans
+}
+
+/// The share of the time left that the floor's episodes may take.
+const EPISODES_TIME_SHARE: f64 = 0.05;
+
+/// The share of the time left at a cut that the completion may take.
+const COMPLETION_SHARE: f64 = 0.8;
 
 /// The stored steps of a finite-horizon solve of horizon `h` from the sets
 /// `by_togo[k]` with `k` steps to go (`by_togo[0]` the zero vector; at least one

@@ -41,6 +41,7 @@
 //! solve starts from are in `initial`; the result and its checkpoints in
 //! `solution`; the phase timers in `profile`.
 
+mod completion;
 mod compliance;
 mod context;
 mod driver;

@@ -24,6 +24,11 @@ pub struct PerseusOptions {
     /// Whether a round's points join those of the rounds before it (`None`:
     /// on the models that have bound-guided trials, see `exploration`).
     pub keep_points: Option<bool>,
+    /// Finite horizons cut short: whether the decisions left without point
+    /// backups are completed with backups at few points, so that the value
+    /// reported is the written policy's (see `completion`); else (the
+    /// default) they act as QMDP does (the floor).
+    pub complete_cut: bool,
     /// Probability that a sampling episode follows the QMDP policy at a sampled
     /// true state (otherwise the current alpha-vector policy).
     pub qmdp_episodes: f64,
@@ -137,6 +142,7 @@ impl Default for PerseusOptions {
             explore: 0.4,
             trials: None,
             keep_points: None,
+            complete_cut: false,
             qmdp_episodes: 0.5,
             tolerance: None,
             patience: 5,

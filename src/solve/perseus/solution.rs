@@ -38,6 +38,9 @@ pub struct PerseusSolution {
     /// [`super::prefix`]); `None` when complete, or for models whose value
     /// stays the solved set's (information rewards, action constraints).
     pub prefix: Option<super::prefix::PrefixBound>,
+    /// Finite horizon cut short: the backups at few points that completed
+    /// its first decisions ([`super::completion`]), when there were any.
+    pub completion: Option<Completion>,
     /// Infinite horizon: each belief-sampling round as it ended (empty for
     /// finite horizons).
     pub rounds: Vec<RoundSummary>,
@@ -48,6 +51,25 @@ pub struct PerseusSolution {
     /// An upper bound on the optimal `V*(b0)`, when one was computed, and
     /// which bound it is (`qmdp`, `fib` or `sawtooth`, [`super::upper`]).
     pub upper_bound: Option<(f64, super::upper::UpperKind)>,
+}
+
+/// The completion of a finite-horizon solve cut short ([`super::completion`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Completion {
+    /// Decisions backed up by the completion (at most the horizon less
+    /// `solved`; fewer when it was cut short too).
+    pub decisions: u32,
+    /// Steps to go the point backups solved before it.
+    pub solved: u32,
+    /// Whether the completed plans were written (else the floor was kept:
+    /// the completion was cut short, too few episodes compared, or the floor did better in them).
+    pub written: bool,
+    /// The completed first set's value at `b0`, when every decision was
+    /// completed (the reported value when written).
+    pub certified: Option<f64>,
+    /// The comparison of the completed plans with the floor, when every
+    /// decision was completed.
+    pub comparison: Option<super::completion::Comparison>,
 }
 
 /// How a belief-sampling round of an infinite-horizon solve ended.
@@ -177,49 +199,100 @@ impl PerseusSolution {
     /// [`initial_value_meaning`](Self::initial_value_meaning) without the
     /// values known at start.
     fn plain_meaning(&self, model: &Model) -> String {
-        match (self.horizon, self.steps_solved) {
-            (Some(h), Some(k)) if k < h => {
-                let first = match self.qmdp_decisions {
-                    0 => format!("its first {} decisions reuse those vectors", h - k),
-                    q if q == h - k => format!("its first {q} decisions act as QMDP does"),
-                    q => format!(
-                        "{q} of its first {} decisions act as QMDP does, the others reuse \
-                         those vectors",
-                        h - k
-                    ),
-                };
-                match self.prefix {
-                    Some(p) => format!(
-                        "a lower bound on the {h}-step optimum: the value from b0 of {} at {} \
-                         whatever is observed, then the best plan of the vectors with {k} steps \
-                         to go{}; not the value of the policy written ({first}; simulate to \
-                         measure it)",
-                        model.actions[p.action].name,
-                        match p.decisions {
-                            1 => "the first decision".to_string(),
-                            n => format!("the first {n} decisions"),
-                        },
-                        if p.exact {
-                            ""
-                        } else {
-                            " (bounded by the least rewards: the exact value passed its budget)"
-                        },
-                    ),
-                    None => format!(
-                        "V(b0) of the vectors with {k} of the {h} steps to go: the value of the \
-                         last {k} decisions' plans from b0, not a bound on the {h}-step policy \
-                         written ({first}; simulate to measure it)"
-                    ),
-                }
-            }
-            (Some(h), _) => format!(
+        let (Some(h), Some(k)) = (self.horizon, self.steps_solved) else {
+            return match self.horizon {
+                Some(h) => format!(
+                    "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum, \
+                     the value of their conditional plans"
+                ),
+                None => "V(b0) of the vectors: a lower bound on the optimum, the value of \
+                         their conditional plans"
+                    .to_string(),
+            };
+        };
+        if k >= h {
+            return format!(
                 "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum, \
                  the value of their conditional plans"
-            ),
-            (None, _) => "V(b0) of the vectors: a lower bound on the optimum, the value of \
-                          their conditional plans"
-                .to_string(),
+            );
         }
+        // Decisions past the point backups: completed by plans, or the floor's.
+        if self.completion.is_some_and(|c| c.written) {
+            return format!(
+                "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum and \
+                 on the value of the policy written, the value of their conditional plans \
+                 (the point backups were cut after {k} steps to go; the first {} decisions \
+                 were backed up at the beliefs of {} episodes that follow QMDP){}",
+                h - k,
+                super::completion::COMPLETION_EPISODES,
+                match self.completion_comparison() {
+                    Some(e) => format!(
+                        "; {} simulated episodes of those decisions (on the solver's factored \
+                         beliefs, each ended by the best plan of the {k} steps to go) estimate \
+                         these plans at {:.6} and QMDP at {:.6} (standard error of the \
+                         difference {:.6})",
+                        e.episodes, e.plans, e.floor, e.standard_error
+                    ),
+                    None => String::new(),
+                }
+            );
+        }
+        let first = match self.qmdp_decisions {
+            0 => format!("its first {} decisions reuse those vectors", h - k),
+            q if q == h - k => format!("its first {q} decisions act as QMDP does"),
+            q => format!(
+                "{q} of its first {} decisions act as QMDP does, the others reuse those vectors",
+                h - k
+            ),
+        };
+        let text = match self.prefix {
+            Some(p) => format!(
+                "a lower bound on the {h}-step optimum: the value from b0 of {} at {} whatever \
+                 is observed, then the best plan of the vectors with {k} steps to go{}; not \
+                 the value of the policy written ({first}; simulate to measure it)",
+                model.actions[p.action].name,
+                match p.decisions {
+                    1 => "the first decision".to_string(),
+                    n => format!("the first {n} decisions"),
+                },
+                if p.exact {
+                    ""
+                } else {
+                    " (bounded by the least rewards: the exact value passed its budget)"
+                },
+            ),
+            None => format!(
+                "V(b0) of the vectors with {k} of the {h} steps to go: the value of the last \
+                 {k} decisions' plans from b0, not a bound on the {h}-step policy written \
+                 ({first}; simulate to measure it)"
+            ),
+        };
+        match self
+            .completion
+            .filter(|c| !c.written)
+            .zip(self.completion_comparison())
+        {
+            Some((c, e)) => format!(
+                "{text}; {} simulated episodes (on the solver's factored beliefs, each ended by \
+                 the best plan of the {} steps to go) put a lower bound on the policy's value at \
+                 about {:.6} (standard error {:.6}), above plans completing those decisions \
+                 ({:.6} in the same episodes, standard error of the difference {:.6}; \
+                 certified {:.6}), which were therefore not written",
+                e.episodes,
+                c.solved,
+                e.floor,
+                e.floor_error,
+                e.plans,
+                e.standard_error,
+                c.certified.unwrap_or(f64::NAN)
+            ),
+            None => text,
+        }
+    }
+
+    /// The completion's comparison with the floor, when there was one.
+    fn completion_comparison(&self) -> Option<super::completion::Comparison> {
+        self.completion.and_then(|c| c.comparison)
     }
 
     /// `upper - lower` at `b0`, absolute and relative to `max(|upper|, |lower|)`.
