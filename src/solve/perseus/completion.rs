@@ -42,6 +42,7 @@ use super::point_backup::{backup, prepare_backups};
 use super::projections::Projections;
 use super::sampling::best_at;
 use crate::model::Model;
+use crate::run::simulate::mean_ci;
 use crate::solve::factored::{sample_state, sample_step, sampling_order, FactoredBelief};
 use crate::solve::unless_interrupted;
 use crate::vectors::Vector;
@@ -381,12 +382,11 @@ fn compare(
     }))
 }
 
-/// The mean of `xs` (at least two) and its standard error.
+/// The mean of `xs` (at least two) and its standard error (from
+/// [`mean_ci`]'s sample standard deviation).
 fn mean_and_error(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = xs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (mean, (var / n).sqrt())
+    let (mean, sd, _) = mean_ci(xs);
+    (mean, sd / (xs.len() as f64).sqrt())
 }
 
 #[cfg(test)]
