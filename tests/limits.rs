@@ -109,6 +109,73 @@ fn a_cap_stops_solves_that_would_exceed_it() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A node limit that the QMDP phase reaches (and, on sysadmin_1, the prefix
+/// bound's backups after it) stops the solve with a policy: before, the diagrams
+/// that phase left filled the manager, and the solve failed with "node limit
+/// reached" and wrote nothing (teresa at 500 nodes, sysadmin_1 at 1M and 200k
+/// nodes).
+#[test]
+fn a_node_limit_reached_early_stops_with_a_valid_policy() {
+    let dir = temp_dir("node-limit");
+    let mut cases = vec![
+        (common::project_model("teresa.sp"), "500", "12"),
+        (common::project_model("robot-therapist.sp"), "200", "12"),
+    ];
+    match common::corpus() {
+        Some(c) => {
+            let m = c.join("ippc2011/pomdp/sysadmin_inst_pomdp__1.sperseus");
+            cases.push((m.clone(), "200000", "40"));
+            cases.push((m, "1000000", "40"));
+        }
+        None => println!("sysadmin_1 skipped: ../shared/models is absent"),
+    }
+    for (m, nodes, horizon) in cases {
+        let p = dir.join("p.policy");
+        let r = dir.join("r.json");
+        let out = sperseus(&[
+            &"solve",
+            &m,
+            &"-o",
+            &p,
+            &"--report",
+            &r,
+            &"--quiet",
+            &"--iterations",
+            &"0",
+            &"--horizon",
+            &horizon,
+            &"--max-nodes",
+            &nodes,
+        ]);
+        assert!(
+            out.status.success(),
+            "{} --max-nodes {nodes}: {}",
+            m.display(),
+            text(&out.stderr)
+        );
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&r).unwrap()).unwrap();
+        assert_eq!(report["stop_reason"], "node limit reached", "{report}");
+        assert!(report["initial_value"].as_f64().unwrap().is_finite());
+        let f = PolicyFile::read(&p).expect("a valid policy file");
+        assert_eq!(f.solver.stop_reason, "node limit reached");
+        let sim = sperseus(&[
+            &"simulate",
+            &m,
+            &p,
+            &"--episodes",
+            &"2",
+            &"--steps",
+            &"5",
+            &"--json",
+        ]);
+        assert!(sim.status.success(), "{}", text(&sim.stderr));
+        let _ = std::fs::remove_file(&p);
+        let _ = std::fs::remove_file(&r);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn max_memory_accepts_human_forms_and_rejects_others() {
     let dir = temp_dir("forms");

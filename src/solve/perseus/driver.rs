@@ -49,6 +49,48 @@ pub fn solve(
     r
 }
 
+/// The share of the node limit that what the QMDP phase keeps may fill before
+/// [`make_room`] gives up its Q-functions.
+const QMDP_NODE_SHARE: f64 = 0.5;
+
+/// Makes room for the point backups after the QMDP phase. An MDP solve stopped
+/// by the node limit leaves its last step's intermediate diagrams in the
+/// manager, and what it keeps can fill most of the limit (IPPC sysadmin_3's
+/// values do not compress): the solve that followed could then build nothing,
+/// and failed instead of writing a policy. So this collects garbage, and where
+/// the kept diagrams still pass [`QMDP_NODE_SHARE`] of the limit it gives up,
+/// in turn, the anytime floor's per-step Q-functions (`q_by_step`: those
+/// decisions then reuse the longest set solved), the Q-value bounds of the
+/// backups (`q`: only pruning is lost), and all but the first decision's
+/// sampling policy (each decision then samples by that one).
+fn make_room(
+    model: &mut Model,
+    policies: &mut Vec<Add>,
+    q: &mut Vec<Add>,
+    q_by_step: &mut Vec<Option<Vec<Add>>>,
+) -> Result<(), SolveError> {
+    let Some(limit) = model.mgr.node_limit() else {
+        return Ok(());
+    };
+    let over = |model: &Model| {
+        let s = model.mgr.stats();
+        (s.nodes + s.leaves) as f64 > QMDP_NODE_SHARE * limit as f64
+    };
+    for stage in 0..4 {
+        match stage {
+            0 => {}
+            1 => q_by_step.iter_mut().for_each(|q| *q = None),
+            2 => q.clear(),
+            _ => policies.truncate(1),
+        }
+        model.gc(&mut (&mut *policies, &mut *q, &mut *q_by_step))?;
+        if !over(model) {
+            break;
+        }
+    }
+    Ok(())
+}
+
 fn solve_model(
     model: &mut Model,
     opts: &PerseusOptions,
@@ -74,13 +116,14 @@ fn solve_model(
     let Qmdp {
         policies: mut qmdp,
         value_range: (lo, hi),
-        q: qmdp_q,
+        q: mut qmdp_q,
         upper_at_b0,
-        q_by_step,
+        mut q_by_step,
     } = timed(
         |t| &mut t.qmdp,
         || qmdp_bound(model, gamma, horizon, tol, opts.threads, limits),
     )?;
+    make_room(model, &mut qmdp, &mut qmdp_q, &mut q_by_step)?;
     let merge_eps = opts.merge * (hi - lo).abs().max(1e-12);
     let mut ctx = Ctx {
         start: None,

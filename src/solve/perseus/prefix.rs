@@ -117,7 +117,10 @@ pub(super) fn prefix_bound(
         model.mgr.set_interrupt(None, None);
         let (value, exact) = match chain {
             Ok(x) => (x, true),
-            Err(AddError::BuildLimit { .. } | AddError::Interrupted) => {
+            // The node limit too: a solve stopped by it still writes its policy.
+            Err(
+                AddError::BuildLimit { .. } | AddError::NodeLimit { .. } | AddError::Interrupted,
+            ) => {
                 let r_min = model.mgr.leaf_min(model.actions[a].reward)?;
                 let mut total = 0.0;
                 let mut g = 1.0;
