@@ -590,15 +590,18 @@ fn time_limits_at_every_phase_of_a_large_finite_horizon_solve() {
 }
 
 /// `--threads 2` (back-projections of new vectors split with a worker that has
-/// its own copy of the model, and the QMDP bound's backups) writes the same
-/// policy as one thread, apart from the recorded option: on Tiger, and on
-/// coffee3po (exact strategy search, 9 actions) from the corpus.
+/// its own copy of the model, the QMDP bound's backups, FIB's actions, the
+/// sawtooth's refinement beside each iteration) writes the same policy, upper
+/// bound included, as one thread, apart from the recorded option: on Tiger,
+/// and on coffee3po (exact strategy search, 9 actions) and cycle4 (predictive
+/// strategies, the joint phase) from the corpus.
 #[test]
 fn threads_write_the_same_policy() {
     let dir = temp_dir("threads");
     let mut models = vec![(common::project_model("tiger.sp"), "40")];
     if let Some(c) = common::corpus() {
         models.push((c.join("symbolic-perseus/coffee/coffee3po.txt"), "12"));
+        models.push((c.join("symbolic-perseus/network/cycle4.txt"), "30"));
     }
     for (i, (m, its)) in models.iter().enumerate() {
         let one = solve(m, &dir, &format!("one{i}"), &["--iterations", its]);

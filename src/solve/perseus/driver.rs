@@ -185,7 +185,7 @@ fn solve_model(
             .unwrap_or_default();
         ctx.sawtooth = timed(
             |t| &mut t.fib,
-            || super::upper::Sawtooth::new(model, gamma, &q, tol),
+            || super::upper::Sawtooth::new(model, gamma, &q, (tol, opts.threads)),
         )?;
     }
     if opts.strategy_search == StrategySearch::Tables {

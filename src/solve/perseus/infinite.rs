@@ -2,6 +2,8 @@
 //! on one vector set carried over, with a stated stopping rule; the final
 //! strategies recomputed against the final set.
 
+use std::panic::resume_unwind;
+
 use add::{Add, AddResult};
 use rand::rngs::StdRng;
 
@@ -13,7 +15,7 @@ use super::iteration::perseus_iteration;
 use super::joint_phase;
 use super::point_backup::{predictive_tree, value_span};
 use super::point_values::PointValues;
-use super::profile::timed;
+use super::profile::{timed, TIMERS};
 use super::projections::Projections;
 use super::projectors::Projectors;
 use super::sampling::{best_at, sample_beliefs};
@@ -160,26 +162,52 @@ pub(super) fn infinite(
                 reason = r;
                 break 'rounds;
             }
-            let Some(Some((new_set, imp))) = unless_interrupted(perseus_iteration(
-                model,
-                ctx,
-                &points,
-                &mut set,
-                rng,
-                &mut proj,
-                (clock, projectors),
-                &mut pv,
-                &mut *qmdp,
-            ))?
-            else {
+            // The sawtooth's refinement reads neither the vectors nor the
+            // manager: with threads to spare it runs beside the iteration
+            // (the same refinements in the same order, so the same bound).
+            let aside = if opts.threads > 1 && !ctx.tabled {
+                ctx.sawtooth.take()
+            } else {
+                None
+            };
+            let (step, aside) = std::thread::scope(|s| {
+                let refining = aside.map(|mut st| {
+                    s.spawn(move || {
+                        timed(|t| &mut t.upper, || st.refine());
+                        let spent = TIMERS.with(|x| x.borrow().upper);
+                        (st, spent)
+                    })
+                });
+                let step = perseus_iteration(
+                    model,
+                    ctx,
+                    &points,
+                    &mut set,
+                    rng,
+                    &mut proj,
+                    (clock, projectors),
+                    &mut pv,
+                    &mut *qmdp,
+                );
+                let refined = refining.map(|h| h.join().unwrap_or_else(|e| resume_unwind(e)));
+                (step, refined)
+            });
+            let refined_aside = aside.is_some();
+            if let Some((st, spent)) = aside {
+                ctx.sawtooth = Some(st);
+                TIMERS.with(|x| x.borrow_mut().upper += spent);
+            }
+            let Some(Some((new_set, imp))) = unless_interrupted(step)? else {
                 reason = clock.cut_reason();
                 break 'rounds;
             };
             set = new_set;
             it += 1;
             improvement = imp;
-            if let Some(st) = ctx.sawtooth.as_mut() {
-                timed(|t| &mut t.upper, || st.refine());
+            if !refined_aside {
+                if let Some(st) = ctx.sawtooth.as_mut() {
+                    timed(|t| &mut t.upper, || st.refine());
+                }
             }
             let upper = best(ctx.upper_qmdp, ctx.sawtooth.as_ref());
             // A checkpoint: the set's strategies index the previous iteration's

@@ -107,7 +107,7 @@ impl Sawtooth {
         model: &mut Model,
         gamma: f64,
         q: &[Vec<f64>],
-        tol: f64,
+        (tol, threads): (f64, usize),
     ) -> AddResult<Option<Sawtooth>> {
         let Some(tables) = FlatTables::build(model, MAX_TABLE_STATES, MAX_TABLE_ENTRIES)? else {
             return Ok(None);
@@ -137,53 +137,25 @@ impl Sawtooth {
             .flat_map(|t| t.next.iter().map(|r| r.len() as u64))
             .sum();
         let per_sweep = pairs * (no * na) as u64;
-        // Per observation, the actions' sums; `seen` lists the observations
-        // touched, ascending before use.
-        let mut vals = vec![0.0f64; no * na];
-        let mut touched = vec![false; no];
-        let mut seen: Vec<u32> = Vec::new();
         let mut work = 0u64;
         for _ in 0..FIB_SWEEPS {
             if work + per_sweep > FIB_WORK && work > 0 {
                 break;
             }
             work += per_sweep;
+            // `alpha` by state, every action's value side by side (what the
+            // innermost sum reads), shared by the actions' sweeps.
+            let by_state: Vec<f64> = (0..ns)
+                .flat_map(|s| alpha.iter().map(move |al| al[s]))
+                .collect();
+            let sweeps = on_threads(threads, na, |a| {
+                fib_sweep(&tables, a, gamma, &by_state, &alpha[a])
+            });
             let mut change = 0.0f64;
-            let mut next = alpha.clone();
-            for (a, t) in tables.actions.iter().enumerate() {
-                for s in 0..ns {
-                    for (k, &(s2, p)) in t.next[s].iter().enumerate() {
-                        for &(o, x) in t.observations(s, k) {
-                            let w = p * x;
-                            let o = o as usize;
-                            if !touched[o] {
-                                touched[o] = true;
-                                seen.push(o as u32);
-                            }
-                            for (v, al) in vals[o * na..(o + 1) * na].iter_mut().zip(&alpha) {
-                                *v += w * al[s2 as usize];
-                            }
-                        }
-                    }
-                    seen.sort_unstable();
-                    let mut future = 0.0;
-                    for &o in &seen {
-                        let o = o as usize;
-                        let row = &mut vals[o * na..(o + 1) * na];
-                        future += row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-                        row.iter_mut().for_each(|v| *v = 0.0);
-                        touched[o] = false;
-                    }
-                    seen.clear();
-                    let x = t.reward[s] + tables.ir_max[s] + gamma * future;
-                    // Every iterate is an upper bound: keep the smaller.
-                    if x < next[a][s] {
-                        change = change.max(next[a][s] - x);
-                        next[a][s] = x;
-                    }
-                }
+            for (a, (row, c)) in sweeps.into_iter().enumerate() {
+                alpha[a] = row;
+                change = change.max(c);
             }
-            alpha = next;
             if change <= tol {
                 break;
             }
@@ -387,20 +359,101 @@ impl Sawtooth {
                     dense[s as usize] = p;
                 }
             }
+            // `phi` only falls as the support is read, so `cb + gain * phi`
+            // only rises (rounding is monotone): once it is no lower than `u`
+            // this point cannot lower the bound, and the rest is not read.
             let mut phi = f64::INFINITY;
+            let mut beaten = false;
             for &(s, p) in bi {
                 work += 1;
                 phi = phi.min(dense[s as usize] / p);
-                if phi == 0.0 {
+                if cb + gain * phi >= u {
+                    beaten = true;
                     break;
                 }
             }
-            if phi > 0.0 && phi.is_finite() {
+            if !beaten && phi.is_finite() {
                 u = u.min(cb + gain * phi);
             }
         }
         (u, work + self.points.len() as u64)
     }
+}
+
+/// One FIB sweep of action `a` (`alpha_a`, the action's current values): for
+/// every state, `R_a(s) + IR(s) + gamma sum_o max_a' sum_s' T(s'|s) O(o|s,s')
+/// alpha_a'(s')`, kept where below `alpha_a(s)` (every iterate is an upper
+/// bound), and the largest decrease. `by_state` holds `alpha_a'(s')` at
+/// `s' * actions + a'`.
+#[allow(clippy::needless_range_loop)] // states index several tables
+fn fib_sweep(
+    tables: &FlatTables,
+    a: usize,
+    gamma: f64,
+    by_state: &[f64],
+    alpha_a: &[f64],
+) -> (Vec<f64>, f64) {
+    let (ns, na, no) = (tables.states, tables.actions.len(), tables.observations);
+    let t = &tables.actions[a];
+    // Per observation, the actions' sums; `seen` lists the observations
+    // touched, ascending before use.
+    let mut vals = vec![0.0f64; no * na];
+    let mut touched = vec![false; no];
+    let mut seen: Vec<u32> = Vec::new();
+    let mut next = alpha_a.to_vec();
+    let mut change = 0.0f64;
+    for s in 0..ns {
+        for (k, &(s2, p)) in t.next[s].iter().enumerate() {
+            let col = &by_state[s2 as usize * na..(s2 as usize + 1) * na];
+            for &(o, x) in t.observations(s, k) {
+                let w = p * x;
+                let o = o as usize;
+                if !touched[o] {
+                    touched[o] = true;
+                    seen.push(o as u32);
+                }
+                for (v, al) in vals[o * na..(o + 1) * na].iter_mut().zip(col) {
+                    *v += w * al;
+                }
+            }
+        }
+        seen.sort_unstable();
+        let mut future = 0.0;
+        for &o in &seen {
+            let o = o as usize;
+            let row = &mut vals[o * na..(o + 1) * na];
+            future += row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            row.iter_mut().for_each(|v| *v = 0.0);
+            touched[o] = false;
+        }
+        seen.clear();
+        let x = t.reward[s] + tables.ir_max[s] + gamma * future;
+        if x < next[s] {
+            change = change.max(next[s] - x);
+            next[s] = x;
+        }
+    }
+    (next, change)
+}
+
+/// `f(0), .., f(n - 1)` in order, computed on up to `threads` threads in
+/// contiguous chunks (the results do not depend on their number).
+fn on_threads<T: Send>(threads: usize, n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    if threads <= 1 || n < 2 {
+        return (0..n).map(f).collect();
+    }
+    let per = n.div_ceil(threads.min(n));
+    std::thread::scope(|s| {
+        let f = &f;
+        let handles: Vec<_> = (0..n)
+            .step_by(per)
+            .map(|lo| s.spawn(move || (lo..(lo + per).min(n)).map(f).collect::<Vec<T>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    })
 }
 
 /// The best upper bound at `b0` from the QMDP figure and the sawtooth (the
