@@ -117,28 +117,34 @@ fn corpus_bounds_are_consistent_with_sarsops() {
     assert_brackets("robot", &sol, 94.438944, 1e-6);
 }
 
-/// A finite horizon: the QMDP bound of the finite-horizon MDP.
+/// A finite horizon: the fast informed bound per step to go, below QMDP's.
 #[test]
 fn finite_horizon_upper_bound_is_above_the_exact_value() {
-    // Tiger with three steps to go: the exact finite-horizon value by
-    // enumeration is what `tests/pomdp.rs` checks Perseus against; here the
-    // upper bound must be at least Perseus's (exact) value.
     let mut m = load(&common::project_model("tiger.sp"));
-    let opts = PerseusOptions {
-        horizon: Some(Some(3)),
-        discount: Some(1.0),
-        ..Default::default()
-    };
-    let sol = solve(&mut m, &opts);
-    assert_eq!(sol.stop_reason, StopReason::HorizonReached);
-    let (u, kind) = sol.upper_bound.expect("an upper bound");
-    assert_eq!(kind, UpperKind::Qmdp);
-    assert!(u >= sol.initial_value - 1e-9, "{u} < {}", sol.initial_value);
-    // QMDP's bound, `max_a E_b0[Q_3^a]`: the fully observable agent opens the
-    // right door at every step (10 each), so listening first is worth
-    // -1 + 20 and opening a door at random 0.5 (10 - 100) + 20; `E_b0[V_3]`,
-    // 30, is the looser bound.
-    assert!((u - 19.0).abs() < 1e-9, "{u}");
+    for h in 1..=8 {
+        let opts = PerseusOptions {
+            horizon: Some(Some(h)),
+            discount: Some(1.0),
+            ..Default::default()
+        };
+        let sol = solve(&mut m, &opts);
+        assert_eq!(sol.stop_reason, StopReason::HorizonReached);
+        let exact = common::tiger_exact([0.5, 0.5], h);
+        assert_brackets(&format!("tiger, {h} steps"), &sol, exact, 1e-9);
+        let (u, kind) = sol.upper_bound.unwrap();
+        assert_eq!(kind, UpperKind::Fib, "{h} steps");
+        if h == 3 {
+            // By hand: U_1 is the reward; U_2(listen, .) = -1 + 0.85 * 10 +
+            // 0.15 * 10 = 9 (each observation picks the door it favours),
+            // U_2(open the tiger's door) = -100 - 1, the other 10 - 1 (after
+            // a door the observations say nothing, and listening is best at
+            // -0.5 each); U_3(listen) = -1 + 0.85 * 9 + 0.15 * 9 = 8, and
+            // opening a door at b0 is worth 0.5 (-91 + 19). QMDP's bound is
+            // 19 (listen, then open the right door twice), the exact value
+            // 2.72.
+            assert!((u - 8.0).abs() < 1e-9, "{u}");
+        }
+    }
 }
 
 /// Information rewards: the fully informed agent collects them all.

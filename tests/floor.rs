@@ -119,8 +119,10 @@ fn unsolved_decisions_act_as_qmdp_and_the_bound_is_a_plans_value() {
     );
     assert!(sol.initial_value < two, "six listens cost something");
     let floor_value = sperseus::vectors::initial_value(&mut m, &sol.steps[0]).unwrap();
-    let (u, _) = sol.upper_bound.expect("the QMDP bound");
-    assert!((floor_value - u).abs() < 1e-9, "{floor_value} vs {u}");
+    // The floor's value at b0 is QMDP's bound; FIB per step to go is below it.
+    let (u, kind) = sol.upper_bound.expect("an upper bound");
+    assert_eq!(kind, perseus::UpperKind::Fib);
+    assert!(u < floor_value - 1.0, "{u} vs QMDP's {floor_value}");
     assert!(sol.initial_value < u);
     let meaning = sol.initial_value_meaning(&m);
     assert!(

@@ -326,41 +326,6 @@ fn resume_refuses_other_models() {
     }
 }
 
-/// Exact `max` over policy trees of the expected total reward of `steps`
-/// decisions from belief `b` (tiger of `TIGER_FINITE`).
-fn tiger_exact(b: [f64; 2], steps: u32) -> f64 {
-    if steps == 0 {
-        return 0.0;
-    }
-    // Rewards R[a][s], a = listen, openLeft, openRight; s = left, right.
-    let r = [[-1.0, -1.0], [-100.0, 10.0], [10.0, -100.0]];
-    let mut best = f64::NEG_INFINITY;
-    for (a, ra) in r.iter().enumerate() {
-        let mut q = b[0] * ra[0] + b[1] * ra[1];
-        // Next-state distribution before the observation.
-        let next = if a == 0 { b } else { [0.5, 0.5] };
-        for o in 0..2 {
-            // P(o | s') for s' = left, right.
-            let po = if a == 0 {
-                if o == 0 {
-                    [0.85, 0.15]
-                } else {
-                    [0.15, 0.85]
-                }
-            } else {
-                [0.5, 0.5]
-            };
-            let joint = [next[0] * po[0], next[1] * po[1]];
-            let p = joint[0] + joint[1];
-            if p > 0.0 {
-                q += p * tiger_exact([joint[0] / p, joint[1] / p], steps - 1);
-            }
-        }
-        best = best.max(q);
-    }
-    best
-}
-
 #[test]
 fn finite_horizon_tiger_is_exact() {
     let dir = temp_dir("finite");
@@ -371,7 +336,7 @@ fn finite_horizon_tiger_is_exact() {
     assert_eq!(pomdp_steps(&f).len(), 3, "one vector set per step to go");
     assert_eq!(f.model.horizon, Some(3));
     assert_eq!(s.report["horizon"].as_u64(), Some(3));
-    let exact = tiger_exact([0.5, 0.5], 3);
+    let exact = common::tiger_exact([0.5, 0.5], 3);
     let v = s.value();
     assert!(
         (v - exact).abs() <= 1e-6,
@@ -529,13 +494,13 @@ fn finite_horizon_iteration_budget_counts_steps() {
     // The reported lower bound is a 3-step plan's value: one action whatever
     // is heard (listening, -1, which keeps the uniform belief), then the
     // optimal 2-step plan; at most the 3-step optimum.
-    let two = tiger_exact([0.5, 0.5], 2);
+    let two = common::tiger_exact([0.5, 0.5], 2);
     assert!(
         (s.value() - (two - 1.0)).abs() <= 1e-6,
         "V(b0) {} is one listen then the 2-step value {two}",
         s.value()
     );
-    assert!(s.value() <= tiger_exact([0.5, 0.5], 3) + 1e-9);
+    assert!(s.value() <= common::tiger_exact([0.5, 0.5], 3) + 1e-9);
     let meaning = s.report["initial_value_meaning"].as_str().unwrap();
     assert!(
         meaning.contains("listen at the first decision whatever"),
@@ -560,7 +525,7 @@ fn finite_horizon_iteration_budget_counts_steps() {
         c.value(),
         s.value()
     );
-    assert!(c.value() <= tiger_exact([0.5, 0.5], 3) + 1e-9);
+    assert!(c.value() <= common::tiger_exact([0.5, 0.5], 3) + 1e-9);
     let meaning = c.report["initial_value_meaning"].as_str().unwrap();
     assert!(
         meaning.contains("on the value of the policy written"),

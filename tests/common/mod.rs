@@ -259,3 +259,40 @@ pub fn reward_policy(model: &sperseus::Model) -> sperseus::policy::PolicyFile {
         .collect();
     hand_policy(model, &v)
 }
+
+/// Exact `max` over policy trees of the expected total reward of `steps`
+/// decisions from belief `b` on Tiger (`spudd_models/tiger.sp`, undiscounted:
+/// listening costs 1 and hears right with probability 0.85, a door pays 10
+/// or -100 and starts the problem afresh).
+pub fn tiger_exact(b: [f64; 2], steps: u32) -> f64 {
+    if steps == 0 {
+        return 0.0;
+    }
+    // Rewards R[a][s], a = listen, openLeft, openRight; s = left, right.
+    let r = [[-1.0, -1.0], [-100.0, 10.0], [10.0, -100.0]];
+    let mut best = f64::NEG_INFINITY;
+    for (a, ra) in r.iter().enumerate() {
+        let mut q = b[0] * ra[0] + b[1] * ra[1];
+        // Next-state distribution before the observation.
+        let next = if a == 0 { b } else { [0.5, 0.5] };
+        for o in 0..2 {
+            // P(o | s') for s' = left, right.
+            let po = if a == 0 {
+                if o == 0 {
+                    [0.85, 0.15]
+                } else {
+                    [0.15, 0.85]
+                }
+            } else {
+                [0.5, 0.5]
+            };
+            let joint = [next[0] * po[0], next[1] * po[1]];
+            let p = joint[0] + joint[1];
+            if p > 0.0 {
+                q += p * tiger_exact([joint[0] / p, joint[1] / p], steps - 1);
+            }
+        }
+        best = best.max(q);
+    }
+    best
+}

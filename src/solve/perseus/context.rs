@@ -55,6 +55,9 @@ pub(super) struct Ctx<'a> {
     pub(super) allowed_obs: Option<Vec<Vec<Vec<bool>>>>,
     /// The QMDP upper bound at `b0` ([`super::qmdp::Qmdp::upper_at_b0`]).
     pub(super) upper_qmdp: Option<f64>,
+    /// Finite horizons: the fast informed bound at `b0`
+    /// ([`super::upper::finite_fib`]), for models small enough.
+    pub(super) upper_fib: Option<f64>,
     /// FIB and the sawtooth bound, for models small enough ([`super::upper`]).
     pub(super) sawtooth: Option<super::upper::Sawtooth>,
     pub(super) opts: &'a PerseusOptions,

@@ -1,7 +1,7 @@
 //! The solve driver: the QMDP bound, the backup context and the worker threads,
 //! then the rounds of an infinite- or a finite-horizon solve.
 
-use add::Add;
+use add::{Add, AddError};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
@@ -124,6 +124,27 @@ fn solve_model(
         || qmdp_bound(model, gamma, horizon, tol, opts.threads, limits),
     )?;
     make_room(model, &mut qmdp, &mut qmdp_q, &mut q_by_step)?;
+    let upper_fib = match horizon {
+        Some(h) => {
+            // Only a bound: a node limit leaves the solve without it.
+            let u = match timed(
+                |t| &mut t.fib,
+                || {
+                    super::upper::finite_fib(model, gamma, h, opts.threads, &|| {
+                        clock.interrupted().is_some()
+                    })
+                },
+            ) {
+                Ok(u) => u,
+                Err(AddError::NodeLimit { .. } | AddError::BuildLimit { .. }) => None,
+                Err(e) => return Err(e.into()),
+            };
+            // The tables' joint diagrams are garbage now.
+            model.gc(&mut (&mut qmdp, &mut qmdp_q, &mut q_by_step))?;
+            u
+        }
+        None => None,
+    };
     let merge_eps = opts.merge * (hi - lo).abs().max(1e-12);
     let mut ctx = Ctx {
         start: None,
@@ -174,6 +195,7 @@ fn solve_model(
         tabled: false,
         allowed_obs: None,
         upper_qmdp: upper_at_b0,
+        upper_fib,
         sawtooth: None,
         opts,
     };

@@ -12,7 +12,7 @@ use super::prefix::{prefix_bound, PrefixBound};
 use super::projections::Projections;
 use super::sampling::{best_at, sample_beliefs};
 use super::solution::{without_strategies, Completion, PerseusSolution};
-use super::upper::UpperKind;
+use super::upper::{smaller, UpperKind};
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
 use crate::solve::{unless_interrupted, Clock, ProgressEvent, SolveError, StopReason};
@@ -236,7 +236,7 @@ pub(super) fn finite(
             steps_solved: Some(completion.map_or(done as u32, |c| c.solved)),
             discount: ctx.gamma,
             horizon: Some(h),
-            upper_bound: ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
+            upper_bound: finite_upper(ctx),
         };
         if let Some(r) = interrupted {
             reason = r;
@@ -277,7 +277,7 @@ pub(super) fn finite(
                 steps_solved: Some(1),
                 discount: ctx.gamma,
                 horizon: Some(h),
-                upper_bound: ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
+                upper_bound: finite_upper(ctx),
             };
             on_iteration(model, &sol.as_checkpoint());
             sol
@@ -444,4 +444,13 @@ fn best_at_most_points(
     idx.truncate(keep);
     idx.sort_unstable();
     Ok(idx.into_iter().map(|i| set[i].clone()).collect())
+}
+
+/// The best upper bound at `b0` of a finite-horizon solve: the QMDP figure or
+/// the fast informed bound, the smaller, with its kind.
+fn finite_upper(ctx: &Ctx) -> Option<(f64, UpperKind)> {
+    smaller(
+        ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
+        ctx.upper_fib.map(|u| (u, UpperKind::Fib)),
+    )
 }

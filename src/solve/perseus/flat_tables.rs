@@ -10,8 +10,8 @@ use add::{Add, AddError, AddResult, Var};
 use crate::model::Model;
 
 /// Diagram constructions the actions' `T * O` may take in all (about a
-/// second), on models above [`DENSE_ENTRIES`].
-const JOINT_BUILD_BUDGET: u64 = 1 << 22;
+/// second), on models above [`DENSE_ENTRIES`], by default.
+pub(super) const JOINT_BUILD_BUDGET: u64 = 1 << 22;
 
 /// Models with at most this many dense entries `states^2 * observations`
 /// per action were tabled densely before the tables were sparse: they build
@@ -193,6 +193,7 @@ impl FlatTables {
         model: &mut Model,
         max_states: u128,
         max_entries: usize,
+        build_budget: u64,
     ) -> AddResult<Option<FlatTables>> {
         let states = model.state_count();
         let observations = model.joint_observation_count();
@@ -203,7 +204,7 @@ impl FlatTables {
             return Ok(None);
         }
         let dense = states.saturating_mul(states).saturating_mul(observations) <= DENSE_ENTRIES;
-        let limit = (!dense).then(|| model.mgr.built().saturating_add(JOINT_BUILD_BUDGET));
+        let limit = (!dense).then(|| model.mgr.built().saturating_add(build_budget));
         let (ns, no) = (states as usize, observations as usize);
         // Level order: cur0 next0 cur1 next1 ... obs0 obs1 ... (the usual
         // order of the diagrams), with the digit positions of each.

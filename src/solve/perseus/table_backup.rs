@@ -282,7 +282,7 @@ mod tests {
         let text = corridor(12);
         let mut model = crate::model::flat::load("corridor.pomdp", text.as_bytes())
             .unwrap_or_else(|d| panic!("{}", d.render()));
-        let tables = FlatTables::build(&mut model, 1 << 14, 1 << 22)
+        let tables = FlatTables::build(&mut model, 1 << 14, 1 << 22, 1 << 22)
             .unwrap()
             .unwrap();
         let (ns, no) = (tables.states, tables.observations);

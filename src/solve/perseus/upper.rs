@@ -109,7 +109,13 @@ impl Sawtooth {
         q: &[Vec<f64>],
         (tol, threads): (f64, usize),
     ) -> AddResult<Option<Sawtooth>> {
-        let Some(tables) = FlatTables::build(model, MAX_TABLE_STATES, MAX_TABLE_ENTRIES)? else {
+        let Some(tables) = FlatTables::build(
+            model,
+            MAX_TABLE_STATES,
+            MAX_TABLE_ENTRIES,
+            super::flat_tables::JOINT_BUILD_BUDGET,
+        )?
+        else {
             return Ok(None);
         };
         let (ns, na, no) = (tables.states, tables.actions.len(), tables.observations);
@@ -148,13 +154,16 @@ impl Sawtooth {
             let by_state: Vec<f64> = (0..ns)
                 .flat_map(|s| alpha.iter().map(move |al| al[s]))
                 .collect();
-            let sweeps = on_threads(threads, na, |a| {
-                fib_sweep(&tables, a, gamma, &by_state, &alpha[a])
-            });
+            let sweeps = on_threads(threads, na, |a| fib_sweep(&tables, a, gamma, &by_state));
+            // Every iterate is an upper bound: keep the smaller.
             let mut change = 0.0f64;
-            for (a, (row, c)) in sweeps.into_iter().enumerate() {
-                alpha[a] = row;
-                change = change.max(c);
+            for (al, row) in alpha.iter_mut().zip(sweeps) {
+                for (v, x) in al.iter_mut().zip(row) {
+                    if x < *v {
+                        change = change.max(*v - x);
+                        *v = x;
+                    }
+                }
             }
             if change <= tol {
                 break;
@@ -380,19 +389,11 @@ impl Sawtooth {
     }
 }
 
-/// One FIB sweep of action `a` (`alpha_a`, the action's current values): for
-/// every state, `R_a(s) + IR(s) + gamma sum_o max_a' sum_s' T(s'|s) O(o|s,s')
-/// alpha_a'(s')`, kept where below `alpha_a(s)` (every iterate is an upper
-/// bound), and the largest decrease. `by_state` holds `alpha_a'(s')` at
-/// `s' * actions + a'`.
+/// One FIB backup of action `a`: for every state, `R_a(s) + IR(s) + gamma
+/// sum_o max_a' sum_s' T(s'|s) O(o|s,s') alpha_a'(s')`, where `by_state`
+/// holds `alpha_a'(s')` at `s' * actions + a'`.
 #[allow(clippy::needless_range_loop)] // states index several tables
-fn fib_sweep(
-    tables: &FlatTables,
-    a: usize,
-    gamma: f64,
-    by_state: &[f64],
-    alpha_a: &[f64],
-) -> (Vec<f64>, f64) {
+fn fib_sweep(tables: &FlatTables, a: usize, gamma: f64, by_state: &[f64]) -> Vec<f64> {
     let (ns, na, no) = (tables.states, tables.actions.len(), tables.observations);
     let t = &tables.actions[a];
     // Per observation, the actions' sums; `seen` lists the observations
@@ -400,8 +401,7 @@ fn fib_sweep(
     let mut vals = vec![0.0f64; no * na];
     let mut touched = vec![false; no];
     let mut seen: Vec<u32> = Vec::new();
-    let mut next = alpha_a.to_vec();
-    let mut change = 0.0f64;
+    let mut next = vec![0.0; ns];
     for s in 0..ns {
         for (k, &(s2, p)) in t.next[s].iter().enumerate() {
             let col = &by_state[s2 as usize * na..(s2 as usize + 1) * na];
@@ -427,13 +427,84 @@ fn fib_sweep(
             touched[o] = false;
         }
         seen.clear();
-        let x = t.reward[s] + tables.ir_max[s] + gamma * future;
-        if x < next[s] {
-            change = change.max(next[s] - x);
-            next[s] = x;
-        }
+        next[s] = t.reward[s] + tables.ir_max[s] + gamma * future;
     }
-    (next, change)
+    next
+}
+
+/// Diagram constructions that the finite-horizon FIB's tables may take: a
+/// sixteenth of the infinite horizon's, as a finite solve has no sawtooth to
+/// gain from them (IPPC elevators_1's take under 2^17; game_of_life_1's pass
+/// 2^22 after 2.3 s, about 0.1 s at this budget).
+const FINITE_FIB_BUILD: u64 = 1 << 18;
+
+/// Table entries that the finite-horizon FIB may visit in all (a few seconds).
+const FINITE_FIB_WORK: u64 = 2_000_000_000;
+
+/// The fast informed bound on the `horizon`-step value at the start:
+/// `U_0 = 0`, `U_h(a, s) = R_a(s) + IR(s) + gamma sum_o max_a'
+/// sum_s' T(s'|s) O(o|s,s') U_{h-1}(a', s')`, and `max_a b0 . U_H(a)` (summed
+/// over the start beliefs where some variables are known at the start). It is
+/// at most the finite-horizon QMDP bound (the max over the next actions is
+/// taken per observation, not per state), and ignores action constraints (a
+/// relaxation, so still a bound). `None` when the model is too large for flat
+/// tables, when the backups would pass [`FINITE_FIB_WORK`] entries, or when
+/// `stopped` says so between steps.
+pub(super) fn finite_fib(
+    model: &mut Model,
+    gamma: f64,
+    horizon: u32,
+    threads: usize,
+    stopped: &dyn Fn() -> bool,
+) -> AddResult<Option<f64>> {
+    let Some(tables) =
+        FlatTables::build(model, MAX_TABLE_STATES, MAX_TABLE_ENTRIES, FINITE_FIB_BUILD)?
+    else {
+        return Ok(None);
+    };
+    let (ns, na) = (tables.states, tables.actions.len());
+    let entries: u64 = tables
+        .actions
+        .iter()
+        .map(|t| {
+            (0..ns)
+                .map(|s| {
+                    (0..t.next[s].len())
+                        .map(|k| t.observations(s, k).len() as u64)
+                        .sum::<u64>()
+                })
+                .sum::<u64>()
+        })
+        .sum();
+    if entries.saturating_mul(na as u64 * horizon as u64) > FINITE_FIB_WORK {
+        return Ok(None);
+    }
+    let mut alpha = vec![vec![0.0; ns]; na];
+    for _ in 0..horizon {
+        if stopped() {
+            return Ok(None);
+        }
+        let by_state: Vec<f64> = (0..ns)
+            .flat_map(|s| alpha.iter().map(move |al| al[s]))
+            .collect();
+        alpha = on_threads(threads, na, |a| fib_sweep(&tables, a, gamma, &by_state));
+    }
+    let value = |b: &[(u32, f64)]| {
+        alpha
+            .iter()
+            .map(|al| dot(b, al))
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let starts = model.start_beliefs()?;
+    if starts.is_empty() {
+        Ok(Some(value(&sparse(&FlatTables::dense(model, model.init)?))))
+    } else {
+        let mut total = 0.0;
+        for f in starts {
+            total += value(&sparse(&FlatTables::dense(model, f)?));
+        }
+        Ok(Some(total))
+    }
 }
 
 /// `f(0), .., f(n - 1)` in order, computed on up to `threads` threads in
@@ -459,9 +530,18 @@ fn on_threads<T: Send>(threads: usize, n: usize, f: impl Fn(usize) -> T + Sync) 
 /// The best upper bound at `b0` from the QMDP figure and the sawtooth (the
 /// smaller, with its kind).
 pub(super) fn best(qmdp: Option<f64>, sawtooth: Option<&Sawtooth>) -> Option<(f64, UpperKind)> {
-    let q = qmdp.map(|v| (v, UpperKind::Qmdp));
-    let s = sawtooth.map(Sawtooth::at_b0);
-    match (q, s) {
+    smaller(
+        qmdp.map(|v| (v, UpperKind::Qmdp)),
+        sawtooth.map(Sawtooth::at_b0),
+    )
+}
+
+/// The smaller of two upper bounds (the second on ties), with its kind.
+pub(super) fn smaller(
+    a: Option<(f64, UpperKind)>,
+    b: Option<(f64, UpperKind)>,
+) -> Option<(f64, UpperKind)> {
+    match (a, b) {
         (Some(a), Some(b)) => Some(if b.0 <= a.0 { b } else { a }),
         (a, b) => a.or(b),
     }
