@@ -165,7 +165,7 @@ impl ActionTables {
     }
 
     /// Nonzero observation entries in all.
-    fn entries(&self) -> usize {
+    pub(super) fn entries(&self) -> usize {
         self.obs.iter().map(Vec::len).sum()
     }
 }

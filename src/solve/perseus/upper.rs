@@ -149,11 +149,7 @@ impl Sawtooth {
                 break;
             }
             work += per_sweep;
-            // `alpha` by state, every action's value side by side (what the
-            // innermost sum reads), shared by the actions' sweeps.
-            let by_state: Vec<f64> = (0..ns)
-                .flat_map(|s| alpha.iter().map(move |al| al[s]))
-                .collect();
+            let by_state = by_state(&alpha, ns);
             let sweeps = on_threads(threads, na, |a| fib_sweep(&tables, a, gamma, &by_state));
             // Every iterate is an upper bound: keep the smaller.
             let mut change = 0.0f64;
@@ -389,6 +385,14 @@ impl Sawtooth {
     }
 }
 
+/// `alpha` (one row per action over `ns` states) by state, every action's
+/// value side by side: what the innermost sum of [`fib_sweep`] reads.
+fn by_state(alpha: &[Vec<f64>], ns: usize) -> Vec<f64> {
+    (0..ns)
+        .flat_map(|s| alpha.iter().map(move |al| al[s]))
+        .collect()
+}
+
 /// One FIB backup of action `a`: for every state, `R_a(s) + IR(s) + gamma
 /// sum_o max_a' sum_s' T(s'|s) O(o|s,s') alpha_a'(s')`, where `by_state`
 /// holds `alpha_a'(s')` at `s' * actions + a'`.
@@ -463,19 +467,7 @@ pub(super) fn finite_fib(
         return Ok(None);
     };
     let (ns, na) = (tables.states, tables.actions.len());
-    let entries: u64 = tables
-        .actions
-        .iter()
-        .map(|t| {
-            (0..ns)
-                .map(|s| {
-                    (0..t.next[s].len())
-                        .map(|k| t.observations(s, k).len() as u64)
-                        .sum::<u64>()
-                })
-                .sum::<u64>()
-        })
-        .sum();
+    let entries: u64 = tables.actions.iter().map(|t| t.entries() as u64).sum();
     if entries.saturating_mul(na as u64 * horizon as u64) > FINITE_FIB_WORK {
         return Ok(None);
     }
@@ -484,9 +476,7 @@ pub(super) fn finite_fib(
         if stopped() {
             return Ok(None);
         }
-        let by_state: Vec<f64> = (0..ns)
-            .flat_map(|s| alpha.iter().map(move |al| al[s]))
-            .collect();
+        let by_state = by_state(&alpha, ns);
         alpha = on_threads(threads, na, |a| fib_sweep(&tables, a, gamma, &by_state));
     }
     let value = |b: &[(u32, f64)]| {
