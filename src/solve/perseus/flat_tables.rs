@@ -43,7 +43,7 @@ pub(super) struct ActionTables {
 const MAX_SCRATCH_CELLS: usize = 1 << 20;
 
 /// The per-thread scratch table of [`ActionTables::posteriors`]: every cell
-/// is zero-flagged (`seen` false) between calls.
+/// is 0 and unflagged (`seen` false) between calls.
 #[derive(Default)]
 struct Scratch {
     sums: Vec<f64>,
@@ -97,6 +97,39 @@ impl ActionTables {
             seen,
             touched,
         } = scratch;
+        // Where the terms outnumber the cells several times (dense models:
+        // the networks' 128 states have 256 terms each), accumulate without
+        // tracking the cells touched and read them all back: the same sums in
+        // the same order (a cell starts at 0, and `0 + x` is `x`), so the same
+        // result. (At only twice, TagAvoid.pomdp's 20 iterations took 8%
+        // longer.) Both ways leave every cell at 0.
+        let terms: usize = b.iter().map(|&(s, _)| self.obs[s as usize].len()).sum();
+        if 4 * cells <= terms {
+            let sums = &mut sums[..cells];
+            for &(s, p) in b {
+                let s = s as usize;
+                for (k, &(s2, q)) in self.next[s].iter().enumerate() {
+                    let w = p * q;
+                    for &(o, x) in self.observations(s, k) {
+                        sums[o as usize * ns + s2 as usize] += w * x;
+                    }
+                }
+            }
+            let mut out: Vec<(u32, Vec<(u32, f64)>)> = Vec::new();
+            for (o, row) in sums.chunks_exact_mut(ns).enumerate() {
+                let mut post = Vec::new();
+                for (s2, x) in row.iter_mut().enumerate() {
+                    if *x > 0.0 {
+                        post.push((s2 as u32, *x));
+                    }
+                    *x = 0.0;
+                }
+                if !post.is_empty() {
+                    out.push((o as u32, post));
+                }
+            }
+            return out;
+        }
         touched.clear();
         for &(s, p) in b {
             let s = s as usize;
@@ -118,7 +151,7 @@ impl ActionTables {
         let mut out: Vec<(u32, Vec<(u32, f64)>)> = Vec::new();
         for &cell in touched.iter() {
             let cell = cell as usize;
-            let x = sums[cell];
+            let x = std::mem::take(&mut sums[cell]);
             seen[cell] = false;
             if x <= 0.0 {
                 continue;
@@ -341,5 +374,71 @@ impl FlatTables {
     /// A diagram over current state variables as a dense vector over states.
     pub(super) fn dense(model: &Model, f: Add) -> AddResult<Vec<f64>> {
         model.mgr.to_dense(f, &model.current_vars())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
+
+    /// A `.pomdp` model of `n` states whose every transition and observation
+    /// has positive probability (as on dense models like the networks).
+    fn dense_model(n: usize) -> String {
+        let mut t = format!(
+            "discount: 0.9\nvalues: reward\nstates: {n}\nactions: a b\nobservations: {n}\n"
+        );
+        let total = (n * (n + 1) / 2) as f64;
+        // Each row is a permutation of 1..n over the total.
+        let p = |x: usize| (1 + x % n) as f64 / total;
+        for s in 0..n {
+            for d in 0..n {
+                let (pa, pb, po) = (p(s + d), p(s + 5 * d), p(s + d));
+                t += &format!(
+                    "T: a : {s} : {d} {pa}\nT: b : {s} : {d} {pb}\nO: * : {s} : {d} {po}\n"
+                );
+            }
+        }
+        t + "R: * : 0 : * : * 1.0\n"
+    }
+
+    /// The posteriors are the same, bit for bit, whichever way the scratch
+    /// table is read (the cells touched, or all of them for beliefs with many
+    /// terms) and by sorting the terms, over beliefs of every size in a
+    /// random order (so each way follows the other on the same scratch).
+    #[test]
+    fn posteriors_agree_every_way() {
+        let n = 6;
+        let mut model = crate::model::flat::load("dense.pomdp", dense_model(n).as_bytes())
+            .unwrap_or_else(|d| panic!("{}", d.render()));
+        let tables = FlatTables::build(&mut model, 1 << 14, 1 << 22, 1 << 22)
+            .unwrap()
+            .unwrap();
+        let mut rng = StdRng::seed_from_u64(11);
+        let (mut few, mut many) = (0, 0);
+        for _ in 0..400 {
+            let size = rng.gen_range(1..=n);
+            let mut states: Vec<u32> = (0..n as u32).collect();
+            for i in 0..size {
+                let j = rng.gen_range(i..n);
+                states.swap(i, j);
+            }
+            let mut b: Vec<(u32, f64)> = states[..size]
+                .iter()
+                .map(|&s| (s, rng.gen_range(0.01..1.0)))
+                .collect();
+            b.sort_unstable_by_key(|e| e.0);
+            for act in &tables.actions {
+                let terms: usize = b.iter().map(|&(s, _)| act.obs[s as usize].len()).sum();
+                if 4 * n * n <= terms {
+                    many += 1;
+                } else {
+                    few += 1;
+                }
+                assert_eq!(act.posteriors(&b), act.posteriors_sorted(&b), "{b:?}");
+            }
+        }
+        assert!(few > 50 && many > 50, "both ways ran: {few} {many}");
     }
 }
