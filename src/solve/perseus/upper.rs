@@ -143,6 +143,7 @@ impl Sawtooth {
             .flat_map(|t| t.next.iter().map(|r| r.len() as u64))
             .sum();
         let per_sweep = pairs * (no * na) as u64;
+        let threads = sweep_threads(threads, per_sweep);
         let mut work = 0u64;
         for _ in 0..FIB_SWEEPS {
             if work + per_sweep > FIB_WORK && work > 0 {
@@ -471,6 +472,7 @@ pub(super) fn finite_fib(
     if entries.saturating_mul(na as u64 * horizon as u64) > FINITE_FIB_WORK {
         return Ok(None);
     }
+    let threads = sweep_threads(threads, entries * na as u64);
     let mut alpha = vec![vec![0.0; ns]; na];
     for _ in 0..horizon {
         if stopped() {
@@ -494,6 +496,20 @@ pub(super) fn finite_fib(
             total += value(&sparse(&FlatTables::dense(model, f)?));
         }
         Ok(Some(total))
+    }
+}
+
+/// A FIB sweep's work (table entries times actions) below which it stays on
+/// one thread: starting threads costs tens of microseconds, and small models
+/// (Tiger: 2 states) sweep up to [`FIB_SWEEPS`] times.
+const THREADED_SWEEP_WORK: u64 = 100_000;
+
+/// The threads for FIB sweeps of `work` entries each.
+fn sweep_threads(threads: usize, work: u64) -> usize {
+    if work < THREADED_SWEEP_WORK {
+        1
+    } else {
+        threads
     }
 }
 
