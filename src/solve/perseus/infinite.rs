@@ -20,7 +20,7 @@ use super::projections::Projections;
 use super::projectors::Projectors;
 use super::sampling::{best_at, sample_beliefs};
 use super::solution::{without_strategies, PerseusSolution, RoundSummary};
-use super::strategy::{diagram_strategy, table_strategy};
+use super::strategy::{exact_strategy, JointSupport};
 use super::upper::best;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
@@ -432,17 +432,9 @@ pub(super) fn with_strategies(
             }
             continue;
         }
-        let found = if ctx.tabled {
-            let dense = (&set[..], &mut proj.dense);
-            let mut joint = None;
-            super::table_backup::strategy(model, ctx, v.action, dense, b, &mut joint)
-        } else if ctx.obs_table > 0 {
-            // As the backups search (dense over the joint observations).
-            let mut joint = None;
-            table_strategy(model, ctx, v.action, &set, proj, (b, &mut joint))
-        } else {
-            diagram_strategy(model, ctx, v.action, &set, proj, b)
-        };
+        // As the backups search.
+        let mut joint = JointSupport::default();
+        let found = exact_strategy(model, ctx, v.action, &set, proj, b, &mut joint);
         match unless_interrupted(found)? {
             Some((_, sigma)) => v.strategy = Some(sigma),
             None => return Ok(out),

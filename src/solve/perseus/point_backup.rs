@@ -13,7 +13,7 @@ use super::ir::best_ir;
 use super::predictive::Tree;
 use super::profile::{timed, TIMERS};
 use super::projections::{project, Projections};
-use super::strategy::{diagram_strategy, table_strategy};
+use super::strategy::{exact_strategy, JointSupport};
 use super::table_backup;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
@@ -162,8 +162,7 @@ pub(super) fn backup_among(
     // keeps either (so when no action reaches it, nothing is built).
     let floor = wanted.map_or(f64::NEG_INFINITY, |w| w - 1e-9 * w.abs().max(1.0));
     // `b`'s nonzero joint probabilities, for tabled projections (once per backup).
-    let mut joint = None;
-    let mut joint_u32 = None;
+    let mut joint = JointSupport::default();
     for c in order {
         let (a, ub) = (c.action, c.bound);
         let bar = match &best {
@@ -177,17 +176,8 @@ pub(super) fn backup_among(
         let mut q = c.reward;
         let sigma = if set.is_empty() {
             model.mgr.zero()
-        } else if ctx.tabled {
-            let dense = (set, &mut proj.dense);
-            let (sum, sigma) = table_backup::strategy(model, ctx, a, dense, b, &mut joint_u32)?;
-            q += ctx.gamma * sum;
-            sigma
-        } else if ctx.obs_table > 0 {
-            let (sum, sigma) = table_strategy(model, ctx, a, set, proj, (b, &mut joint))?;
-            q += ctx.gamma * sum;
-            sigma
         } else {
-            let (sum, sigma) = diagram_strategy(model, ctx, a, set, proj, b)?;
+            let (sum, sigma) = exact_strategy(model, ctx, a, set, proj, b, &mut joint)?;
             q += ctx.gamma * sum;
             sigma
         };

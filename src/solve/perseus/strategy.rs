@@ -10,6 +10,7 @@ use super::compliance::mask_successor;
 use super::context::Ctx;
 use super::profile::{timed, TIMERS};
 use super::projections::Projections;
+use super::table_backup;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
 use crate::vectors::Vector;
@@ -91,4 +92,30 @@ pub(super) fn diagram_strategy(
         |t| &mut t.strategy,
         || model.mgr.sum_of_max_combination(&combos, &ctx.obs),
     )
+}
+
+/// `b`'s nonzero joint probabilities, computed at most once per belief for
+/// the searches that read them (by index, and as the flat tables' `u32`s).
+pub(super) type JointSupport = (Option<Vec<(usize, f64)>>, Option<Vec<(u32, f64)>>);
+
+/// The best observation strategy for action `a` at `b` by the search the
+/// model's backups take: on the flat tables (table backups), on dense tables
+/// over the joint observations, or on diagrams. `sum_o max_k E_b[g_ak(., o)]`
+/// and the argmax as a diagram over the observation variables.
+pub(super) fn exact_strategy(
+    model: &mut Model,
+    ctx: &Ctx,
+    a: usize,
+    set: &[Vector],
+    proj: &mut Projections,
+    b: &FactoredBelief,
+    joint: &mut JointSupport,
+) -> AddResult<(f64, Add)> {
+    if ctx.tabled {
+        table_backup::strategy(model, ctx, a, (set, &mut proj.dense), b, &mut joint.1)
+    } else if ctx.obs_table > 0 {
+        table_strategy(model, ctx, a, set, proj, (b, &mut joint.0))
+    } else {
+        diagram_strategy(model, ctx, a, set, proj, b)
+    }
 }
