@@ -28,6 +28,25 @@ pub struct FlatSet {
     arity: Vec<u32>,
     /// The store's variable names (for error messages).
     names: Vec<String>,
+    /// Per internal slot, the variables its diagram tests, as a bit set of
+    /// `words` words, for [`FlatSet::best_near`]; empty until
+    /// [`FlatSet::with_dependents`].
+    below: Vec<u64>,
+    /// Words per bit set of `below`.
+    words: usize,
+}
+
+/// Working memory of [`FlatSet::best_near`]: the slot values under the base
+/// marginals, and a copy of them that the evaluations change and restore.
+#[derive(Clone, Debug, Default)]
+pub struct NearScratch {
+    base: Vec<f64>,
+    work: Vec<f64>,
+    dirty: Vec<u32>,
+    /// Set when an evaluation recomputed most slots: the later ones of this
+    /// base make full passes into `full` (cheaper then).
+    dense: bool,
+    full: Vec<f64>,
 }
 
 impl FlatSet {
@@ -60,6 +79,111 @@ impl FlatSet {
     pub fn best<M: AsRef<[f64]>>(&self, marginals: &[M]) -> AddResult<Option<(usize, f64)>> {
         let mut values = Vec::new();
         self.expectations_into(marginals, &mut values)?;
+        Ok(self.best_of(&values))
+    }
+
+    /// The set with, per variable, the slots whose diagram tests it: what
+    /// [`best_near`](Self::best_near) needs (one pass over the slots, and a
+    /// list entry per slot and variable below it).
+    pub fn with_dependents(mut self) -> Self {
+        let words = self.arity.len().div_ceil(64);
+        let n_leaves = self.leaves.len();
+        // Variables below each internal slot, as bit sets (children first, so
+        // a slot's children are done before it).
+        let mut below = vec![0u64; self.internal.len() * words];
+        for (i, &(v, off)) in self.internal.iter().enumerate() {
+            let (done, rest) = below.split_at_mut(i * words);
+            let own = &mut rest[..words];
+            own[v as usize / 64] |= 1 << (v % 64);
+            let ar = self.arity[v as usize] as usize;
+            for &k in &self.kids[off as usize..off as usize + ar] {
+                if let Some(j) = (k as usize).checked_sub(n_leaves) {
+                    for (o, &b) in own.iter_mut().zip(&done[j * words..(j + 1) * words]) {
+                        *o |= b;
+                    }
+                }
+            }
+        }
+        self.below = below;
+        self.words = words;
+        self
+    }
+
+    /// Makes `marginals` the base of later [`best_near`](Self::best_near)
+    /// calls with `scratch`, and returns [`best`](Self::best) under them.
+    pub fn best_base<M: AsRef<[f64]>>(
+        &self,
+        marginals: &[M],
+        scratch: &mut NearScratch,
+    ) -> AddResult<Option<(usize, f64)>> {
+        self.expectations_into(marginals, &mut scratch.base)?;
+        scratch.work.clone_from(&scratch.base);
+        scratch.dense = false;
+        Ok(self.best_of(&scratch.base))
+    }
+
+    /// [`best`](Self::best) under `marginals`, which equal the base of
+    /// `scratch` ([`best_base`](Self::best_base)) except at the variables
+    /// `changed`: only the slots whose diagram tests one of them are
+    /// recomputed, so the values equal `best`'s bit for bit. Once a call
+    /// recomputes nearly all slots (7/8), the later ones of the same base
+    /// make full passes, which cost less then. Needs
+    /// [`with_dependents`](Self::with_dependents) (else it is `best`).
+    pub fn best_near<M: AsRef<[f64]>>(
+        &self,
+        marginals: &[M],
+        changed: &[usize],
+        scratch: &mut NearScratch,
+    ) -> AddResult<Option<(usize, f64)>> {
+        if self.below.is_empty() || scratch.work.len() != self.slots() {
+            return self.best(marginals);
+        }
+        if scratch.dense {
+            self.expectations_into(marginals, &mut scratch.full)?;
+            return Ok(self.best_of(&scratch.full));
+        }
+        self.check_marginals(marginals, changed.iter().copied())?;
+        let words = self.words;
+        let mut mask = vec![0u64; words];
+        for &v in changed {
+            if v < self.arity.len() {
+                mask[v / 64] |= 1 << (v % 64);
+            }
+        }
+        let n_leaves = self.leaves.len();
+        let NearScratch {
+            base,
+            work,
+            dirty,
+            dense,
+            ..
+        } = scratch;
+        dirty.clear();
+        for (i, (&(v, off), bits)) in self
+            .internal
+            .iter()
+            .zip(self.below.chunks_exact(words))
+            .enumerate()
+        {
+            if bits.iter().zip(&mask).all(|(&b, &m)| b & m == 0) {
+                continue;
+            }
+            let w = marginals[v as usize].as_ref();
+            let kids = &self.kids[off as usize..off as usize + w.len()];
+            work[n_leaves + i] = weighted(w, kids, work);
+            dirty.push(i as u32);
+        }
+        let best = self.best_of(work);
+        *dense = 8 * dirty.len() > 7 * self.internal.len();
+        for &i in dirty.iter() {
+            let at = n_leaves + i as usize;
+            work[at] = base[at];
+        }
+        Ok(best)
+    }
+
+    /// The largest root value of `values` and the first root that has it.
+    fn best_of(&self, values: &[f64]) -> Option<(usize, f64)> {
         let mut best: Option<(usize, f64)> = None;
         for (k, &r) in self.roots.iter().enumerate() {
             let x = values[r as usize];
@@ -67,16 +191,18 @@ impl FlatSet {
                 best = Some((k, x));
             }
         }
-        Ok(best)
+        best
     }
 
-    /// Every slot's expectation into `values`.
-    fn expectations_into<M: AsRef<[f64]>>(
+    /// Checks that the marginals of the variables `vars` that the set tests
+    /// have the variables' arities.
+    fn check_marginals<M: AsRef<[f64]>>(
         &self,
         marginals: &[M],
-        values: &mut Vec<f64>,
+        vars: impl Iterator<Item = usize>,
     ) -> AddResult<()> {
-        for (v, &ar) in self.arity.iter().enumerate() {
+        for v in vars {
+            let ar = self.arity.get(v).copied().unwrap_or(0);
             if ar == 0 {
                 continue;
             }
@@ -92,23 +218,40 @@ impl FlatSet {
                 None => return Err(AddError::Invalid(format!("no marginal for variable {v}"))),
             }
         }
+        Ok(())
+    }
+
+    /// Every slot's expectation into `values`.
+    fn expectations_into<M: AsRef<[f64]>>(
+        &self,
+        marginals: &[M],
+        values: &mut Vec<f64>,
+    ) -> AddResult<()> {
+        self.check_marginals(marginals, 0..self.arity.len())?;
         values.clear();
         values.reserve(self.slots());
         values.extend_from_slice(&self.leaves);
         for &(v, off) in &self.internal {
             let w = marginals[v as usize].as_ref();
             let kids = &self.kids[off as usize..off as usize + w.len()];
-            // Zero weights are skipped (0 * inf = 0, as in the store).
-            let mut s = 0.0;
-            for (&p, &k) in w.iter().zip(kids) {
-                if p != 0.0 {
-                    s += p * values[k as usize];
-                }
-            }
+            let s = weighted(w, kids, values);
             values.push(s);
         }
         Ok(())
     }
+}
+
+/// `sum_i w_i * values[kids_i]`, skipping zero weights (0 * inf = 0, as in
+/// the store).
+#[inline(always)]
+fn weighted(w: &[f64], kids: &[u32], values: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for (&p, &k) in w.iter().zip(kids) {
+        if p != 0.0 {
+            s += p * values[k as usize];
+        }
+    }
+    s
 }
 
 impl Manager {
@@ -174,6 +317,8 @@ impl Manager {
             roots,
             arity,
             names: self.vars.iter().map(|v| v.name.clone()).collect(),
+            below: Vec::new(),
+            words: 0,
         })
     }
 }
@@ -181,6 +326,7 @@ impl Manager {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Var;
 
     #[test]
     fn survives_collection_and_checks_marginals() {
@@ -205,5 +351,90 @@ mod tests {
         let empty = m.flatten(&[]).unwrap();
         assert!(empty.is_empty());
         assert_eq!(empty.best(&marg).unwrap(), None);
+    }
+
+    /// `best_near` equals `best` bit for bit, for random sets of shared
+    /// diagrams under random changes of random variables, with the scratch
+    /// reused across many calls (seeded).
+    #[test]
+    fn near_evaluations_equal_full_ones() {
+        use rand::rngs::StdRng;
+        use rand::{Rng, SeedableRng};
+        let mut rng = StdRng::seed_from_u64(7);
+        for round in 0..20 {
+            let mut m = Manager::new();
+            let arities: Vec<usize> = (0..7).map(|_| rng.gen_range(2..4)).collect();
+            let vars: Vec<Var> = arities
+                .iter()
+                .enumerate()
+                .map(|(i, &a)| m.new_var(&format!("v{i}"), a).unwrap())
+                .collect();
+            // Sums and maxima of small random tables over variable pairs, so
+            // the diagrams share nodes.
+            let mut parts = Vec::new();
+            for _ in 0..6 {
+                let i = rng.gen_range(0..vars.len());
+                let j = (i + rng.gen_range(1..vars.len())) % vars.len();
+                let (a, b) = (vars[i.min(j)], vars[i.max(j)]);
+                let n = arities[i] * arities[j];
+                // Few distinct leaves, so equal values (ties) happen.
+                let t: Vec<f64> = (0..n).map(|_| f64::from(rng.gen_range(0..4u8))).collect();
+                parts.push(m.from_dense(&[a, b], &t).unwrap());
+            }
+            let mut fs = Vec::new();
+            for _ in 0..5 {
+                let x = parts[rng.gen_range(0..parts.len())];
+                let y = parts[rng.gen_range(0..parts.len())];
+                let f = if rng.gen() { m.plus(x, y) } else { m.max(x, y) };
+                fs.push(f.unwrap());
+            }
+            let flat = m.flatten(&fs).unwrap().with_dependents();
+            let marg = |rng: &mut StdRng| -> Vec<Vec<f64>> {
+                arities
+                    .iter()
+                    .map(|&a| {
+                        let mut row: Vec<f64> = (0..a)
+                            .map(|_| if rng.gen_bool(0.2) { 0.0 } else { rng.gen() })
+                            .collect();
+                        let t: f64 = row.iter().sum::<f64>().max(1e-9);
+                        row.iter_mut().for_each(|x| *x /= t);
+                        row
+                    })
+                    .collect()
+            };
+            let base = marg(&mut rng);
+            let mut scratch = NearScratch::default();
+            assert_eq!(
+                flat.best_base(&base, &mut scratch).unwrap(),
+                flat.best(&base).unwrap()
+            );
+            for _ in 0..30 {
+                let other = marg(&mut rng);
+                let mut now = base.clone();
+                let mut changed = Vec::new();
+                for v in 0..arities.len() {
+                    if rng.gen_bool(0.3) {
+                        now[v] = other[v].clone();
+                        changed.push(v);
+                    }
+                }
+                let near = flat.best_near(&now, &changed, &mut scratch).unwrap();
+                let full = flat.best(&now).unwrap();
+                assert_eq!(
+                    near.map(|(k, x)| (k, x.to_bits())),
+                    full.map(|(k, x)| (k, x.to_bits())),
+                    "round {round}, changed {changed:?}"
+                );
+            }
+            // Without the dependents it falls back on the full pass.
+            let plain = m.flatten(&fs).unwrap();
+            let mut s2 = NearScratch::default();
+            plain.best_base(&base, &mut s2).unwrap();
+            let now = marg(&mut rng);
+            assert_eq!(
+                plain.best_near(&now, &[0], &mut s2).unwrap(),
+                plain.best(&now).unwrap()
+            );
+        }
     }
 }

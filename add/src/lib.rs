@@ -117,7 +117,7 @@ pub use apply::{BinOp, UnaryOp};
 pub use combine::FrontierPlan;
 pub use dense::DenseEliminator;
 pub use error::{AddError, AddResult};
-pub use flat::FlatSet;
+pub use flat::{FlatSet, NearScratch};
 pub use manager::{Add, GcStats, Manager, Roots, Stats, Var, MAX_ARITY};
 pub use serial::{AddTable, Marks, PackedTable, TableEntry, TableNode, TableVar};
 pub use thresholds::{DENSE_TABLE_LIMIT, DENSE_TABLE_MIN};

@@ -404,7 +404,10 @@ pub(super) fn with_strategies(
     }
     let (span, flat) = if ctx.predictive {
         let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-        (value_span(model, &set)?, model.mgr.flatten(&alphas)?)
+        (
+            value_span(model, &set)?,
+            model.mgr.flatten(&alphas)?.with_dependents(),
+        )
     } else {
         (0.0, add::FlatSet::default())
     };

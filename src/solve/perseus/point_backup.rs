@@ -10,7 +10,7 @@ use add::{Add, AddResult};
 
 use super::context::Ctx;
 use super::ir::best_ir;
-use super::predictive::Tree;
+use super::predictive::{NearValues, Tree};
 use super::profile::{timed, TIMERS};
 use super::projections::{project, Projections};
 use super::strategy::{exact_strategy, JointSupport};
@@ -47,17 +47,29 @@ pub(super) fn prepare_backups(
     ctx.lookahead = add::FlatSet::default();
     ctx.flat = add::FlatSet::default();
     ctx.span = value_span(model, set)?;
-    let Some(first) = set.first() else {
+    if set.is_empty() {
         return Ok(());
-    };
-    let mut u = first.alpha;
-    for v in &set[1..] {
-        u = model.mgr.max(u, v.alpha)?;
     }
+    // The pointwise maximum, as a balanced tree of pairs: the partial maxima
+    // stay small longer than in a chain (IPPC recon_3, 60 s: 13 steps solved
+    // instead of 11; the same diagram, so the same policies).
+    let mut level: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+    while level.len() > 1 {
+        let mut up = Vec::with_capacity(level.len().div_ceil(2));
+        for pair in level.chunks(2) {
+            up.push(match *pair {
+                [x, y] => model.mgr.max(x, y)?,
+                [x] => x,
+                _ => unreachable!("chunks of two"),
+            });
+        }
+        level = up;
+    }
+    let u = level[0];
     if ctx.predictive {
-        ctx.lookahead = model.mgr.flatten(&[u])?;
+        ctx.lookahead = model.mgr.flatten(&[u])?.with_dependents();
         let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-        ctx.flat = model.mgr.flatten(&alphas)?;
+        ctx.flat = model.mgr.flatten(&alphas)?.with_dependents();
         return Ok(());
     }
     if ctx.tabled {
@@ -120,6 +132,9 @@ pub(super) fn backup_among(
         ctx.lookahead.expectations(b.weights())?
     };
     let mut order: Vec<Candidate> = Vec::with_capacity(na);
+    // The actions' predictions differ from one another only where the
+    // actions act: the lookahead bound is evaluated from the first one's.
+    let mut near = NearValues::default();
     for a in 0..na {
         if only.is_some_and(|l| !l.contains(&a)) {
             continue;
@@ -133,8 +148,9 @@ pub(super) fn backup_among(
             Some(p) => {
                 let m = p.predict(a, b)?;
                 if !ctx.lookahead.is_empty() {
-                    let w = FactoredBelief::weights_of(model, &m);
-                    let u = ctx.lookahead.expectations(&w)?[0];
+                    let u = near
+                        .best(model, &ctx.lookahead, &m)?
+                        .map_or(f64::INFINITY, |x| x.1);
                     ub = ub.min(reward + ctx.gamma * u);
                 }
                 Some(m)

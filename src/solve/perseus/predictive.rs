@@ -28,7 +28,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use add::{Add, AddResult, FlatSet, Var};
+use add::{Add, AddResult, FlatSet, NearScratch, Var};
 
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
@@ -114,12 +114,49 @@ impl Ord for ByMass {
     }
 }
 
-/// The best vector of `flat` under the next-state marginals `m` (first of
-/// equals).
-fn best_under(model: &Model, m: &[Vec<f64>], flat: &FlatSet) -> AddResult<(usize, f64)> {
-    let w = FactoredBelief::weights_of(model, m);
-    Ok(flat.best(&w)?.unwrap_or((0, f64::NEG_INFINITY)))
+/// [`FlatSet::best`] under a sequence of next-state marginals that differ
+/// from the first of them at a few variables: the first is the base of
+/// [`FlatSet::best_near`], the later ones recompute only what their
+/// differences reach (the same values, bit for bit).
+#[derive(Default)]
+pub(crate) struct NearValues {
+    base: Option<Vec<Vec<f64>>>,
+    scratch: NearScratch,
+    changed: Vec<usize>,
 }
+
+impl NearValues {
+    /// The best diagram of `flat` and its value under the next-state
+    /// marginals `m` (`flat` must be the same at every call).
+    pub(crate) fn best(
+        &mut self,
+        model: &Model,
+        flat: &FlatSet,
+        m: &[Vec<f64>],
+    ) -> AddResult<Option<(usize, f64)>> {
+        let w = FactoredBelief::weights_of(model, m);
+        if flat.slots() < NEAR_MIN_SLOTS {
+            return flat.best(&w);
+        }
+        let Some(m0) = &self.base else {
+            self.base = Some(m.to_vec());
+            return flat.best_base(&w, &mut self.scratch);
+        };
+        self.changed.clear();
+        for (i, s) in model.state_vars.iter().enumerate() {
+            if m[i] != m0[i] {
+                self.changed.push(s.var.index());
+            }
+        }
+        flat.best_near(&w, &self.changed, &mut self.scratch)
+    }
+}
+
+/// Sets with fewer slots are evaluated by full passes at every node of a
+/// tree: for them the bookkeeping of [`FlatSet::best_near`] costs more than
+/// it saves (IPPC game_of_life_1, about 900 slots: the strategy search took
+/// 1.22 s instead of 1.02 s, median of 5).
+const NEAR_MIN_SLOTS: usize = 4096;
 
 /// Next-state marginals predicted from factored beliefs: per action, every
 /// `P(x_i' = v | s)` (the CPT restricted to one value of its next variable)
@@ -298,13 +335,18 @@ impl Tree {
             }
             nodes[n].split = Some((j, ids));
         }
+        // The nodes' posteriors differ from one another only at the variables
+        // their observations depend on.
+        let mut near = NearValues::default();
         for node in &mut nodes {
             let needed = match &node.split {
                 None => true,
                 Some((_, kids)) => kids.iter().any(Option::is_none),
             };
             if needed {
-                node.best = best_under(model, &node.marginals, flat)?;
+                node.best = near
+                    .best(model, flat, &node.marginals)?
+                    .unwrap_or((0, f64::NEG_INFINITY));
             }
         }
         Ok(Tree { nodes })
