@@ -26,6 +26,26 @@ impl Roots for Vector {
     }
 }
 
+/// The pointwise maximum of `fs` (the upper envelope of a vector set), built
+/// as a balanced tree of pairs: the partial maxima stay small longer than in
+/// a chain (on IPPC recon_3's sets it is several times faster). `None` for
+/// no diagram.
+pub fn envelope(mgr: &mut add::Manager, fs: &[Add]) -> AddResult<Option<Add>> {
+    let mut level = fs.to_vec();
+    while level.len() > 1 {
+        let mut up = Vec::with_capacity(level.len().div_ceil(2));
+        for pair in level.chunks(2) {
+            up.push(match *pair {
+                [x, y] => mgr.max(x, y)?,
+                [x] => x,
+                _ => unreachable!("chunks of two"),
+            });
+        }
+        level = up;
+    }
+    Ok(level.first().copied())
+}
+
 /// Exact `V(b0)` of a vector set; with values known at start
 /// ([`Model::known_at_start`]), the sum over the start beliefs of the best
 /// vector at each ([`Model::start_beliefs`]).

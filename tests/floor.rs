@@ -238,3 +238,44 @@ fn a_complete_solve_has_no_floor_decisions() {
     assert_eq!(sol.prefix, None);
     assert!(sol.initial_value_meaning(&m).contains("lower bound"));
 }
+
+#[test]
+fn a_cut_solve_estimates_the_written_policys_value() {
+    let mut m = tiger();
+    let sol = solve_steps(&mut m, 2);
+    let sel = sol.selection.clone().expect("a cut solve's selection");
+    // The floor first, then the two solved sets reused, on the same episodes.
+    let fills: Vec<perseus::Fill> = sel.tried.iter().map(|t| t.fill).collect();
+    assert_eq!(
+        fills,
+        vec![
+            perseus::Fill::Floor,
+            perseus::Fill::Reuse(2),
+            perseus::Fill::Reuse(1)
+        ]
+    );
+    // The fill written is the first of the highest mean.
+    let best = sel
+        .tried
+        .iter()
+        .fold(f64::NEG_INFINITY, |b, t| b.max(t.mean));
+    let first_best = sel.tried.iter().find(|t| t.mean == best).unwrap();
+    assert_eq!(sel.chosen, first_best.fill);
+    // Fresh episodes estimate the written policy's value: within four
+    // standard errors of the controller's rule evaluated exactly (4.7254).
+    let e = sel.estimate.expect("an estimate");
+    assert!(e.episodes >= 1000 && e.standard_error > 0.0, "{e:?}");
+    let b0 = Belief::initial(&m);
+    let exact = exact_return(&mut m, &sol.steps, 0, &b0, sol.discount);
+    assert!(
+        (e.mean - exact).abs() < 4.0 * e.standard_error,
+        "estimate {e:?} vs exact {exact}"
+    );
+    // The reported bound is still the prefix bound, below the written policy.
+    assert!(sol.initial_value < exact);
+    let meaning = sol.initial_value_meaning(&m);
+    assert!(meaning.contains("estimate it at"), "{meaning}");
+    // The same seed gives the same selection.
+    let mut m2 = tiger();
+    assert_eq!(solve_steps(&mut m2, 2).selection, Some(sel));
+}

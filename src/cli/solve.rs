@@ -598,6 +598,13 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         if let Some(p) = &report.plateau {
             eprintln!("note: {p}");
         }
+        if let Some(e) = report.selection.as_ref().and_then(|s| s.estimate) {
+            eprintln!(
+                "note: V(b0) bounds the optimum; the policy written is estimated at {:.6} \
+                 (standard error {:.6}, {} simulated episodes on factored beliefs)",
+                e.mean, e.standard_error, e.episodes
+            );
+        }
     }
     ExitCode::SUCCESS
 }

@@ -244,6 +244,11 @@ impl Clock {
         }
     }
 
+    /// The time limit, if any.
+    pub fn time_limit(&self) -> Option<Duration> {
+        self.limits.time_limit
+    }
+
     /// The time limit less the time reserved.
     fn working_limit(&self) -> Option<Duration> {
         self.limits

@@ -737,6 +737,7 @@ impl MdpSolution {
             initial_value_meaning: None,
             rounds: Vec::new(),
             plateau: None,
+            selection: None,
             upper_bound: None,
             upper_bound_kind: None,
             gap: None,

@@ -133,6 +133,11 @@ pub struct Report {
     /// before the solve stopped for want of rounds or iterations ([`crate::solve::perseus::PerseusSolution::plateau_note`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plateau: Option<String>,
+    /// Finite-horizon POMDP cut short: the fills of its unsolved decisions
+    /// compared by simulated episodes, the one written, and the written
+    /// policy's estimated value ([`crate::solve::perseus::Selection`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub selection: Option<crate::solve::perseus::Selection>,
     /// Per iteration: `V(b0)`, the error and the policy's size (what `sperseus
     /// plot convergence` draws); filled by `sperseus solve --report`.
     #[serde(skip_serializing_if = "Vec::is_empty")]

@@ -107,10 +107,11 @@ fn solve_model(
     let tol = opts.tolerance.unwrap_or(model.tolerance);
     let mut clock = Clock::start(limits.clone());
     if horizon.is_some() && super::prefix::applies(model) {
-        // A finite solve cut short computes a lower bound after its backups.
+        // A finite solve cut short computes a lower bound after its backups,
+        // and chooses the fill of the decisions they did not reach.
         clock.reserve(
-            super::prefix::PREFIX_TIME_SHARE,
-            super::prefix::PREFIX_MOST_TIME,
+            super::prefix::PREFIX_TIME_SHARE + super::selection::SELECTION_TIME_SHARE,
+            super::prefix::PREFIX_MOST_TIME + super::selection::SELECTION_MOST_TIME,
         );
     }
     let Qmdp {

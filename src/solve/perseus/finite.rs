@@ -11,7 +11,8 @@ use super::point_backup::{backup, backup_among, prepare_backups};
 use super::prefix::{prefix_bound, PrefixBound};
 use super::projections::Projections;
 use super::sampling::{best_at, sample_beliefs};
-use super::solution::{without_strategies, Completion, PerseusSolution};
+use super::selection::{select, stored_steps, Fill};
+use super::solution::{Completion, PerseusSolution};
 use super::upper::{smaller, UpperKind};
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
@@ -218,15 +219,34 @@ pub(super) fn finite(
             _ => None,
         };
         let done = by_togo.len() - 1;
-        let steps = stored_steps(&by_togo, h as usize, floor);
+        let selection = if done < h as usize && super::selection::applies(model) {
+            let deadline = clock
+                .grace()
+                .map(|t| std::time::Instant::now() + t.saturating_sub(clock_prefix_share(clock)));
+            select(
+                model,
+                (opts.seed, ctx.gamma),
+                b0,
+                (&by_togo, floor, h as usize),
+                (deadline, clock.stop_flag()),
+            )?
+        } else {
+            None
+        };
+        let fill = selection.as_ref().map_or(Fill::Floor, |s| s.chosen);
+        let steps = stored_steps(&by_togo, h as usize, floor, fill);
         let (value, prefix) = cut_value(model, &by_togo[done], (done, h), ctx.gamma, clock)?;
         let sol = PerseusSolution {
             // The point backups' plans (the floor's vectors are no plans).
             initial_value: value,
             prefix,
             rounds: Vec::new(),
-            qmdp_decisions: qmdp_decisions(floor, done, h),
+            qmdp_decisions: match fill {
+                Fill::Floor => qmdp_decisions(floor, done, h),
+                Fill::Reuse(_) => 0,
+            },
             completion,
+            selection,
             steps,
             iterations: it,
             improvement: 0.0,
@@ -269,7 +289,8 @@ pub(super) fn finite(
                 rounds: Vec::new(),
                 qmdp_decisions: qmdp_decisions(floor, 1, h),
                 completion: None,
-                steps: stored_steps(&[Vec::new(), myopic], h as usize, floor),
+                steps: stored_steps(&[Vec::new(), myopic], h as usize, floor, Fill::Floor),
+                selection: None,
                 iterations: 0,
                 improvement: 0.0,
                 stop_reason: reason,
@@ -361,32 +382,6 @@ const EPISODES_TIME_SHARE: f64 = 0.05;
 /// The share of the time left at a cut that the completion may take.
 const COMPLETION_SHARE: f64 = 0.8;
 
-/// The stored steps of a finite-horizon solve of horizon `h` from the sets
-/// `by_togo[k]` with `k` steps to go (`by_togo[0]` the zero vector; at least one
-/// more). Decision `t` has `h - t` steps to go; the horizons past the longest
-/// set solved, `done`, take the anytime floor's set (QMDP's, `floor[h - t]`)
-/// where there is one, else reuse the longest set. A set's strategies index the
-/// set with one step less to go, which is the next stored step only for
-/// `h - t <= done`: the reused copies keep none (their next step is the same
-/// set again), and the floor's vectors have none.
-pub(super) fn stored_steps(
-    by_togo: &[Vec<Vector>],
-    h: usize,
-    floor: &[Vec<Vector>],
-) -> Vec<Vec<Vector>> {
-    let done = by_togo.len() - 1;
-    (0..h)
-        .map(|t| {
-            let togo = h - t;
-            match floor.get(togo) {
-                _ if togo <= done => by_togo[togo].clone(),
-                Some(f) if !f.is_empty() => f.clone(),
-                _ => without_strategies(&by_togo[done]),
-            }
-        })
-        .collect()
-}
-
 /// The reported lower bound of a finite-horizon solve whose longest set
 /// solved, `solved`, has `done` of the `h` steps to go: its value at `b0` when
 /// complete, else the open-loop-prefix bound ([`prefix`](super::prefix)), which
@@ -413,6 +408,15 @@ fn cut_value(
         (time, clock.stop_flag()),
     )?;
     Ok((p.value, Some(p)))
+}
+
+/// The time the prefix bound keeps from a time limit (the selection of the
+/// fill ends that much before it).
+fn clock_prefix_share(clock: &Clock) -> std::time::Duration {
+    clock.time_limit().map_or(std::time::Duration::ZERO, |t| {
+        t.mul_f64(super::prefix::PREFIX_TIME_SHARE)
+            .min(super::prefix::PREFIX_MOST_TIME)
+    })
 }
 
 /// How many of the `h` decisions take the floor's vectors when `done` steps

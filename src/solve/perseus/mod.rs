@@ -64,6 +64,7 @@ mod projections;
 mod projectors;
 mod qmdp;
 mod sampling;
+pub mod selection;
 mod solution;
 mod strategy;
 mod table_backup;
@@ -76,5 +77,6 @@ pub use options::{
     AUTO_PREDICTIVE_STATES, TABLE_ENTRIES, TABLE_OBSERVATIONS,
 };
 pub use prefix::PrefixBound;
+pub use selection::{Estimate, Fill, Selection, Tried};
 pub use solution::{PerseusSolution, RoundSummary};
 pub use upper::UpperKind;

@@ -17,7 +17,7 @@ use super::strategy::{exact_strategy, JointSupport};
 use super::table_backup;
 use crate::model::Model;
 use crate::solve::factored::FactoredBelief;
-use crate::vectors::Vector;
+use crate::vectors::{envelope, Vector};
 
 /// An action of a backup, with an upper bound on its Q-value at the point.
 pub(super) struct Candidate {
@@ -50,25 +50,12 @@ pub(super) fn prepare_backups(
     if set.is_empty() {
         return Ok(());
     }
-    // The pointwise maximum, as a balanced tree of pairs: the partial maxima
-    // stay small longer than in a chain (IPPC recon_3, 60 s: 13 steps solved
-    // instead of 11; the same diagram, so the same policies).
-    let mut level: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-    while level.len() > 1 {
-        let mut up = Vec::with_capacity(level.len().div_ceil(2));
-        for pair in level.chunks(2) {
-            up.push(match *pair {
-                [x, y] => model.mgr.max(x, y)?,
-                [x] => x,
-                _ => unreachable!("chunks of two"),
-            });
-        }
-        level = up;
-    }
-    let u = level[0];
+    // The balanced envelope: on IPPC recon_3 (60 s) 13 steps were solved
+    // instead of 11 with a chain of maxima (the same diagram).
+    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+    let u = envelope(&mut model.mgr, &alphas)?.expect("a non-empty set");
     if ctx.predictive {
         ctx.lookahead = model.mgr.flatten(&[u])?.with_dependents();
-        let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
         ctx.flat = model.mgr.flatten(&alphas)?.with_dependents();
         return Ok(());
     }

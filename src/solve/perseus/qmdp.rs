@@ -38,7 +38,10 @@ pub(super) struct Qmdp {
 
 /// The share of a finite-horizon solve's time limit the MDP solve may take: the
 /// rest is the point backups' (IPPC traffic's MDP does not finish in 60 s).
-const FINITE_QMDP_TIME_SHARE: f64 = 0.5;
+/// Only recon_3, sysadmin_3 and traffic of the IPPC POMDP instances reach it
+/// (the others' MDP solves take at most 7 s); on recon_3, half of 60 s left
+/// time for 8 point-backup steps, a quarter for 13.
+const FINITE_QMDP_TIME_SHARE: f64 = 0.25;
 
 /// Solves the model's MDP for [`Qmdp`] (within the solve's time limit and
 /// memory cap; a stop request stops it too).

@@ -41,6 +41,10 @@ pub struct PerseusSolution {
     /// Finite horizon cut short: the backups at few points that completed
     /// its first decisions ([`super::completion`]), when there were any.
     pub completion: Option<Completion>,
+    /// Finite horizon cut short: how the fill of the decisions the point
+    /// backups did not reach was chosen, and the written policy's estimated
+    /// value ([`super::selection`]).
+    pub selection: Option<super::selection::Selection>,
     /// Infinite horizon: each belief-sampling round as it ended (empty for
     /// finite horizons).
     pub rounds: Vec<RoundSummary>,
@@ -237,10 +241,19 @@ impl PerseusSolution {
                 }
             );
         }
-        let first = match self.qmdp_decisions {
-            0 => format!("its first {} decisions reuse those vectors", h - k),
-            q if q == h - k => format!("its first {q} decisions act as QMDP does"),
-            q => format!(
+        let first = match (
+            self.qmdp_decisions,
+            self.selection.as_ref().map(|s| s.chosen),
+        ) {
+            (0, Some(super::selection::Fill::Reuse(j))) if j < k => {
+                format!(
+                    "its first {} decisions reuse the vectors with {j} steps to go",
+                    h - k
+                )
+            }
+            (0, _) => format!("its first {} decisions reuse those vectors", h - k),
+            (q, _) if q == h - k => format!("its first {q} decisions act as QMDP does"),
+            (q, _) => format!(
                 "{q} of its first {} decisions act as QMDP does, the others reuse those vectors",
                 h - k
             ),
@@ -249,7 +262,7 @@ impl PerseusSolution {
             Some(p) => format!(
                 "a lower bound on the {h}-step optimum: the value from b0 of {} at {} whatever \
                  is observed, then the best plan of the vectors with {k} steps to go{}; not \
-                 the value of the policy written ({first}; simulate to measure it)",
+                 the value of the policy written ({first}{})",
                 model.actions[p.action].name,
                 match p.decisions {
                     1 => "the first decision".to_string(),
@@ -260,11 +273,13 @@ impl PerseusSolution {
                 } else {
                     " (bounded by the least rewards: the exact value passed its budget)"
                 },
+                self.estimate_clause(),
             ),
             None => format!(
                 "V(b0) of the vectors with {k} of the {h} steps to go: the value of the last \
                  {k} decisions' plans from b0, not a bound on the {h}-step policy written \
-                 ({first}; simulate to measure it)"
+                 ({first}{})",
+                self.estimate_clause()
             ),
         };
         match self
@@ -287,6 +302,30 @@ impl PerseusSolution {
                 c.certified.unwrap_or(f64::NAN)
             ),
             None => text,
+        }
+    }
+
+    /// What the selection ([`super::selection`]) says of the policy written,
+    /// as the end of a parenthesis of the report's meaning.
+    fn estimate_clause(&self) -> String {
+        let Some(sel) = &self.selection else {
+            return "; simulate to measure it".to_string();
+        };
+        let chosen = match sel.tried.len() {
+            1 => String::new(),
+            n => format!(
+                ", chosen among {n} fills by their mean return over the same {} simulated \
+                 episodes",
+                sel.episodes
+            ),
+        };
+        match sel.estimate {
+            Some(e) => format!(
+                "{chosen}; {} fresh simulated episodes on the solver's factored beliefs \
+                 estimate it at {:.6}, standard error {:.6}; simulate to check it",
+                e.episodes, e.mean, e.standard_error
+            ),
+            None => format!("{chosen}; simulate to measure it"),
         }
     }
 
@@ -340,10 +379,7 @@ impl PerseusSolution {
         let states = model.state_count() as f64;
         let m = &mut model.mgr;
         // The value over states: the upper envelope of the vectors.
-        let mut env = alphas[0];
-        for &a in &alphas[1..] {
-            env = m.max(env, a)?;
-        }
+        let env = crate::vectors::envelope(m, &alphas)?.expect("a non-empty set");
         let total = m.sum_out(env, &cur)?;
         let vector_nodes = m.node_count_many(&alphas)?;
         Ok(Report {
@@ -375,6 +411,7 @@ impl PerseusSolution {
             reachable_states: None,
             rounds: sol.rounds.clone(),
             plateau: sol.plateau_note(),
+            selection: sol.selection.clone(),
             series: Vec::new(),
         })
     }
