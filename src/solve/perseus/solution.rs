@@ -321,9 +321,12 @@ impl PerseusSolution {
         };
         match sel.estimate {
             Some(e) => format!(
-                "{chosen}; {} fresh simulated episodes on the solver's factored beliefs \
-                 estimate it at {:.6}, standard error {:.6}; simulate to check it",
-                e.episodes, e.mean, e.standard_error
+                "{chosen}; {} {}simulated episodes on the solver's factored beliefs estimate \
+                 it at {:.6}, standard error {:.6}; simulate to check it",
+                e.episodes,
+                if sel.tried.len() > 1 { "fresh " } else { "" },
+                e.mean,
+                e.standard_error
             ),
             None => format!("{chosen}; simulate to measure it"),
         }
