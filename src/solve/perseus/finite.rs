@@ -219,7 +219,9 @@ pub(super) fn finite(
             _ => None,
         };
         let done = by_togo.len() - 1;
-        let selection = if done < h as usize && super::selection::applies(model) {
+        // (Only a first round is kept cut short: a later one's would be
+        // dropped for the complete solution before it.)
+        let selection = if done < h as usize && best.is_none() && super::selection::applies(model) {
             let deadline = clock
                 .grace()
                 .map(|t| std::time::Instant::now() + t.saturating_sub(clock_prefix_share(clock)));
