@@ -82,9 +82,9 @@ impl FlatSet {
         Ok(self.best_of(&values))
     }
 
-    /// The set with, per variable, the slots whose diagram tests it: what
+    /// The set with, per internal slot, the variables its diagram tests: what
     /// [`best_near`](Self::best_near) needs (one pass over the slots, and a
-    /// list entry per slot and variable below it).
+    /// bit set of the store's variables per slot).
     pub fn with_dependents(mut self) -> Self {
         let words = self.arity.len().div_ceil(64);
         let n_leaves = self.leaves.len();
