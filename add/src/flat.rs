@@ -43,6 +43,8 @@ pub struct NearScratch {
     base: Vec<f64>,
     work: Vec<f64>,
     dirty: Vec<u32>,
+    /// The changed variables of the last evaluation, as a bit set.
+    mask: Vec<u64>,
     /// Set when an evaluation recomputed most slots: the later ones of this
     /// base make full passes into `full` (cheaper then).
     dense: bool,
@@ -144,7 +146,9 @@ impl FlatSet {
         }
         self.check_marginals(marginals, changed.iter().copied())?;
         let words = self.words;
-        let mut mask = vec![0u64; words];
+        let mask = &mut scratch.mask;
+        mask.clear();
+        mask.resize(words, 0);
         for &v in changed {
             if v < self.arity.len() {
                 mask[v / 64] |= 1 << (v % 64);
@@ -155,6 +159,7 @@ impl FlatSet {
             base,
             work,
             dirty,
+            mask,
             dense,
             ..
         } = scratch;
@@ -165,7 +170,7 @@ impl FlatSet {
             .zip(self.below.chunks_exact(words))
             .enumerate()
         {
-            if bits.iter().zip(&mask).all(|(&b, &m)| b & m == 0) {
+            if bits.iter().zip(mask.iter()).all(|(&b, &m)| b & m == 0) {
                 continue;
             }
             let w = marginals[v as usize].as_ref();
