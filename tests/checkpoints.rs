@@ -177,11 +177,19 @@ fn check_policy_graph(model: &mut Model, sol: &PerseusSolution) -> usize {
 /// time limit failed its own validation so).
 #[test]
 fn finite_horizon_steps_reused_past_the_solved_ones_have_a_valid_policy_graph() {
-    for (name, horizon, iterations) in [("tiger.sp", 12, 4), ("patrol-ir.sp", 10, 3)] {
+    // Without the selection the floor's layout is written (solved steps with
+    // their strategies after copies without); with it, whatever it chose.
+    let cases = [
+        ("tiger.sp", 12, 4, false),
+        ("tiger.sp", 12, 4, true),
+        ("patrol-ir.sp", 10, 3, false),
+    ];
+    for (name, horizon, iterations, select_fill) in cases {
         let mut model = load(&common::project_model(name));
         let opts = PerseusOptions {
             horizon: Some(Some(horizon)),
             iterations,
+            select_fill,
             ..Default::default()
         };
         let (sol, n) = solve_checking(&mut model, &opts);
@@ -189,7 +197,7 @@ fn finite_horizon_steps_reused_past_the_solved_ones_have_a_valid_policy_graph() 
         assert_eq!(sol.steps.len(), horizon as usize);
         assert_eq!(sol.steps_solved, Some(iterations as u32));
         let checked = check_policy_graph(&mut model, &sol);
-        assert!(checked > 0, "{name}: no strategy checked");
+        assert!(checked > 0 || select_fill, "{name}: no strategy checked");
         let f = sol.to_policy(&model, vec![]).unwrap();
         let back = PolicyFile::from_ron("x", &f.to_ron()).unwrap();
         let PolicyBody::Pomdp { steps } = back.body else {

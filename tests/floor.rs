@@ -19,14 +19,24 @@ fn tiger() -> Model {
 }
 
 fn solve_steps(m: &mut Model, steps: u64) -> PerseusSolution {
-    solve_with(m, steps, false)
+    solve_with(m, steps, (false, true))
 }
 
-fn solve_with(m: &mut Model, steps: u64, complete_cut: bool) -> PerseusSolution {
+/// The floor as it is, without a selection of the fill.
+fn solve_floor(m: &mut Model, steps: u64) -> PerseusSolution {
+    solve_with(m, steps, (false, false))
+}
+
+fn solve_with(
+    m: &mut Model,
+    steps: u64,
+    (complete_cut, select_fill): (bool, bool),
+) -> PerseusSolution {
     let opts = PerseusOptions {
         horizon: Some(Some(H)),
         iterations: steps,
         complete_cut,
+        select_fill,
         ..Default::default()
     };
     perseus::solve(m, &opts, &Limits::default(), &mut |_| {}, &mut |_, _| {}).unwrap()
@@ -47,7 +57,7 @@ fn envelope_at_states(m: &mut Model, set: &[sperseus::vectors::Vector]) -> Vec<f
 #[test]
 fn unsolved_decisions_act_as_qmdp_and_the_bound_is_a_plans_value() {
     let mut m = tiger();
-    let sol = solve_steps(&mut m, 2);
+    let sol = solve_floor(&mut m, 2);
     assert_eq!(sol.stop_reason, StopReason::IterationLimit);
     assert_eq!(sol.steps_solved, Some(2));
     assert_eq!(sol.qmdp_decisions, H - 2);
@@ -181,9 +191,9 @@ fn exact_return(
 #[test]
 fn a_cut_solve_completed_by_plans_reports_the_written_policys_value() {
     let mut mf = tiger();
-    let floor = solve_with(&mut mf, 2, false);
+    let floor = solve_floor(&mut mf, 2);
     let mut m = tiger();
-    let sol = solve_with(&mut m, 2, true);
+    let sol = solve_with(&mut m, 2, (true, true));
     assert_eq!(sol.stop_reason, StopReason::IterationLimit);
     let c = sol.completion.expect("a completion");
     assert!(c.written, "{c:?}");
@@ -236,7 +246,74 @@ fn a_complete_solve_has_no_floor_decisions() {
     assert_eq!(sol.stop_reason, StopReason::HorizonReached);
     assert_eq!(sol.qmdp_decisions, 0);
     assert_eq!(sol.prefix, None);
-    assert!(sol.initial_value_meaning(&m).contains("lower bound"));
+    // QMDP at its first decisions was tried against its own plans, which
+    // were kept: the reported value bounds the written policy's.
+    let sel = sol.selection.clone().expect("a complete solve's selection");
+    assert_eq!(sel.tried[0].fill, perseus::Fill::Switch(H));
+    assert!(sel.tried.len() >= 2, "{sel:?}");
+    assert_eq!(sel.chosen, perseus::Fill::Switch(H));
+    let meaning = sol.initial_value_meaning(&m);
+    assert!(
+        meaning.contains("on the value of the policy written"),
+        "{meaning}"
+    );
+    let b0 = Belief::initial(&m);
+    let exact = exact_return(&mut m, &sol.steps, 0, &b0, sol.discount);
+    assert!(sol.initial_value <= exact + 1e-9, "{} vs {exact}", sol.initial_value);
+}
+
+#[test]
+fn a_complete_solve_at_too_few_points_acts_as_qmdp_where_that_is_clearly_better() {
+    // One belief point (b0): one plan per step to go, which acts badly.
+    let solve = |m: &mut Model, select_fill: bool| {
+        let opts = PerseusOptions {
+            horizon: Some(Some(H)),
+            beliefs: 1,
+            select_fill,
+            ..Default::default()
+        };
+        perseus::solve(m, &opts, &Limits::default(), &mut |_| {}, &mut |_, _| {}).unwrap()
+    };
+    let mut mp = tiger();
+    let plans = solve(&mut mp, false);
+    assert!(plans.selection.is_none());
+    let b0 = Belief::initial(&mp);
+    let plans_value = exact_return(&mut mp, &plans.steps, 0, &b0, plans.discount);
+    let mut m = tiger();
+    let sol = solve(&mut m, true);
+    assert_eq!(sol.steps_solved, Some(H));
+    assert_eq!(sol.initial_value, plans.initial_value);
+    let sel = sol.selection.clone().expect("a selection");
+    let c = sel.challenge.expect("a challenge");
+    assert!(c.difference > 2.0 * c.standard_error, "{c:?}");
+    assert!(c.fresh.expect("fresh episodes").0 > 0.0, "{c:?}");
+    assert_eq!(sel.chosen, c.fill);
+    let perseus::Fill::Switch(k) = sel.chosen else {
+        panic!("{sel:?}")
+    };
+    assert!(k < H);
+    assert_eq!(sol.qmdp_decisions, H - k);
+    // The written policy is worth more than the plans, exactly; the fresh
+    // estimate is within four standard errors of its value.
+    let b0 = Belief::initial(&m);
+    let exact = exact_return(&mut m, &sol.steps, 0, &b0, sol.discount);
+    assert!(exact > plans_value + 1.0, "{exact} vs the plans' {plans_value}");
+    let e = sel.estimate;
+    assert!(e.fresh);
+    assert!(
+        (e.mean - exact).abs() < 4.0 * e.standard_error,
+        "estimate {e:?} vs exact {exact}"
+    );
+    let meaning = sol.initial_value_meaning(&m);
+    assert!(
+        meaning.contains("not the value of the policy written"),
+        "{meaning}"
+    );
+    // The file loads and its controller acts.
+    let f = sol.to_policy(&m, vec![]).unwrap();
+    let mut ctrl = sperseus::run::Controller::new(m, &f).unwrap();
+    ctrl.reset().unwrap();
+    ctrl.action().unwrap();
 }
 
 #[test]
@@ -244,26 +321,42 @@ fn a_cut_solve_estimates_the_written_policys_value() {
     let mut m = tiger();
     let sol = solve_steps(&mut m, 2);
     let sel = sol.selection.clone().expect("a cut solve's selection");
-    // The floor first, then the two solved sets reused, on the same episodes.
+    // QMDP's vectors everywhere (the baseline) first, then past the steps
+    // solved only, then the two solved sets reused, on the same episodes.
     let fills: Vec<perseus::Fill> = sel.tried.iter().map(|t| t.fill).collect();
     assert_eq!(
         fills,
         vec![
+            perseus::Fill::Switch(0),
             perseus::Fill::Floor,
             perseus::Fill::Reuse(2),
             perseus::Fill::Reuse(1)
         ]
     );
-    // The fill written is the first of the highest mean.
+    // The baseline is written unless the fill of the highest mean beats it
+    // by two standard errors of the paired difference, then again on fresh
+    // episodes.
     let best = sel
         .tried
         .iter()
         .fold(f64::NEG_INFINITY, |b, t| b.max(t.mean));
     let first_best = sel.tried.iter().find(|t| t.mean == best).unwrap();
-    assert_eq!(sel.chosen, first_best.fill);
+    match sel.challenge {
+        None => {
+            assert_eq!(first_best.fill, perseus::Fill::Switch(0));
+            assert_eq!(sel.chosen, perseus::Fill::Switch(0));
+        }
+        Some(c) => {
+            assert_eq!(c.fill, first_best.fill);
+            assert!((c.difference - (first_best.mean - sel.tried[0].mean)).abs() < 1e-9);
+            let passed = c.difference > 2.0 * c.standard_error && c.fresh.is_some_and(|f| f.0 > 0.0);
+            let expected = if passed { c.fill } else { perseus::Fill::Switch(0) };
+            assert_eq!(sel.chosen, expected, "{c:?}");
+        }
+    }
     // Fresh episodes estimate the written policy's value: within four
     // standard errors of the controller's rule evaluated exactly (4.7254).
-    let e = sel.estimate.expect("an estimate");
+    let e = sel.estimate;
     assert!(e.episodes >= 1000 && e.standard_error > 0.0, "{e:?}");
     let b0 = Belief::initial(&m);
     let exact = exact_return(&mut m, &sol.steps, 0, &b0, sol.discount);

@@ -274,6 +274,7 @@ def solve(
     trials: Optional[int] = None,
     keep_points: Optional[bool] = None,
     complete_cut: Optional[bool] = None,
+    select_fill: Optional[bool] = None,
     threads: int = 1,
     resume: Optional[Union[Policy, _Path]] = None,
     strategy_search: Literal["exact", "predictive", "tables", "auto"] = "auto",

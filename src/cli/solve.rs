@@ -106,6 +106,14 @@ pub struct SolveArgs {
     /// the time kept for them cost point backups; see the README).
     #[arg(long)]
     pub complete_cut: Option<bool>,
+    /// Finite-horizon POMDPs: whether simulated episodes choose the vector
+    /// sets written (`true`, the default): for a solve cut short, QMDP's
+    /// vectors or a solved set reused at the decisions without point
+    /// backups; for a complete one, QMDP's vectors at its first decisions
+    /// where they do clearly better than its plans. `false` writes the
+    /// floor, or the plans whose value V(b0) bounds.
+    #[arg(long)]
+    pub select_fill: Option<bool>,
     /// Threads, each with its own copy of the model's diagrams: MDP value
     /// iteration (and a POMDP's QMDP bound) splits each backup's actions among
     /// them (dense backups share their tables, without copies); Perseus with
@@ -273,6 +281,7 @@ impl SolveArgs {
         put("trials", self.trials.map(|x| x.to_string()));
         put("keep_points", self.keep_points.map(|x| x.to_string()));
         put("complete_cut", self.complete_cut.map(|x| x.to_string()));
+        put("select_fill", self.select_fill.map(|x| x.to_string()));
         if self.backups != BackupArg::Auto {
             put(
                 "backups",
@@ -354,6 +363,7 @@ impl SolveArgs {
             trials: self.trials,
             keep_points: self.keep_points,
             complete_cut: self.complete_cut.unwrap_or(d.complete_cut),
+            select_fill: self.select_fill.unwrap_or(d.select_fill),
             tolerance: self.tolerance,
             discount: self.discount,
             horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),
@@ -598,7 +608,7 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         if let Some(p) = &report.plateau {
             eprintln!("note: {p}");
         }
-        if let Some(e) = report.selection.as_ref().and_then(|s| s.estimate) {
+        if let Some(e) = report.selection.as_ref().map(|s| s.estimate) {
             eprintln!(
                 "note: V(b0) bounds the optimum; the policy written is estimated at {:.6} \
                  (standard error {:.6}, {} simulated episodes on factored beliefs)",

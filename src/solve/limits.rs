@@ -244,6 +244,12 @@ impl Clock {
         }
     }
 
+    /// The time until the [`deadline`](Self::deadline), if any.
+    pub fn time_left(&self) -> Option<Duration> {
+        self.deadline()
+            .map(|d| d.saturating_duration_since(Instant::now()))
+    }
+
     /// The time limit, if any.
     pub fn time_limit(&self) -> Option<Duration> {
         self.limits.time_limit

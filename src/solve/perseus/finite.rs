@@ -52,10 +52,21 @@ pub(super) fn finite(
     let mut best: Option<PerseusSolution> = None;
     let mut it = 0u64;
     let mut reason = StopReason::HorizonReached;
+    // How long the last round took, when it was complete.
+    let mut last_round: Option<std::time::Duration> = None;
     for round in 0..opts.rounds.max(1) {
         if clock.interrupted().is_some() || it >= opts.iterations {
             break;
         }
+        if let (Some(t), Some(left)) = (last_round, clock.time_left()) {
+            if left < t {
+                // A round like the last would not finish, and a later round
+                // cut short is dropped: leave the time to what follows.
+                reason = StopReason::TimeLimit;
+                break;
+            }
+        }
+        let round_start = std::time::Instant::now();
         let prev = best.as_ref().map(|b| b.steps[0].clone());
         let points = sample_beliefs(
             model,
@@ -219,9 +230,14 @@ pub(super) fn finite(
             _ => None,
         };
         let done = by_togo.len() - 1;
-        // (Only a first round is kept cut short: a later one's would be
-        // dropped for the complete solution before it.)
-        let selection = if done < h as usize && best.is_none() && super::selection::applies(model) {
+        if best.is_some() && done < h as usize {
+            // A later round cut short is dropped for the complete solution
+            // before it (so no bound is computed for it).
+            model.mgr.set_node_limit(limit);
+            reason = interrupted.unwrap_or(reason);
+            break;
+        }
+        let selection = if done < h as usize && opts.select_fill && super::selection::applies(model) {
             let deadline = clock
                 .grace()
                 .map(|t| std::time::Instant::now() + t.saturating_sub(clock_prefix_share(clock)));
@@ -246,6 +262,7 @@ pub(super) fn finite(
             qmdp_decisions: match fill {
                 Fill::Floor => qmdp_decisions(floor, done, h),
                 Fill::Reuse(_) => 0,
+                Fill::Switch(k) => qmdp_decisions(floor, k as usize, h),
             },
             completion,
             selection,
@@ -266,6 +283,9 @@ pub(super) fn finite(
         let better = best
             .as_ref()
             .is_none_or(|b| sol.initial_value > b.initial_value || !b.converged());
+        if done as u32 == h {
+            last_round = Some(round_start.elapsed());
+        }
         if better && (done as u32 == h || best.is_none()) {
             on_iteration(model, &sol.as_checkpoint());
             best = Some(sol);
@@ -306,10 +326,56 @@ pub(super) fn finite(
             sol
         }
     };
+    if sol.steps_solved == Some(h)
+        && sol.selection.is_none()
+        && opts.select_fill
+        && super::selection::applies(model)
+    {
+        sol = with_switch_selection(model, (opts.seed, ctx.gamma), b0, sol, floor, clock)?;
+    }
     if reason != StopReason::HorizonReached {
         sol.stop_reason = reason;
     }
     sol.iterations = it;
+    Ok(sol)
+}
+
+/// A complete solve `sol`, with QMDP's vectors at its first decisions
+/// instead where simulated episodes find that clearly better
+/// ([`super::selection`]): point backups at too few or badly placed points
+/// can act worse than QMDP (IPPC recon_1). Runs within the time left and
+/// until a stop request.
+fn with_switch_selection(
+    model: &mut Model,
+    (seed, gamma): (u64, f64),
+    b0: &FactoredBelief,
+    mut sol: PerseusSolution,
+    floor: &[Vec<Vector>],
+    clock: &Clock,
+) -> AddResult<PerseusSolution> {
+    let h = sol.steps.len();
+    // by_togo[k]: the set with k steps to go (the zero set is not read).
+    let by_togo: Vec<Vec<Vector>> = std::iter::once(Vec::new())
+        .chain(sol.steps.iter().rev().cloned())
+        .collect();
+    let deadline = clock.grace().map(|t| std::time::Instant::now() + t);
+    let Some(sel) = select(
+        model,
+        (seed, gamma),
+        b0,
+        (&by_togo, floor, h),
+        (deadline, clock.stop_flag()),
+    )?
+    else {
+        return Ok(sol);
+    };
+    if let Fill::Switch(k) = sel.chosen {
+        if k as usize != h {
+            sol.steps = stored_steps(&by_togo, h, floor, sel.chosen);
+            sol.qmdp_decisions = qmdp_decisions(floor, k as usize, h as u32);
+        }
+    }
+    sol.selection = Some(sel);
     Ok(sol)
 }
 

@@ -29,6 +29,11 @@ pub struct PerseusOptions {
     /// reported is the written policy's (see `completion`); else (the
     /// default) they act as QMDP does (the floor).
     pub complete_cut: bool,
+    /// Finite horizons: whether simulated episodes choose the sets written
+    /// (see `selection`): a cut solve's fill, and QMDP's vectors at a
+    /// complete solve's first decisions where they act clearly better; else
+    /// the floor, or the solve's own plans.
+    pub select_fill: bool,
     /// Probability that a sampling episode follows the QMDP policy at a sampled
     /// true state (otherwise the current alpha-vector policy).
     pub qmdp_episodes: f64,
@@ -143,6 +148,7 @@ impl Default for PerseusOptions {
             trials: None,
             keep_points: None,
             complete_cut: false,
+            select_fill: true,
             qmdp_episodes: 0.5,
             tolerance: None,
             patience: 5,

@@ -1,26 +1,37 @@
-//! What a finite-horizon solve cut short writes for the decisions its point
-//! backups did not reach, chosen by simulated episodes, and an estimate of
-//! the written policy's value.
+//! The vector sets a finite-horizon solve writes, chosen by simulated
+//! episodes among a few alternatives, and an estimate of the written
+//! policy's value.
 //!
-//! With `k` of `H` steps to go solved, the first `H - k` decisions need some
-//! vector set. Two kinds of fill are at hand ([`Fill`]): the anytime floor
-//! (QMDP's vectors for each step to go, [`super::floor`], where the MDP solve
-//! reached them, the longest set elsewhere), or one solved set `j <= k`
-//! reused at every one of those decisions. Neither is better in general, and
-//! which reused set acts well is erratic: on IPPC recon_3 (60 s), reusing the
-//! longest set gave 3.8 with 6 steps solved, 9.4 with 7, 3.2 with 8, 2.6 with
-//! 10 and 9.3 with 13 (QMDP alone gives 0.3). So the candidates are tried on
-//! the same episodes (common random numbers, on the solver's factored
-//! beliefs, acting as the written policy's controller does: the vector best
-//! at the belief), and the one with the highest mean return is written.
+//! Two cases need a choice ([`Fill`]):
+//! - A solve cut after `k` of `H` steps to go needs sets for its first
+//!   `H - k` decisions: QMDP's vectors for each step to go ([`super::floor`],
+//!   where the MDP solve reached them), or one solved set `j <= k` reused at
+//!   each of them. Neither is better in general, and which reused set acts
+//!   well is erratic: on IPPC recon_3 (60 s), reusing the longest set gave
+//!   3.8 with 6 steps solved, 9.4 with 7, 3.2 with 8, 2.6 with 10 and 9.3
+//!   with 13 (QMDP alone gives 0.3).
+//! - A complete solve's point backups, at too few or badly placed points,
+//!   can act worse than QMDP: IPPC recon_1's complete 40-step solve
+//!   simulated to 3.77 (2000 episodes, 95% half-width 0.10) against QMDP's
+//!   4.28. So QMDP's vectors at its first decisions are tried too.
 //!
-//! The mean of the winner is biased upwards (it is the best of several noisy
-//! means), so the winner then runs fresh episodes, whose mean and standard
-//! error are the estimate of the written policy's value that the report
-//! gives (when only one fill was tried, in time or at all, its own episodes
-//! give it). It is an estimate, not a bound; `simulate` (on the controller's
+//! Each case has a baseline: QMDP's vectors wherever the MDP solve has them
+//! for a cut solve (the anytime floor), the solve's own plans for a
+//! complete one (whose value the report's V(b0) bounds from below). Every
+//! candidate runs the same seeded episodes (common random numbers, on the
+//! solver's factored beliefs, acting as the written policy's controller
+//! does: the vector best at the belief). The candidate of the highest mean
+//! replaces the baseline only if it beats it by more than [`CHALLENGE_Z`]
+//! standard errors of the paired difference, and then again, by any margin,
+//! on fresh episodes (the best of several noisy means is biased upwards).
+//!
+//! The written candidate's mean and standard error on fresh episodes (or,
+//! for a baseline kept, on the compared ones: it was kept, not chosen for
+//! its mean) are the estimate of the written policy's value that the report
+//! gives. It is an estimate, not a bound; `simulate` (on the controller's
 //! own belief tracking) stays the check. The bound on the optimum that the
-//! report gives stays the open-loop-prefix one ([`super::prefix`]).
+//! report gives stays V(b0), or the open-loop-prefix one for a cut solve
+//! ([`super::prefix`]).
 
 use std::time::{Duration, Instant};
 
@@ -43,9 +54,11 @@ pub(super) const SELECTION_TIME_SHARE: f64 = 0.06;
 /// The most time kept back for the selection.
 pub(super) const SELECTION_MOST_TIME: Duration = Duration::from_secs(4);
 
-/// Decisions each candidate's episodes take in all (so `4096 / H` episodes),
-/// within [`FEWEST_EPISODES`] and [`MOST_EPISODES`].
-const DECISIONS: usize = 4096;
+/// Decisions each candidate's episodes take in all (so `16384 / H`
+/// episodes), within [`FEWEST_EPISODES`] and [`MOST_EPISODES`]: the
+/// differences to tell apart are small (IPPC recon_1: about 0.16, with a
+/// paired standard error of 0.12 at 102 episodes and 0.056 at 409).
+const DECISIONS: usize = 16_384;
 
 /// [`DECISIONS`] on models of at most [`SMALL_MODEL`] states, whose updates
 /// cost little and whose rewards can be rare and large (Tiger), within
@@ -63,35 +76,49 @@ const MOST_SMALL_EPISODES: usize = 8192;
 const FEWEST_EPISODES: usize = 12;
 
 /// The most episodes per candidate.
-const MOST_EPISODES: usize = 256;
+const MOST_EPISODES: usize = 1024;
 
 /// Reused sets tried, the longest first.
 const REUSED_TRIED: usize = 5;
 
-/// Whether a cut solve of `model` gets a selection: not with information
+/// Standard errors of the paired difference by which a candidate must beat
+/// the baseline on the compared episodes.
+pub(super) const CHALLENGE_Z: f64 = 2.0;
+
+/// Whether a finite solve of `model` gets a selection: not with information
 /// rewards or action constraints, whose controllers choose IR values or
 /// respect constraints that the episodes do not model.
 pub(super) fn applies(model: &Model) -> bool {
     model.ir_factors.is_empty() && model.constraints.is_none()
 }
 
-/// A fill of the decisions a cut solve did not reach.
+/// A choice of the vector sets at the decisions of a finite horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Fill {
-    /// QMDP's vectors where the MDP solve has them, the longest set solved
-    /// elsewhere.
+    /// A cut solve's: QMDP's vectors where the MDP solve has them past the
+    /// steps solved, the longest set solved elsewhere.
     Floor,
-    /// The set solved with this many steps to go, at every such decision.
+    /// A cut solve's: the set solved with this many steps to go, at every
+    /// decision past the steps solved.
     Reuse(u32),
+    /// QMDP's vectors at every decision with more than this many steps to
+    /// go where the MDP solve has them, the point backups' sets elsewhere
+    /// (the longest one past the steps solved).
+    Switch(u32),
 }
 
 impl Fill {
     /// The fill in words.
     pub fn describe(self) -> String {
         match self {
-            Fill::Floor => "QMDP's vectors (the anytime floor)".to_string(),
+            Fill::Floor => "QMDP's vectors past the steps solved (the anytime floor)".to_string(),
             Fill::Reuse(j) => format!("the vectors with {j} steps to go"),
+            Fill::Switch(0) => "QMDP's vectors at every decision".to_string(),
+            Fill::Switch(k) => format!(
+                "QMDP's vectors at decisions with more than {k} steps to go, the point \
+                 backups' below"
+            ),
         }
     }
 }
@@ -110,15 +137,18 @@ pub struct Tried {
 /// The outcome of [`select`].
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Selection {
-    /// The fills compared, in the order tried (each on the same episodes).
+    /// The fills compared, in the order tried (each on the same episodes),
+    /// the baseline first.
     pub tried: Vec<Tried>,
     /// Episodes per fill compared.
     pub episodes: usize,
-    /// The fill written (the first of the highest mean).
+    /// The fill written.
     pub chosen: Fill,
-    /// The written policy's estimated value from fresh episodes (`None`
-    /// when the time ran out first).
-    pub estimate: Option<Estimate>,
+    /// The written policy's estimated value.
+    pub estimate: Estimate,
+    /// How the fill of the highest mean compared with the baseline (`None`
+    /// when the baseline had the highest mean, or was the only one tried).
+    pub challenge: Option<Challenge>,
 }
 
 /// A mean return over simulated episodes.
@@ -130,14 +160,29 @@ pub struct Estimate {
     pub standard_error: f64,
     /// Episodes.
     pub episodes: usize,
+    /// Whether they were fresh ones, not those the fills were compared on.
+    pub fresh: bool,
+}
+
+/// A challenger's paired comparison with the baseline.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Challenge {
+    /// The fill of the highest mean.
+    pub fill: Fill,
+    /// Its mean return less the baseline's, on the compared episodes.
+    pub difference: f64,
+    /// Standard error of that paired difference.
+    pub standard_error: f64,
+    /// The same on fresh episodes, when the first test passed and they ran
+    /// in time: (difference, standard error).
+    pub fresh: Option<(f64, f64)>,
 }
 
 /// The stored steps of a horizon-`h` solve whose sets `by_togo[k]` (`k`
 /// steps to go, `by_togo[0]` the zero set) reach `done = by_togo.len() - 1`
-/// steps, with `fill` at the decisions past them (`floor[k]`: QMDP's set for
-/// `k` steps to go, possibly empty). A set's strategies index the set with
-/// one step less to go, which is the next stored step only for `h - t <=
-/// done`: the fill's copies keep none.
+/// steps, with `fill` (`floor[k]`: QMDP's set for `k` steps to go, possibly
+/// empty). A solved set's strategies index the set with one step less to
+/// go, so they are kept only where that set is the next stored step.
 pub(super) fn stored_steps(
     by_togo: &[Vec<Vector>],
     h: usize,
@@ -148,41 +193,86 @@ pub(super) fn stored_steps(
     (0..h)
         .map(|t| {
             let togo = h - t;
-            if togo <= done {
-                return by_togo[togo].clone();
-            }
-            match (fill, floor.get(togo)) {
-                (Fill::Floor, Some(f)) if !f.is_empty() => f.clone(),
-                (Fill::Reuse(j), _) if (j as usize) <= done => {
-                    without_strategies(&by_togo[j as usize])
+            match source(togo, done, floor, fill) {
+                Source::Floor => without_strategies(&floor[togo]),
+                Source::Solved(j) => {
+                    let next_is_own = togo == 1
+                        || (j >= 1 && source(togo - 1, done, floor, fill) == Source::Solved(j - 1));
+                    if next_is_own {
+                        by_togo[j].clone()
+                    } else {
+                        without_strategies(&by_togo[j])
+                    }
                 }
-                _ => without_strategies(&by_togo[done]),
             }
         })
         .collect()
 }
 
-/// The fills worth comparing: the floor when it has a set at some decision
-/// past `done`, then the longest [`REUSED_TRIED`] sets solved.
-fn candidates(floor: &[Vec<Vector>], done: usize, h: usize) -> Vec<Fill> {
-    let mut out = Vec::new();
-    if (done + 1..=h).any(|k| floor.get(k).is_some_and(|f| !f.is_empty())) {
-        out.push(Fill::Floor);
+/// Where a decision's set comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Source {
+    /// QMDP's set for its steps to go.
+    Floor,
+    /// The set solved with this many steps to go.
+    Solved(usize),
+}
+
+/// The source of the set at a decision with `togo` steps to go (see
+/// [`stored_steps`]).
+fn source(togo: usize, done: usize, floor: &[Vec<Vector>], fill: Fill) -> Source {
+    let has_floor = floor.get(togo).is_some_and(|f| !f.is_empty());
+    match fill {
+        Fill::Switch(k) if togo > k as usize && has_floor => Source::Floor,
+        _ if togo <= done => Source::Solved(togo),
+        Fill::Floor if has_floor => Source::Floor,
+        Fill::Reuse(j) if (j as usize) <= done => Source::Solved(j as usize),
+        _ => Source::Solved(done),
     }
-    out.extend(
-        (1..=done)
-            .rev()
-            .take(REUSED_TRIED)
-            .map(|j| Fill::Reuse(j as u32)),
-    );
+}
+
+/// The sources of all `h` decisions.
+fn sources(done: usize, h: usize, floor: &[Vec<Vector>], fill: Fill) -> Vec<Source> {
+    (1..=h).map(|togo| source(togo, done, floor, fill)).collect()
+}
+
+/// The fills worth comparing for a solve with `done` of `h` steps solved,
+/// the baseline first (see the module's documentation): for a cut solve,
+/// QMDP's vectors wherever the MDP solve has them, then those past the
+/// steps solved only, then the longest [`REUSED_TRIED`] sets solved reused;
+/// for a complete one, its own plans, then QMDP's vectors at every
+/// decision, at the first half, the first three quarters and the first
+/// quarter of them. A fill that writes the same sets as one before it is
+/// left out.
+pub(super) fn candidates(floor: &[Vec<Vector>], done: usize, h: usize) -> Vec<Fill> {
+    let fills: Vec<Fill> = if done < h {
+        [Fill::Switch(0), Fill::Floor]
+            .into_iter()
+            .chain((1..=done).rev().take(REUSED_TRIED).map(|j| Fill::Reuse(j as u32)))
+            .collect()
+    } else {
+        [h, 0, h / 2, h / 4, 3 * h / 4]
+            .into_iter()
+            .map(|k| Fill::Switch(k as u32))
+            .collect()
+    };
+    let mut seen: Vec<Vec<Source>> = Vec::new();
+    let mut out = Vec::new();
+    for fill in fills {
+        let s = sources(done, h, floor, fill);
+        if !seen.contains(&s) {
+            seen.push(s);
+            out.push(fill);
+        }
+    }
     out
 }
 
 /// Compares the [`candidates`] on the same episodes until `deadline` (and a
 /// stop request, through the manager's interrupt, which is cleared on
-/// return), and estimates the winner on fresh ones (see the module's
-/// documentation). `None` when fewer than [`FEWEST_EPISODES`] episodes of
-/// the first candidate fit.
+/// return), chooses one and estimates it (see the module's documentation).
+/// `None` when there is nothing to choose, or fewer than
+/// [`FEWEST_EPISODES`] episodes of the baseline fit.
 pub(super) fn select(
     model: &mut Model,
     (seed, gamma): (u64, f64),
@@ -208,7 +298,7 @@ fn compare(
 ) -> AddResult<Option<Selection>> {
     let done = by_togo.len() - 1;
     let fills = candidates(floor, done, h);
-    if fills.is_empty() {
+    if fills.len() < 2 {
         return Ok(None);
     }
     let n = if model.state_count() <= SMALL_MODEL {
@@ -216,6 +306,13 @@ fn compare(
     } else {
         (DECISIONS / h.max(1)).clamp(FEWEST_EPISODES, MOST_EPISODES)
     };
+    // The baseline, whose episodes fix how many each candidate gets, keeps
+    // to its share of the time, so that the others and the fresh runs fit.
+    let runs = fills.len() as u32 + 2;
+    let first_until = deadline.map(|d| {
+        let now = Instant::now();
+        now + d.saturating_duration_since(now) / runs
+    });
     let mut seeder = StdRng::seed_from_u64(seed ^ 0x7365_6c65_6374);
     let seeds: Vec<u64> = (0..2 * n).map(|_| seeder.gen()).collect();
     let (compared, fresh) = seeds.split_at(n);
@@ -239,14 +336,23 @@ fn compare(
         plan: plan.as_ref(),
     };
     let mut tried = Vec::new();
+    let mut all_returns: Vec<Vec<f64>> = Vec::new();
     let mut episodes = n;
     for fill in fills {
         let t0 = Instant::now();
         let steps = stored_steps(by_togo, h, floor, fill);
-        let (returns, complete) = returns(model, (gamma, h), &sim, &steps, &compared[..episodes])?;
-        if !complete {
-            // Out of time. The first candidate's episodes so far fix how many
-            // the others would get; a later candidate cut short is dropped.
+        let until = if tried.is_empty() { first_until } else { None };
+        let (returns, ran) = returns(
+            model,
+            (gamma, h),
+            &sim,
+            &steps,
+            (&compared[..episodes], until),
+        )?;
+        if ran != Ran::All {
+            // Out of time (its share, for the baseline). The baseline's
+            // episodes so far fix how many the others get; a later
+            // candidate cut short is dropped.
             if tried.is_empty() && returns.len() >= FEWEST_EPISODES {
                 episodes = returns.len();
                 let (mean, standard_error) = mean_and_error(&returns);
@@ -255,6 +361,10 @@ fn compare(
                     mean,
                     standard_error,
                 });
+                all_returns.push(returns);
+                if ran == Ran::Until {
+                    continue;
+                }
             }
             break;
         }
@@ -264,54 +374,87 @@ fn compare(
             mean,
             standard_error,
         });
-        // Stop when the next candidate and the estimate (about as long each)
-        // would not fit before the deadline.
-        if deadline.is_some_and(|d| Instant::now() + 2 * t0.elapsed() > d) {
+        all_returns.push(returns);
+        // Stop when the next candidate and the two fresh runs (about as long
+        // each) would not fit.
+        if deadline.is_some_and(|d| Instant::now() + 3 * t0.elapsed() > d) {
             break;
         }
     }
     if tried.is_empty() {
         return Ok(None);
     }
-    let chosen = tried
+    let best = tried
         .iter()
-        .fold(None::<&Tried>, |best, x| match best {
-            Some(b) if b.mean >= x.mean => Some(b),
-            _ => Some(x),
+        .enumerate()
+        .fold(None::<(usize, &Tried)>, |best, (i, x)| match best {
+            Some((_, b)) if b.mean >= x.mean => best,
+            _ => Some((i, x)),
         })
-        .map(|t| t.fill)
+        .map(|(i, _)| i)
         .expect("at least one fill tried");
-    if let [only] = tried.as_slice() {
-        // One fill tried: its episodes' mean is not the best of several, so
-        // it is the estimate (no fresh episodes needed).
-        let estimate = Some(Estimate {
-            mean: only.mean,
-            standard_error: only.standard_error,
-            episodes,
-        });
+    // The baseline's own episodes estimate it when it is kept.
+    let kept = Estimate {
+        mean: tried[0].mean,
+        standard_error: tried[0].standard_error,
+        episodes,
+        fresh: false,
+    };
+    if best == 0 {
+        let chosen = tried[0].fill;
         return Ok(Some(Selection {
             tried,
             episodes,
             chosen,
-            estimate,
+            estimate: kept,
+            challenge: None,
         }));
     }
-    let steps = stored_steps(by_togo, h, floor, chosen);
-    let (r, complete) = returns(model, (gamma, h), &sim, &steps, &fresh[..episodes])?;
-    let estimate = complete.then(|| {
-        let (mean, standard_error) = mean_and_error(&r);
-        Estimate {
-            mean,
-            standard_error,
-            episodes: r.len(),
+    let (difference, standard_error) = paired(&all_returns[best], &all_returns[0]);
+    let mut challenge = Challenge {
+        fill: tried[best].fill,
+        difference,
+        standard_error,
+        fresh: None,
+    };
+    let mut chosen = 0;
+    let mut estimate = kept;
+    if difference > CHALLENGE_Z * standard_error {
+        let fresh = &fresh[..episodes];
+        let base = stored_steps(by_togo, h, floor, tried[0].fill);
+        let (rb, ran_b) = returns(model, (gamma, h), &sim, &base, (fresh, None))?;
+        if ran_b == Ran::All {
+            let other = stored_steps(by_togo, h, floor, tried[best].fill);
+            let (rc, ran_c) = returns(model, (gamma, h), &sim, &other, (fresh, None))?;
+            if ran_c == Ran::All {
+                let (d, e) = paired(&rc, &rb);
+                challenge.fresh = Some((d, e));
+                if d > 0.0 {
+                    chosen = best;
+                }
+                let (mean, standard_error) = mean_and_error(if d > 0.0 { &rc } else { &rb });
+                estimate = Estimate {
+                    mean,
+                    standard_error,
+                    episodes,
+                    fresh: true,
+                };
+            }
         }
-    });
+    }
     Ok(Some(Selection {
+        chosen: tried[chosen].fill,
         tried,
         episodes,
-        chosen,
         estimate,
+        challenge: Some(challenge),
     }))
+}
+
+/// The mean of `a[i] - b[i]` and its standard error.
+fn paired(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    mean_and_error(&d)
 }
 
 /// What the episodes start from and how they sample and update.
@@ -324,19 +467,33 @@ struct Sim<'a> {
     plan: Option<&'a FactoredPlan>,
 }
 
+/// Whether [`returns`] ran every episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Ran {
+    /// All of them.
+    All,
+    /// Those before its `until`.
+    Until,
+    /// Those before the manager's interrupt (the deadline or a stop).
+    Interrupted,
+}
+
 /// Each seeded episode's discounted return under `steps`, and whether all
-/// of them ran (else the manager's interrupt stopped them: the returns of the
-/// episodes before).
+/// of them ran (else the manager's interrupt, or `until` between episodes,
+/// stopped them: the returns of the episodes before).
 fn returns(
     model: &mut Model,
     (gamma, h): (f64, usize),
     sim: &Sim<'_>,
     steps: &[Vec<Vector>],
-    seeds: &[u64],
-) -> AddResult<(Vec<f64>, bool)> {
+    (seeds, until): (&[u64], Option<Instant>),
+) -> AddResult<(Vec<f64>, Ran)> {
     let mut out = Vec::with_capacity(seeds.len());
     let acting = Acting::Steps(steps);
     for (e, &seed) in seeds.iter().enumerate() {
+        if until.is_some_and(|u| Instant::now() > u) {
+            return Ok((out, Ran::Until));
+        }
         let start = &sim.starts[e % sim.starts.len()];
         let r = episode_with(
             model,
@@ -347,10 +504,10 @@ fn returns(
         );
         match unless_interrupted(r)? {
             Some((_, rets)) => out.push(*rets.last().expect("a return per decision")),
-            None => return Ok((out, false)),
+            None => return Ok((out, Ran::Interrupted)),
         }
     }
-    Ok((out, true))
+    Ok((out, Ran::All))
 }
 
 #[cfg(test)]
@@ -371,30 +528,80 @@ mod tests {
     #[test]
     fn fills_put_the_floor_or_one_reused_set_past_the_steps_solved() {
         let mut m = add::Manager::new();
-        // Three steps solved of a horizon of 6; the floor has sets for 4 and 5
-        // steps to go only.
+        // Three steps solved of a horizon of 6; the floor has sets for 2, 4
+        // and 5 steps to go only.
         let by_togo: Vec<Vec<Vector>> = (0..4).map(|k| set(&mut m, k as f64, k)).collect();
         let mut floor = vec![Vec::new(); 7];
+        floor[2] = set(&mut m, 20.0, 20);
         floor[4] = set(&mut m, 40.0, 40);
         floor[5] = set(&mut m, 50.0, 50);
         let actions =
             |steps: &[Vec<Vector>]| -> Vec<usize> { steps.iter().map(|s| s[0].action).collect() };
+        let kept = |steps: &[Vec<Vector>]| -> Vec<bool> {
+            steps.iter().map(|s| s[0].strategy.is_some()).collect()
+        };
         // Decision t has 6 - t steps to go: 6, 5, 4 are past the steps solved.
         let f = stored_steps(&by_togo, 6, &floor, Fill::Floor);
         assert_eq!(actions(&f), vec![3, 50, 40, 3, 2, 1]);
+        // The solved steps keep their strategies; QMDP's sets have none.
+        assert_eq!(kept(&f), vec![false, false, false, true, true, true]);
         let r = stored_steps(&by_togo, 6, &floor, Fill::Reuse(2));
         assert_eq!(actions(&r), vec![2, 2, 2, 3, 2, 1]);
-        // The fill's copies keep no strategies; the solved steps keep theirs.
-        assert!(r[..3].iter().all(|s| s[0].strategy.is_none()));
-        assert!(r[3..].iter().all(|s| s[0].strategy.is_some()));
+        // The reused copies keep none: the next step is not their own.
+        assert_eq!(kept(&r), vec![false, false, false, true, true, true]);
+        // QMDP wherever the floor has a set: a solved set followed by one of
+        // QMDP's loses its strategies.
+        let q = stored_steps(&by_togo, 6, &floor, Fill::Switch(0));
+        assert_eq!(actions(&q), vec![3, 50, 40, 3, 20, 1]);
+        assert_eq!(kept(&q), vec![false, false, false, false, false, true]);
         assert_eq!(
             candidates(&floor, 3, 6),
-            vec![Fill::Floor, Fill::Reuse(3), Fill::Reuse(2), Fill::Reuse(1)]
+            vec![
+                Fill::Switch(0),
+                Fill::Floor,
+                Fill::Reuse(3),
+                Fill::Reuse(2),
+                Fill::Reuse(1)
+            ]
         );
-        // No floor past the steps solved: only reused sets, the longest first,
-        // at most REUSED_TRIED.
-        let none = vec![Vec::new(); 7];
-        assert_eq!(candidates(&none, 3, 6)[0], Fill::Reuse(3));
+        // Without a floor set among the steps solved, QMDP everywhere is the
+        // floor: it is left out.
+        floor[2] = Vec::new();
+        assert_eq!(candidates(&floor, 3, 6)[..2], [Fill::Switch(0), Fill::Reuse(3)]);
+        // No floor at all: only reused sets, the longest first, at most
+        // REUSED_TRIED.
+        let none = vec![Vec::new(); 21];
+        assert_eq!(candidates(&none, 3, 6)[0], Fill::Switch(0));
+        assert_eq!(candidates(&none, 3, 6)[1], Fill::Reuse(2));
         assert_eq!(candidates(&none, 9, 20).len(), REUSED_TRIED);
+    }
+
+    #[test]
+    fn a_complete_solve_is_compared_with_qmdp_at_its_first_decisions() {
+        let mut m = add::Manager::new();
+        let by_togo: Vec<Vec<Vector>> = (0..5).map(|k| set(&mut m, k as f64, k)).collect();
+        let mut floor = vec![Vec::new(); 5];
+        for (k, f) in floor.iter_mut().enumerate().skip(1) {
+            *f = set(&mut m, 10.0 * k as f64, 10 * k);
+        }
+        // Its own plans first (the baseline), then QMDP at every decision,
+        // at the first half, the first three quarters and the first quarter.
+        assert_eq!(
+            candidates(&floor, 4, 4),
+            vec![
+                Fill::Switch(4),
+                Fill::Switch(0),
+                Fill::Switch(2),
+                Fill::Switch(1),
+                Fill::Switch(3)
+            ]
+        );
+        let own = stored_steps(&by_togo, 4, &floor, Fill::Switch(4));
+        assert_eq!(own, stored_steps(&by_togo, 4, &floor, Fill::Floor));
+        assert!(own.iter().all(|s| s[0].strategy.is_some()));
+        let half = stored_steps(&by_togo, 4, &floor, Fill::Switch(2));
+        assert_eq!(half.iter().map(|s| s[0].action).collect::<Vec<_>>(), vec![40, 30, 2, 1]);
+        // No floor: nothing to compare.
+        assert_eq!(candidates(&vec![Vec::new(); 5], 4, 4), vec![Fill::Switch(4)]);
     }
 }

@@ -1,6 +1,7 @@
 //! The result of a solve (one vector set, or one per decision step) and its
 //! checkpoints.
 
+use super::selection::Fill;
 use add::{Add, AddResult, Roots};
 
 use crate::model::Model;
@@ -215,10 +216,25 @@ impl PerseusSolution {
             };
         };
         if k >= h {
-            return format!(
-                "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum, \
-                 the value of their conditional plans"
-            );
+            return match self.selection.as_ref().map(|s| s.chosen) {
+                Some(Fill::Switch(j)) if j < h => format!(
+                    "V(b0) of the point backups' first-step vectors: a lower bound on the \
+                     {h}-step optimum, the value of their conditional plans; not the value of \
+                     the policy written, whose first {} decisions act as QMDP does instead{}",
+                    h - j,
+                    self.estimate_clause()
+                ),
+                Some(_) => format!(
+                    "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum \
+                     and on the value of the policy written, the value of their conditional \
+                     plans{}",
+                    self.estimate_clause()
+                ),
+                None => format!(
+                    "V(b0) of the first step's vectors: a lower bound on the {h}-step optimum, \
+                     the value of their conditional plans"
+                ),
+            };
         }
         // Decisions past the point backups: completed by plans, or the floor's.
         if self.completion.is_some_and(|c| c.written) {
@@ -241,16 +257,20 @@ impl PerseusSolution {
                 }
             );
         }
-        let first = match (
-            self.qmdp_decisions,
-            self.selection.as_ref().map(|s| s.chosen),
-        ) {
-            (0, Some(super::selection::Fill::Reuse(j))) if j < k => {
+        let first = match (self.qmdp_decisions, self.selection.as_ref().map(|s| s.chosen)) {
+            (0, Some(Fill::Reuse(j))) if j < k => {
                 format!(
                     "its first {} decisions reuse the vectors with {j} steps to go",
                     h - k
                 )
             }
+            (q, Some(Fill::Switch(_))) if q == h => {
+                format!("all its {h} decisions act as QMDP does")
+            }
+            (q, Some(Fill::Switch(_))) => format!(
+                "{q} of its {h} decisions act as QMDP does (those the MDP solve reached), \
+                 the others take the point backups' vectors"
+            ),
             (0, _) => format!("its first {} decisions reuse those vectors", h - k),
             (q, _) if q == h - k => format!("its first {q} decisions act as QMDP does"),
             (q, _) => format!(
@@ -311,25 +331,16 @@ impl PerseusSolution {
         let Some(sel) = &self.selection else {
             return "; simulate to measure it".to_string();
         };
-        let chosen = match sel.tried.len() {
-            1 => String::new(),
-            n => format!(
-                ", chosen among {n} fills by their mean return over the same {} simulated \
-                 episodes",
-                sel.episodes
-            ),
-        };
-        match sel.estimate {
-            Some(e) => format!(
-                "{chosen}; {} {}simulated episodes on the solver's factored beliefs estimate \
-                 it at {:.6}, standard error {:.6}; simulate to check it",
-                e.episodes,
-                if sel.tried.len() > 1 { "fresh " } else { "" },
-                e.mean,
-                e.standard_error
-            ),
-            None => format!("{chosen}; simulate to measure it"),
-        }
+        let e = sel.estimate;
+        format!(
+            "; {}; {} {}simulated episodes on the solver's factored beliefs estimate it at \
+             {:.6}, standard error {:.6}; simulate to check it",
+            selection_clause(sel),
+            e.episodes,
+            if e.fresh { "fresh " } else { "" },
+            e.mean,
+            e.standard_error
+        )
     }
 
     /// The completion's comparison with the floor, when there was one.
@@ -417,5 +428,57 @@ impl PerseusSolution {
             selection: sol.selection.clone(),
             series: Vec::new(),
         })
+    }
+}
+
+/// How a selection chose the fill written, in words.
+fn selection_clause(sel: &super::selection::Selection) -> String {
+    let base = sel.tried[0].fill;
+    let others = sel.tried.len() - 1;
+    let n = sel.episodes;
+    match sel.challenge {
+        _ if others == 0 => format!(
+            "{} is written: no other fill was compared in time",
+            base.describe()
+        ),
+        None => format!(
+            "{} is written: it had the highest mean return of {} fills on the same {n} \
+             simulated episodes",
+            base.describe(),
+            others + 1
+        ),
+        Some(c) if sel.chosen == base => format!(
+            "{} is written: of {} fills on the same {n} simulated episodes, the highest mean, \
+             {}'s, beat it by {:.6} (standard error of the paired difference {:.6}){}",
+            base.describe(),
+            others + 1,
+            c.fill.describe(),
+            c.difference,
+            c.standard_error,
+            match c.fresh {
+                Some((d, e)) => format!(
+                    ", then by {d:.6} (standard error {e:.6}) on fresh episodes, not above zero"
+                ),
+                None if c.difference > super::selection::CHALLENGE_Z * c.standard_error => {
+                    ", and its fresh episodes did not fit in the time".to_string()
+                }
+                None => format!(
+                    ", not by {} standard errors",
+                    super::selection::CHALLENGE_Z
+                ),
+            }
+        ),
+        Some(c) => format!(
+            "{} is written instead of {}: it had the highest mean of {} fills on the same {n} \
+             simulated episodes, above by {:.6} (standard error of the paired difference \
+             {:.6}), then by {:.6} (standard error {:.6}) on fresh episodes",
+            c.fill.describe(),
+            base.describe(),
+            others + 1,
+            c.difference,
+            c.standard_error,
+            c.fresh.map_or(f64::NAN, |x| x.0),
+            c.fresh.map_or(f64::NAN, |x| x.1),
+        ),
     }
 }
