@@ -259,7 +259,11 @@ fn a_complete_solve_has_no_floor_decisions() {
     );
     let b0 = Belief::initial(&m);
     let exact = exact_return(&mut m, &sol.steps, 0, &b0, sol.discount);
-    assert!(sol.initial_value <= exact + 1e-9, "{} vs {exact}", sol.initial_value);
+    assert!(
+        sol.initial_value <= exact + 1e-9,
+        "{} vs {exact}",
+        sol.initial_value
+    );
 }
 
 #[test]
@@ -297,7 +301,10 @@ fn a_complete_solve_at_too_few_points_acts_as_qmdp_where_that_is_clearly_better(
     // estimate is within four standard errors of its value.
     let b0 = Belief::initial(&m);
     let exact = exact_return(&mut m, &sol.steps, 0, &b0, sol.discount);
-    assert!(exact > plans_value + 1.0, "{exact} vs the plans' {plans_value}");
+    assert!(
+        exact > plans_value + 1.0,
+        "{exact} vs the plans' {plans_value}"
+    );
     let e = sel.estimate;
     assert!(e.fresh);
     assert!(
@@ -349,8 +356,13 @@ fn a_cut_solve_estimates_the_written_policys_value() {
         Some(c) => {
             assert_eq!(c.fill, first_best.fill);
             assert!((c.difference - (first_best.mean - sel.tried[0].mean)).abs() < 1e-9);
-            let passed = c.difference > 2.0 * c.standard_error && c.fresh.is_some_and(|f| f.0 > 0.0);
-            let expected = if passed { c.fill } else { perseus::Fill::Switch(0) };
+            let passed =
+                c.difference > 2.0 * c.standard_error && c.fresh.is_some_and(|f| f.0 > 0.0);
+            let expected = if passed {
+                c.fill
+            } else {
+                perseus::Fill::Switch(0)
+            };
             assert_eq!(sel.chosen, expected, "{c:?}");
         }
     }

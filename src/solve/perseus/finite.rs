@@ -237,7 +237,8 @@ pub(super) fn finite(
             reason = interrupted.unwrap_or(reason);
             break;
         }
-        let selection = if done < h as usize && opts.select_fill && super::selection::applies(model) {
+        let selection = if done < h as usize && opts.select_fill && super::selection::applies(model)
+        {
             let deadline = clock
                 .grace()
                 .map(|t| std::time::Instant::now() + t.saturating_sub(clock_prefix_share(clock)));

@@ -233,7 +233,9 @@ fn source(togo: usize, done: usize, floor: &[Vec<Vector>], fill: Fill) -> Source
 
 /// The sources of all `h` decisions.
 fn sources(done: usize, h: usize, floor: &[Vec<Vector>], fill: Fill) -> Vec<Source> {
-    (1..=h).map(|togo| source(togo, done, floor, fill)).collect()
+    (1..=h)
+        .map(|togo| source(togo, done, floor, fill))
+        .collect()
 }
 
 /// The fills worth comparing for a solve with `done` of `h` steps solved,
@@ -248,7 +250,12 @@ pub(super) fn candidates(floor: &[Vec<Vector>], done: usize, h: usize) -> Vec<Fi
     let fills: Vec<Fill> = if done < h {
         [Fill::Switch(0), Fill::Floor]
             .into_iter()
-            .chain((1..=done).rev().take(REUSED_TRIED).map(|j| Fill::Reuse(j as u32)))
+            .chain(
+                (1..=done)
+                    .rev()
+                    .take(REUSED_TRIED)
+                    .map(|j| Fill::Reuse(j as u32)),
+            )
             .collect()
     } else {
         [h, 0, h / 2, h / 4, 3 * h / 4]
@@ -479,8 +486,9 @@ enum Ran {
 }
 
 /// Each seeded episode's discounted return under `steps`, and whether all
-/// of them ran (else the manager's interrupt, or `until` between episodes,
-/// stopped them: the returns of the episodes before).
+/// of them ran (else the manager's interrupt, or `until` between episodes
+/// once [`FEWEST_EPISODES`] ran, stopped them: the returns of the episodes
+/// before).
 fn returns(
     model: &mut Model,
     (gamma, h): (f64, usize),
@@ -491,7 +499,7 @@ fn returns(
     let mut out = Vec::with_capacity(seeds.len());
     let acting = Acting::Steps(steps);
     for (e, &seed) in seeds.iter().enumerate() {
-        if until.is_some_and(|u| Instant::now() > u) {
+        if out.len() >= FEWEST_EPISODES && until.is_some_and(|u| Instant::now() > u) {
             return Ok((out, Ran::Until));
         }
         let start = &sim.starts[e % sim.starts.len()];
@@ -567,7 +575,10 @@ mod tests {
         // Without a floor set among the steps solved, QMDP everywhere is the
         // floor: it is left out.
         floor[2] = Vec::new();
-        assert_eq!(candidates(&floor, 3, 6)[..2], [Fill::Switch(0), Fill::Reuse(3)]);
+        assert_eq!(
+            candidates(&floor, 3, 6)[..2],
+            [Fill::Switch(0), Fill::Reuse(3)]
+        );
         // No floor at all: only reused sets, the longest first, at most
         // REUSED_TRIED.
         let none = vec![Vec::new(); 21];
@@ -600,8 +611,14 @@ mod tests {
         assert_eq!(own, stored_steps(&by_togo, 4, &floor, Fill::Floor));
         assert!(own.iter().all(|s| s[0].strategy.is_some()));
         let half = stored_steps(&by_togo, 4, &floor, Fill::Switch(2));
-        assert_eq!(half.iter().map(|s| s[0].action).collect::<Vec<_>>(), vec![40, 30, 2, 1]);
+        assert_eq!(
+            half.iter().map(|s| s[0].action).collect::<Vec<_>>(),
+            vec![40, 30, 2, 1]
+        );
         // No floor: nothing to compare.
-        assert_eq!(candidates(&vec![Vec::new(); 5], 4, 4), vec![Fill::Switch(4)]);
+        assert_eq!(
+            candidates(&vec![Vec::new(); 5], 4, 4),
+            vec![Fill::Switch(4)]
+        );
     }
 }

@@ -257,7 +257,10 @@ impl PerseusSolution {
                 }
             );
         }
-        let first = match (self.qmdp_decisions, self.selection.as_ref().map(|s| s.chosen)) {
+        let first = match (
+            self.qmdp_decisions,
+            self.selection.as_ref().map(|s| s.chosen),
+        ) {
             (0, Some(Fill::Reuse(j))) if j < k => {
                 format!(
                     "its first {} decisions reuse the vectors with {j} steps to go",
@@ -462,10 +465,7 @@ fn selection_clause(sel: &super::selection::Selection) -> String {
                 None if c.difference > super::selection::CHALLENGE_Z * c.standard_error => {
                     ", and its fresh episodes did not fit in the time".to_string()
                 }
-                None => format!(
-                    ", not by {} standard errors",
-                    super::selection::CHALLENGE_Z
-                ),
+                None => format!(", not by {} standard errors", super::selection::CHALLENGE_Z),
             }
         ),
         Some(c) => format!(
