@@ -316,11 +316,17 @@ fn a_complete_solve_at_too_few_points_acts_as_qmdp_where_that_is_clearly_better(
         meaning.contains("not the value of the policy written"),
         "{meaning}"
     );
-    // The file loads and its controller acts.
+    // The file loads, and `simulate` with the estimate's seed runs the same
+    // episodes.
     let f = sol.to_policy(&m, vec![]).unwrap();
     let mut ctrl = sperseus::run::Controller::new(m, &f).unwrap();
-    ctrl.reset().unwrap();
-    ctrl.action().unwrap();
+    let opts = sperseus::run::simulate::SimOptions {
+        episodes: e.episodes as u64,
+        steps: H as u64,
+        seed: e.seed,
+    };
+    let res = sperseus::run::simulate::simulate(&mut ctrl, &opts, None).unwrap();
+    assert_eq!(res.mean_discounted(), e.mean);
 }
 
 #[test]

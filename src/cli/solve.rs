@@ -611,8 +611,8 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         if let Some(e) = report.selection.as_ref().map(|s| s.estimate) {
             eprintln!(
                 "note: V(b0) bounds the optimum; the policy written is estimated at {:.6} \
-                 (standard error {:.6}, {} simulated episodes on factored beliefs)",
-                e.mean, e.standard_error, e.episodes
+                 (standard error {:.6}, the {} episodes of `simulate --seed {}`)",
+                e.mean, e.standard_error, e.episodes, e.seed
             );
         }
     }

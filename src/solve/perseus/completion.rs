@@ -33,7 +33,7 @@
 
 use std::time::Instant;
 
-use add::{Add, AddError, AddResult};
+use add::{Add, AddResult};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
@@ -42,8 +42,6 @@ use super::point_backup::{backup, prepare_backups};
 use super::projections::Projections;
 use super::sampling::best_at;
 use crate::model::Model;
-use crate::run::belief::BeliefError;
-use crate::run::factored::FactoredPlan;
 use crate::run::simulate::mean_ci;
 use crate::solve::factored::{sample_state, sample_step, sampling_order, FactoredBelief};
 use crate::solve::unless_interrupted;
@@ -96,13 +94,11 @@ pub(super) struct FloorEpisodes {
 }
 
 /// How the episodes choose actions: as the floor does (QMDP's vector best at
-/// the belief; QMDP's state policy where the floor has no set), by the
-/// sets `by_togo` (`by_togo[j]` with `j` steps to go), or by stored steps
-/// (`steps[t]` at decision `t`, as the written policy's controller does).
-pub(super) enum Acting<'a> {
+/// the belief; QMDP's state policy where the floor has no set), or by the
+/// sets `by_togo` (`by_togo[j]` with `j` steps to go).
+enum Acting<'a> {
     Floor(&'a [Vec<Vector>], &'a [Add]),
     Plans(&'a [Vec<Vector>]),
-    Steps(&'a [Vec<Vector>]),
 }
 
 impl Acting<'_> {
@@ -117,10 +113,6 @@ impl Acting<'_> {
         Ok(match *self {
             Acting::Plans(by_togo) => {
                 let set = &by_togo[togo];
-                set[best_at(model, b, set)?.0].action
-            }
-            Acting::Steps(steps) => {
-                let set = &steps[t];
                 set[best_at(model, b, set)?.0].action
             }
             Acting::Floor(floor, qmdp) => match floor.get(togo) {
@@ -141,25 +133,6 @@ fn episode(
     acting: &Acting<'_>,
     (orders, decisions): (&[Vec<usize>], usize),
 ) -> AddResult<(Vec<FactoredBelief>, Vec<f64>)> {
-    episode_with(
-        model,
-        (seed, gamma, h),
-        start,
-        (acting, None),
-        (orders, decisions),
-    )
-}
-
-/// [`episode`] whose beliefs are updated by `plan` (the run-time factored
-/// update, [`FactoredPlan`]) when given, else by the solver's
-/// [`FactoredBelief::update`] (the exact update's marginals).
-pub(super) fn episode_with(
-    model: &mut Model,
-    (seed, gamma, h): (u64, f64, usize),
-    start: &FactoredBelief,
-    (acting, plan): (&Acting<'_>, Option<&FactoredPlan>),
-    (orders, decisions): (&[Vec<usize>], usize),
-) -> AddResult<(Vec<FactoredBelief>, Vec<f64>)> {
     let mut rng = StdRng::seed_from_u64(seed);
     let mut b = start.clone();
     let mut s = sample_state(&mut rng, &b);
@@ -177,16 +150,7 @@ pub(super) fn episode_with(
         ret += discount * model.mgr.eval(model.actions[a].reward, &assign)?;
         discount *= gamma;
         let (s2, o) = sample_step(model, &mut rng, &s, a, &orders[a])?;
-        let next = match plan {
-            None => b.update(model, a, &o)?,
-            Some(p) => match p.update(model, &b, a, &o) {
-                Ok(x) => Some(x),
-                Err(BeliefError::ImpossibleObservation { .. }) => None,
-                Err(BeliefError::Add(e)) => return Err(e),
-                Err(e) => return Err(AddError::Invalid(e.to_string())),
-            },
-        };
-        let Some((b2, _)) = next else {
+        let Some((b2, _)) = b.update(model, a, &o)? else {
             return Ok((beliefs, returns));
         };
         s = s2;
@@ -199,7 +163,7 @@ pub(super) fn episode_with(
 
 /// The starting beliefs of the episodes: `b0`, and the model's extra initial
 /// beliefs, in turn.
-pub(super) fn starts(model: &mut Model, b0: &FactoredBelief) -> AddResult<Vec<FactoredBelief>> {
+fn starts(model: &mut Model, b0: &FactoredBelief) -> AddResult<Vec<FactoredBelief>> {
     let mut starts = vec![b0.clone()];
     for (_, f) in model.extra_inits.clone() {
         starts.push(FactoredBelief::from_joint(model, f)?);
@@ -207,8 +171,7 @@ pub(super) fn starts(model: &mut Model, b0: &FactoredBelief) -> AddResult<Vec<Fa
     Ok(starts)
 }
 
-/// Each action's order of sampling the next-state variables.
-pub(super) fn orders(model: &mut Model) -> AddResult<Vec<Vec<usize>>> {
+fn orders(model: &mut Model) -> AddResult<Vec<Vec<usize>>> {
     (0..model.actions.len())
         .map(|a| sampling_order(model, a))
         .collect()

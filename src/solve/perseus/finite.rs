@@ -245,7 +245,6 @@ pub(super) fn finite(
             select(
                 model,
                 (opts.seed, ctx.gamma),
-                b0,
                 (&by_togo, floor, h as usize),
                 (deadline, clock.stop_flag()),
             )?
@@ -332,7 +331,7 @@ pub(super) fn finite(
         && opts.select_fill
         && super::selection::applies(model)
     {
-        sol = with_switch_selection(model, (opts.seed, ctx.gamma), b0, sol, floor, clock)?;
+        sol = with_switch_selection(model, (opts.seed, ctx.gamma), sol, floor, clock)?;
     }
     if reason != StopReason::HorizonReached {
         sol.stop_reason = reason;
@@ -349,7 +348,6 @@ pub(super) fn finite(
 fn with_switch_selection(
     model: &mut Model,
     (seed, gamma): (u64, f64),
-    b0: &FactoredBelief,
     mut sol: PerseusSolution,
     floor: &[Vec<Vector>],
     clock: &Clock,
@@ -363,7 +361,6 @@ fn with_switch_selection(
     let Some(sel) = select(
         model,
         (seed, gamma),
-        b0,
         (&by_togo, floor, h),
         (deadline, clock.stop_flag()),
     )?

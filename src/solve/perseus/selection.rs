@@ -18,9 +18,13 @@
 //! Each case has a baseline: QMDP's vectors wherever the MDP solve has them
 //! for a cut solve (the anytime floor), the solve's own plans for a
 //! complete one (whose value the report's V(b0) bounds from below). Every
-//! candidate runs the same seeded episodes (common random numbers, on the
-//! solver's factored beliefs, acting as the written policy's controller
-//! does: the vector best at the belief). The candidate of the highest mean
+//! candidate runs the same seeded episodes (common random numbers) as
+//! `simulate` runs them: the written policy's own controller, with its
+//! belief tracking (`--belief auto`), on a replica of the model so that
+//! its garbage collection leaves the solver's diagrams alone. (The solver's
+//! factored beliefs were used before and misled: on IPPC recon_1 they
+//! rated the plans 4.08 and QMDP 4.25, where `simulate` gives 3.77 and
+//! 4.28.) The candidate of the highest mean
 //! replaces the baseline only if it beats it by more than [`CHALLENGE_Z`]
 //! standard errors of the paired difference, and then again, by any margin,
 //! on fresh episodes (the best of several noisy means is biased upwards).
@@ -28,23 +32,24 @@
 //! The written candidate's mean and standard error on fresh episodes (or,
 //! for a baseline kept, on the compared ones: it was kept, not chosen for
 //! its mean) are the estimate of the written policy's value that the report
-//! gives. It is an estimate, not a bound; `simulate` (on the controller's
-//! own belief tracking) stays the check. The bound on the optimum that the
+//! gives, with the seed that makes `simulate` run the same episodes. It is
+//! an estimate, not a bound. The bound on the optimum that the
 //! report gives stays V(b0), or the open-loop-prefix one for a cut solve
 //! ([`super::prefix`]).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use add::AddResult;
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
+use add::{AddError, AddResult};
 
-use super::completion::{episode_with, mean_and_error, orders, starts, Acting};
+use super::completion::mean_and_error;
 use super::solution::without_strategies;
 use crate::model::Model;
-use crate::run::factored::{factored_refusal, FactoredPlan};
-use crate::solve::factored::FactoredBelief;
-use crate::solve::unless_interrupted;
+use crate::policy::{PolicyFile, SolverInfo};
+use crate::run::simulate::{simulate_hooked, SimHooks, SimOptions};
+use crate::run::Controller;
+use crate::solve::StopFlag;
 use crate::vectors::Vector;
 
 /// The share of a time limit kept back for the selection (the point
@@ -109,12 +114,13 @@ pub enum Fill {
 }
 
 impl Fill {
-    /// The fill in words.
-    pub fn describe(self) -> String {
+    /// The fill in words, in a solve of horizon `h`.
+    pub fn describe(self, h: u32) -> String {
         match self {
             Fill::Floor => "QMDP's vectors past the steps solved (the anytime floor)".to_string(),
             Fill::Reuse(j) => format!("the vectors with {j} steps to go"),
             Fill::Switch(0) => "QMDP's vectors at every decision".to_string(),
+            Fill::Switch(k) if k >= h => "the point backups' plans at every decision".to_string(),
             Fill::Switch(k) => format!(
                 "QMDP's vectors at decisions with more than {k} steps to go, the point \
                  backups' below"
@@ -162,6 +168,9 @@ pub struct Estimate {
     pub episodes: usize,
     /// Whether they were fresh ones, not those the fills were compared on.
     pub fresh: bool,
+    /// The seed of the episodes: `simulate --seed SEED --episodes EPISODES`
+    /// on the written policy (with `--belief auto`) runs the same ones.
+    pub seed: u64,
 }
 
 /// A challenger's paired comparison with the baseline.
@@ -283,25 +292,8 @@ pub(super) fn candidates(floor: &[Vec<Vector>], done: usize, h: usize) -> Vec<Fi
 pub(super) fn select(
     model: &mut Model,
     (seed, gamma): (u64, f64),
-    b0: &FactoredBelief,
     (by_togo, floor, h): (&[Vec<Vector>], &[Vec<Vector>], usize),
-    (deadline, stop): (
-        Option<Instant>,
-        std::sync::Arc<std::sync::atomic::AtomicBool>,
-    ),
-) -> AddResult<Option<Selection>> {
-    model.mgr.set_interrupt(deadline, Some(stop));
-    let r = compare(model, (seed, gamma), b0, (by_togo, floor, h), deadline);
-    model.mgr.set_interrupt(None, None);
-    r
-}
-
-fn compare(
-    model: &mut Model,
-    (seed, gamma): (u64, f64),
-    b0: &FactoredBelief,
-    (by_togo, floor, h): (&[Vec<Vector>], &[Vec<Vector>], usize),
-    deadline: Option<Instant>,
+    (deadline, stop): (Option<Instant>, Arc<AtomicBool>),
 ) -> AddResult<Option<Selection>> {
     let done = by_togo.len() - 1;
     let fills = candidates(floor, done, h);
@@ -320,28 +312,10 @@ fn compare(
         let now = Instant::now();
         now + d.saturating_duration_since(now) / runs
     });
-    let mut seeder = StdRng::seed_from_u64(seed ^ 0x7365_6c65_6374);
-    let seeds: Vec<u64> = (0..2 * n).map(|_| seeder.gen()).collect();
-    let (compared, fresh) = seeds.split_at(n);
-    let starts = starts(model, b0)?;
-    let orders = orders(model)?;
-    // The run-time factored update where it applies (much cheaper than the
-    // solver's on large models), except on small ones, which the
-    // controller tracks exactly.
-    let plan = if model.state_count() > SMALL_MODEL && factored_refusal(model).is_none() {
-        match FactoredPlan::new(model) {
-            Ok(p) => Some(p),
-            Err(crate::run::belief::BeliefError::Add(e)) => return Err(e),
-            Err(_) => None,
-        }
-    } else {
-        None
-    };
-    let sim = Sim {
-        starts: &starts,
-        orders: &orders,
-        plan: plan.as_ref(),
-    };
+    // The compared episodes and the fresh ones: two seeds of `simulate`.
+    let compared = seed ^ 0x7365_6c65_6374;
+    let fresh = compared.wrapping_add(1);
+    let mut sim = Sim::new(model, (gamma, h), deadline, stop)?;
     let mut tried = Vec::new();
     let mut all_returns: Vec<Vec<f64>> = Vec::new();
     let mut episodes = n;
@@ -349,13 +323,7 @@ fn compare(
         let t0 = Instant::now();
         let steps = stored_steps(by_togo, h, floor, fill);
         let until = if tried.is_empty() { first_until } else { None };
-        let (returns, ran) = returns(
-            model,
-            (gamma, h),
-            &sim,
-            &steps,
-            (&compared[..episodes], until),
-        )?;
+        let (returns, ran) = sim.returns(model, &steps, (compared, episodes, until))?;
         if ran != Ran::All {
             // Out of time (its share, for the baseline). The baseline's
             // episodes so far fix how many the others get; a later
@@ -406,6 +374,7 @@ fn compare(
         standard_error: tried[0].standard_error,
         episodes,
         fresh: false,
+        seed: compared,
     };
     if best == 0 {
         let chosen = tried[0].fill;
@@ -427,12 +396,11 @@ fn compare(
     let mut chosen = 0;
     let mut estimate = kept;
     if difference > CHALLENGE_Z * standard_error {
-        let fresh = &fresh[..episodes];
         let base = stored_steps(by_togo, h, floor, tried[0].fill);
-        let (rb, ran_b) = returns(model, (gamma, h), &sim, &base, (fresh, None))?;
+        let (rb, ran_b) = sim.returns(model, &base, (fresh, episodes, None))?;
         if ran_b == Ran::All {
             let other = stored_steps(by_togo, h, floor, tried[best].fill);
-            let (rc, ran_c) = returns(model, (gamma, h), &sim, &other, (fresh, None))?;
+            let (rc, ran_c) = sim.returns(model, &other, (fresh, episodes, None))?;
             if ran_c == Ran::All {
                 let (d, e) = paired(&rc, &rb);
                 challenge.fresh = Some((d, e));
@@ -445,6 +413,7 @@ fn compare(
                     standard_error,
                     episodes,
                     fresh: true,
+                    seed: fresh,
                 };
             }
         }
@@ -464,58 +433,124 @@ fn paired(a: &[f64], b: &[f64]) -> (f64, f64) {
     mean_and_error(&d)
 }
 
-/// What the episodes start from and how they sample and update.
-struct Sim<'a> {
-    /// Starting beliefs, in turn.
-    starts: &'a [FactoredBelief],
-    /// Each action's order of sampling the next-state variables.
-    orders: &'a [Vec<usize>],
-    /// The run-time factored update, where it is used.
-    plan: Option<&'a FactoredPlan>,
+/// The written policy's controller on a replica of the model (so that its
+/// belief tracking, `--belief auto`, and its garbage collection leave the
+/// solver's diagrams alone), run as `simulate` runs it.
+struct Sim {
+    /// The replica, between candidates (a controller owns it meanwhile).
+    replica: Option<Model>,
+    /// Discount and horizon of the policies.
+    gamma: f64,
+    h: usize,
+    /// When the selection ends, and the solve's stop request.
+    deadline: Option<Instant>,
+    stop: Arc<AtomicBool>,
 }
 
-/// Whether [`returns`] ran every episode.
+/// Whether [`Sim::returns`] ran every episode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Ran {
     /// All of them.
     All,
-    /// Those before its `until`.
+    /// Those before its `until` (at least [`FEWEST_EPISODES`]).
     Until,
-    /// Those before the manager's interrupt (the deadline or a stop).
+    /// Those before the deadline or a stop request.
     Interrupted,
 }
 
-/// Each seeded episode's discounted return under `steps`, and whether all
-/// of them ran (else the manager's interrupt, or `until` between episodes
-/// once [`FEWEST_EPISODES`] ran, stopped them: the returns of the episodes
-/// before).
-fn returns(
-    model: &mut Model,
-    (gamma, h): (f64, usize),
-    sim: &Sim<'_>,
-    steps: &[Vec<Vector>],
-    (seeds, until): (&[u64], Option<Instant>),
-) -> AddResult<(Vec<f64>, Ran)> {
-    let mut out = Vec::with_capacity(seeds.len());
-    let acting = Acting::Steps(steps);
-    for (e, &seed) in seeds.iter().enumerate() {
-        if out.len() >= FEWEST_EPISODES && until.is_some_and(|u| Instant::now() > u) {
-            return Ok((out, Ran::Until));
-        }
-        let start = &sim.starts[e % sim.starts.len()];
-        let r = episode_with(
-            model,
-            (seed, gamma, h),
-            start,
-            (&acting, sim.plan),
-            (sim.orders, h),
-        );
-        match unless_interrupted(r)? {
-            Some((_, rets)) => out.push(*rets.last().expect("a return per decision")),
-            None => return Ok((out, Ran::Interrupted)),
-        }
+impl Sim {
+    fn new(
+        model: &mut Model,
+        (gamma, h): (f64, usize),
+        deadline: Option<Instant>,
+        stop: Arc<AtomicBool>,
+    ) -> AddResult<Sim> {
+        let mut replica = model.replica()?;
+        replica.mgr.set_interrupt(deadline, Some(stop.clone()));
+        Ok(Sim {
+            replica: Some(replica),
+            gamma,
+            h,
+            deadline,
+            stop,
+        })
     }
-    Ok((out, Ran::All))
+
+    /// Whether the deadline passed or a stop was requested.
+    fn out_of_time(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || self.deadline.is_some_and(|d| Instant::now() >= d)
+    }
+
+    /// The discounted returns of `episodes` episodes of `simulate --seed
+    /// seed` under `steps` (in `model`'s manager), and whether all of them
+    /// ran: else the deadline or a stop request ended them, or `until` did
+    /// once [`FEWEST_EPISODES`] had run (the returns of the episodes before).
+    /// A candidate that fails to run (which a valid policy does not) counts
+    /// as interrupted with no episodes.
+    fn returns(
+        &mut self,
+        model: &Model,
+        steps: &[Vec<Vector>],
+        (seed, episodes, until): (u64, usize, Option<Instant>),
+    ) -> AddResult<(Vec<f64>, Ran)> {
+        let Some(replica) = self.replica.take() else {
+            return Ok((Vec::new(), Ran::Interrupted));
+        };
+        let info = SolverInfo {
+            algorithm: "perseus".to_string(),
+            iterations: 0,
+            bellman_error: None,
+            converged: false,
+            stop_reason: String::new(),
+            error_bound: None,
+            options: Vec::new(),
+            initial_value: None,
+            upper_bound: None,
+            upper_bound_kind: None,
+        };
+        let file =
+            match PolicyFile::for_vectors(model, steps, (self.gamma, Some(self.h as u32)), info) {
+                Ok(f) => f,
+                Err(e) => {
+                    self.replica = Some(replica);
+                    return Err(AddError::Invalid(e.to_string()));
+                }
+            };
+        let mut ctrl = match Controller::new(replica, &file) {
+            Ok(c) => c,
+            // (The replica is gone with the controller that failed.)
+            Err(_) => return Ok((Vec::new(), Ran::Interrupted)),
+        };
+        let flag = StopFlag::new();
+        let opts = SimOptions {
+            episodes: episodes as u64,
+            steps: self.h as u64,
+            seed,
+        };
+        let mut check = |done: u64, _: f64| {
+            let past = until.is_some_and(|u| Instant::now() > u);
+            if self.out_of_time() || (done as usize >= FEWEST_EPISODES && past) {
+                flag.stop();
+            }
+        };
+        let hooks = SimHooks {
+            stop: Some(&flag),
+            on_episode: Some(&mut check),
+        };
+        let r = simulate_hooked(&mut ctrl, &opts, None, None, hooks);
+        self.replica = Some(ctrl.into_model());
+        let Ok(res) = r else {
+            return Ok((Vec::new(), Ran::Interrupted));
+        };
+        let ran = if !res.interrupted {
+            Ran::All
+        } else if self.out_of_time() {
+            Ran::Interrupted
+        } else {
+            Ran::Until
+        };
+        Ok((res.discounted, ran))
+    }
 }
 
 #[cfg(test)]

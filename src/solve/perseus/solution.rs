@@ -336,13 +336,15 @@ impl PerseusSolution {
         };
         let e = sel.estimate;
         format!(
-            "; {}; {} {}simulated episodes on the solver's factored beliefs estimate it at \
-             {:.6}, standard error {:.6}; simulate to check it",
-            selection_clause(sel),
+            "; {}; {} {}simulated episodes estimate it at {:.6}, standard error {:.6} \
+             (`simulate --seed {} --episodes {}` runs the same ones)",
+            selection_clause(sel, self.horizon.unwrap_or(0)),
             e.episodes,
             if e.fresh { "fresh " } else { "" },
             e.mean,
-            e.standard_error
+            e.standard_error,
+            e.seed,
+            e.episodes
         )
     }
 
@@ -434,28 +436,28 @@ impl PerseusSolution {
     }
 }
 
-/// How a selection chose the fill written, in words.
-fn selection_clause(sel: &super::selection::Selection) -> String {
+/// How a selection chose the fill written, in words (horizon `h`).
+fn selection_clause(sel: &super::selection::Selection, h: u32) -> String {
     let base = sel.tried[0].fill;
     let others = sel.tried.len() - 1;
     let n = sel.episodes;
     match sel.challenge {
         _ if others == 0 => format!(
             "{} is written: no other fill was compared in time",
-            base.describe()
+            base.describe(h)
         ),
         None => format!(
             "{} is written: it had the highest mean return of {} fills on the same {n} \
              simulated episodes",
-            base.describe(),
+            base.describe(h),
             others + 1
         ),
         Some(c) if sel.chosen == base => format!(
             "{} is written: of {} fills on the same {n} simulated episodes, the highest mean, \
              {}'s, beat it by {:.6} (standard error of the paired difference {:.6}){}",
-            base.describe(),
+            base.describe(h),
             others + 1,
-            c.fill.describe(),
+            c.fill.describe(h),
             c.difference,
             c.standard_error,
             match c.fresh {
@@ -472,8 +474,8 @@ fn selection_clause(sel: &super::selection::Selection) -> String {
             "{} is written instead of {}: it had the highest mean of {} fills on the same {n} \
              simulated episodes, above by {:.6} (standard error of the paired difference \
              {:.6}), then by {:.6} (standard error {:.6}) on fresh episodes",
-            c.fill.describe(),
-            base.describe(),
+            c.fill.describe(h),
+            base.describe(h),
             others + 1,
             c.difference,
             c.standard_error,
