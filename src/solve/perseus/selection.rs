@@ -27,7 +27,9 @@
 //! 4.28.) The candidate of the highest mean
 //! replaces the baseline only if it beats it by more than [`CHALLENGE_Z`]
 //! standard errors of the paired difference, and then again, by any margin,
-//! on fresh episodes (the best of several noisy means is biased upwards).
+//! on fresh episodes (the best of several noisy means is biased upwards);
+//! when the fresh episodes do not fit in the time, only by more than
+//! [`UNCONFIRMED_Z`] standard errors.
 //!
 //! The written candidate's mean and standard error on fresh episodes (or,
 //! for a baseline kept, on the compared ones: it was kept, not chosen for
@@ -89,6 +91,10 @@ const REUSED_TRIED: usize = 5;
 /// Standard errors of the paired difference by which a candidate must beat
 /// the baseline on the compared episodes.
 pub(super) const CHALLENGE_Z: f64 = 2.0;
+
+/// [`CHALLENGE_Z`] when the fresh episodes did not fit in the time: the
+/// compared ones alone must show this many standard errors.
+pub(super) const UNCONFIRMED_Z: f64 = 4.0;
 
 /// Whether a finite solve of `model` gets a selection: not with information
 /// rewards or action constraints, whose controllers choose IR values or
@@ -317,6 +323,7 @@ pub(super) fn select(
     let fresh = compared.wrapping_add(1);
     let mut sim = Sim::new(model, (gamma, h), deadline, stop)?;
     let mut tried = Vec::new();
+    let mut longest = Duration::ZERO;
     let mut all_returns: Vec<Vec<f64>> = Vec::new();
     let mut episodes = n;
     for fill in fills {
@@ -350,9 +357,10 @@ pub(super) fn select(
             standard_error,
         });
         all_returns.push(returns);
-        // Stop when the next candidate and the two fresh runs (about as long
-        // each) would not fit.
-        if deadline.is_some_and(|d| Instant::now() + 3 * t0.elapsed() > d) {
+        // Stop when the next candidate and the two fresh runs (each about as
+        // long as the longest so far) would not fit.
+        longest = longest.max(t0.elapsed());
+        if deadline.is_some_and(|d| Instant::now() + 3 * longest > d) {
             break;
         }
     }
@@ -393,8 +401,9 @@ pub(super) fn select(
         standard_error,
         fresh: None,
     };
-    let mut chosen = 0;
-    let mut estimate = kept;
+    // The fresh runs of the baseline and the challenger, when the first
+    // test passed and they fit: (their returns, in that order).
+    let mut fresh_runs = None;
     if difference > CHALLENGE_Z * standard_error {
         let base = stored_steps(by_togo, h, floor, tried[0].fill);
         let (rb, ran_b) = sim.returns(model, &base, (fresh, episodes, None))?;
@@ -402,22 +411,34 @@ pub(super) fn select(
             let other = stored_steps(by_togo, h, floor, tried[best].fill);
             let (rc, ran_c) = sim.returns(model, &other, (fresh, episodes, None))?;
             if ran_c == Ran::All {
-                let (d, e) = paired(&rc, &rb);
-                challenge.fresh = Some((d, e));
-                if d > 0.0 {
-                    chosen = best;
-                }
-                let (mean, standard_error) = mean_and_error(if d > 0.0 { &rc } else { &rb });
-                estimate = Estimate {
-                    mean,
-                    standard_error,
-                    episodes,
-                    fresh: true,
-                    seed: fresh,
-                };
+                challenge.fresh = Some(paired(&rc, &rb));
+                fresh_runs = Some((rb, rc));
             }
         }
     }
+    let wins = challenger_wins(&challenge);
+    let chosen = if wins { best } else { 0 };
+    let estimate = match &fresh_runs {
+        Some((rb, rc)) => {
+            let (mean, standard_error) = mean_and_error(if wins { rc } else { rb });
+            Estimate {
+                mean,
+                standard_error,
+                episodes,
+                fresh: true,
+                seed: fresh,
+            }
+        }
+        // Unconfirmed (see `challenger_wins`): its own mean.
+        None if wins => Estimate {
+            mean: tried[best].mean,
+            standard_error: tried[best].standard_error,
+            episodes,
+            fresh: false,
+            seed: compared,
+        },
+        None => kept,
+    };
     Ok(Some(Selection {
         chosen: tried[chosen].fill,
         tried,
@@ -425,6 +446,20 @@ pub(super) fn select(
         estimate,
         challenge: Some(challenge),
     }))
+}
+
+/// Whether a challenger replaces the baseline: by more than [`CHALLENGE_Z`]
+/// standard errors of the paired difference, then by any margin on fresh
+/// episodes; without them (no time), by more than [`UNCONFIRMED_Z`] (IPPC
+/// recon_3 at 60 s: a reused set 6.7 above QMDP, standard error 0.66).
+fn challenger_wins(c: &Challenge) -> bool {
+    if c.difference <= CHALLENGE_Z * c.standard_error {
+        return false;
+    }
+    match c.fresh {
+        Some((d, _)) => d > 0.0,
+        None => c.difference > UNCONFIRMED_Z * c.standard_error,
+    }
 }
 
 /// The mean of `a[i] - b[i]` and its standard error.
@@ -620,6 +655,23 @@ mod tests {
         assert_eq!(candidates(&none, 3, 6)[0], Fill::Switch(0));
         assert_eq!(candidates(&none, 3, 6)[1], Fill::Reuse(2));
         assert_eq!(candidates(&none, 9, 20).len(), REUSED_TRIED);
+    }
+
+    #[test]
+    fn a_challenger_wins_by_two_standard_errors_then_again_or_by_four() {
+        let c = |difference, fresh| Challenge {
+            fill: Fill::Switch(0),
+            difference,
+            standard_error: 1.0,
+            fresh,
+        };
+        assert!(!challenger_wins(&c(1.9, Some((5.0, 1.0)))));
+        assert!(challenger_wins(&c(2.1, Some((0.1, 1.0)))));
+        assert!(!challenger_wins(&c(2.1, Some((-0.1, 1.0)))));
+        assert!(!challenger_wins(&c(3.9, None)));
+        assert!(challenger_wins(&c(4.1, None)));
+        // A confirmation that fails outweighs a wide first margin.
+        assert!(!challenger_wins(&c(9.0, Some((0.0, 1.0)))));
     }
 
     #[test]

@@ -465,7 +465,11 @@ fn selection_clause(sel: &super::selection::Selection, h: u32) -> String {
                     ", then by {d:.6} (standard error {e:.6}) on fresh episodes, not above zero"
                 ),
                 None if c.difference > super::selection::CHALLENGE_Z * c.standard_error => {
-                    ", and its fresh episodes did not fit in the time".to_string()
+                    format!(
+                        ", not by {} standard errors, and fresh episodes did not fit in the \
+                         time",
+                        super::selection::UNCONFIRMED_Z
+                    )
                 }
                 None => format!(", not by {} standard errors", super::selection::CHALLENGE_Z),
             }
@@ -473,14 +477,20 @@ fn selection_clause(sel: &super::selection::Selection, h: u32) -> String {
         Some(c) => format!(
             "{} is written instead of {}: it had the highest mean of {} fills on the same {n} \
              simulated episodes, above by {:.6} (standard error of the paired difference \
-             {:.6}), then by {:.6} (standard error {:.6}) on fresh episodes",
+             {:.6}){}",
             c.fill.describe(h),
             base.describe(h),
             others + 1,
             c.difference,
             c.standard_error,
-            c.fresh.map_or(f64::NAN, |x| x.0),
-            c.fresh.map_or(f64::NAN, |x| x.1),
+            match c.fresh {
+                Some((d, e)) =>
+                    format!(", then by {d:.6} (standard error {e:.6}) on fresh episodes"),
+                None => format!(
+                    ", more than {} standard errors (fresh episodes did not fit in the time)",
+                    super::selection::UNCONFIRMED_Z
+                ),
+            }
         ),
     }
 }
