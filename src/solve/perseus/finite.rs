@@ -368,10 +368,9 @@ fn with_switch_selection(
         return Ok(sol);
     };
     if let Fill::Switch(k) = sel.chosen {
-        if k as usize != h {
-            sol.steps = stored_steps(&by_togo, h, floor, sel.chosen);
-            sol.qmdp_decisions = qmdp_decisions(floor, k as usize, h as u32);
-        }
+        // (Switch(h), the plans kept, writes the same steps and no QMDP.)
+        sol.steps = stored_steps(&by_togo, h, floor, sel.chosen);
+        sol.qmdp_decisions = qmdp_decisions(floor, k as usize, h as u32);
     }
     sol.selection = Some(sel);
     Ok(sol)

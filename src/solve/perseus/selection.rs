@@ -335,20 +335,10 @@ pub(super) fn select(
             // Out of time (its share, for the baseline). The baseline's
             // episodes so far fix how many the others get; a later
             // candidate cut short is dropped.
-            if tried.is_empty() && returns.len() >= FEWEST_EPISODES {
-                episodes = returns.len();
-                let (mean, standard_error) = mean_and_error(&returns);
-                tried.push(Tried {
-                    fill,
-                    mean,
-                    standard_error,
-                });
-                all_returns.push(returns);
-                if ran == Ran::Until {
-                    continue;
-                }
+            if !tried.is_empty() || returns.len() < FEWEST_EPISODES {
+                break;
             }
-            break;
+            episodes = returns.len();
         }
         let (mean, standard_error) = mean_and_error(&returns);
         tried.push(Tried {
@@ -357,6 +347,11 @@ pub(super) fn select(
             standard_error,
         });
         all_returns.push(returns);
+        match ran {
+            Ran::Interrupted => break,
+            Ran::Until => continue,
+            Ran::All => {}
+        }
         // Stop when the next candidate and the two fresh runs (each about as
         // long as the longest so far) would not fit.
         longest = longest.max(t0.elapsed());
