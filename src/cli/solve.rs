@@ -119,9 +119,12 @@ pub struct SolveArgs {
     /// them (dense backups share their tables, without copies); Perseus with
     /// exact strategies (infinite horizon) splits the back-projections of new
     /// vectors into diagrams (dense-table ones, for small models, stay on the
-    /// solver's thread); point backups run on one. Results do not depend on it,
-    /// except how Q-values equal up to rounding break ties. `--max-nodes`
-    /// applies to each thread.
+    /// solver's thread); finite-horizon Perseus splits each step's point
+    /// backups (once a step takes 20 ms) and, on small models, its dense
+    /// back-projections; infinite-horizon point backups run on one. POMDP
+    /// policies are the same for any thread count; an MDP's can differ where
+    /// Q-values equal up to rounding break ties. `--max-nodes` applies to each
+    /// thread.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// POMDPs: continue from the vectors of this policy file.
@@ -268,10 +271,7 @@ impl SolveArgs {
             self.merge_inside.then(|| "true".to_string()),
         );
         put("reachable", self.reachable.then(|| "true".to_string()));
-        put(
-            "threads",
-            (self.threads > 1).then(|| self.threads.to_string()),
-        );
+        // Not `threads`: every thread count gives the same policy.
         put("seed", Some(self.seed.to_string()));
         put("rounds", self.rounds.map(|x| x.to_string()));
         put("beliefs", self.beliefs.map(|x| x.to_string()));

@@ -62,3 +62,78 @@ pub(super) struct Ctx<'a> {
     pub(super) sawtooth: Option<super::upper::Sawtooth>,
     pub(super) opts: &'a PerseusOptions,
 }
+
+/// The parts of a [`Ctx`] that a point backup reads, owned, so that a worker
+/// thread can back up points with a context of its own
+/// ([`super::backup_workers`]). A backup reads no diagram of the context
+/// (its flattened sets are manager-free), nor its options.
+#[derive(Clone)]
+pub(super) struct BackupParts {
+    min_gain: f64,
+    lookahead: add::FlatSet,
+    fixed: add::FlatSet,
+    predictor: Option<Predictor>,
+    span: f64,
+    flat: add::FlatSet,
+    gamma: f64,
+    cur: Vec<Var>,
+    obs: Vec<Var>,
+    obs_table: usize,
+    state_table: bool,
+    merge_eps: f64,
+    predictive: bool,
+    tabled: bool,
+    allowed_obs: Option<Vec<Vec<Vec<bool>>>>,
+}
+
+impl Ctx<'_> {
+    /// What a point backup reads of this context, owned.
+    pub(super) fn backup_parts(&self) -> BackupParts {
+        BackupParts {
+            min_gain: self.min_gain,
+            lookahead: self.lookahead.clone(),
+            fixed: self.fixed.clone(),
+            predictor: self.predictor.clone(),
+            span: self.span,
+            flat: self.flat.clone(),
+            gamma: self.gamma,
+            cur: self.cur.clone(),
+            obs: self.obs.clone(),
+            obs_table: self.obs_table,
+            state_table: self.state_table,
+            merge_eps: self.merge_eps,
+            predictive: self.predictive,
+            tabled: self.tabled,
+            allowed_obs: self.allowed_obs.clone(),
+        }
+    }
+}
+
+impl BackupParts {
+    /// A context for point backups with these parts (no resumed vectors,
+    /// upper bounds nor sawtooth: backups do not read them).
+    pub(super) fn into_ctx(self, opts: &PerseusOptions) -> Ctx<'_> {
+        Ctx {
+            start: None,
+            min_gain: self.min_gain,
+            lookahead: self.lookahead,
+            fixed: self.fixed,
+            predictor: self.predictor,
+            span: self.span,
+            flat: self.flat,
+            gamma: self.gamma,
+            cur: self.cur,
+            obs: self.obs,
+            obs_table: self.obs_table,
+            state_table: self.state_table,
+            merge_eps: self.merge_eps,
+            predictive: self.predictive,
+            tabled: self.tabled,
+            allowed_obs: self.allowed_obs,
+            upper_qmdp: None,
+            upper_fib: None,
+            sawtooth: None,
+            opts,
+        }
+    }
+}

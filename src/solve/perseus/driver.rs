@@ -5,6 +5,7 @@ use add::{Add, AddError};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
+use super::backup_workers::BackupWorkers;
 use super::compliance::allowed_tables;
 use super::context::Ctx;
 use super::finite::finite;
@@ -272,6 +273,19 @@ fn solve_model(
         } else {
             None
         };
+        // Finite horizons back up every point of a step independently: on
+        // worker threads too.
+        let backers = if opts.threads > 1 && !ctx.tabled && horizon.is_some() {
+            Some(BackupWorkers::start(
+                scope,
+                model,
+                opts.threads,
+                &clock,
+                opts,
+            )?)
+        } else {
+            None
+        };
         match horizon {
             Some(h) => finite(
                 model,
@@ -280,7 +294,7 @@ fn solve_model(
                 &b0,
                 &mut rng,
                 (&mut qmdp, &mut floor),
-                &clock,
+                (&clock, backers.as_ref()),
                 progress,
                 on_iteration,
             ),

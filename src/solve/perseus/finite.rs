@@ -4,10 +4,11 @@
 use add::{Add, AddResult};
 use rand::rngs::StdRng;
 
+use super::backup_workers::BackupWorkers;
 use super::completion::{complete, floor_episodes, FloorEpisodes, COMPLETION_EPISODES};
 use super::context::Ctx;
 use super::initial::myopic_set;
-use super::point_backup::{backup, backup_among, prepare_backups};
+use super::point_backup::{backup_among, prepare_backups};
 use super::prefix::{prefix_bound, PrefixBound};
 use super::projections::Projections;
 use super::sampling::{best_at, sample_beliefs};
@@ -27,7 +28,7 @@ pub(super) fn finite(
     b0: &FactoredBelief,
     rng: &mut StdRng,
     (qmdp, floor): (&mut Vec<Add>, &mut Vec<Vec<Vector>>),
-    clock: &Clock,
+    (clock, workers): (&Clock, Option<&BackupWorkers>),
     progress: &mut dyn FnMut(&ProgressEvent),
     on_iteration: &mut dyn FnMut(&mut Model, &PerseusSolution),
 ) -> Result<PerseusSolution, SolveError> {
@@ -54,6 +55,9 @@ pub(super) fn finite(
     let mut reason = StopReason::HorizonReached;
     // How long the last round took, when it was complete.
     let mut last_round: Option<std::time::Duration> = None;
+    // How long the last step's backups took (the workers take a share of a
+    // step only when the last one took at least `opts.shared_step`).
+    let mut last_step: Option<std::time::Duration> = None;
     for round in 0..opts.rounds.max(1) {
         if clock.interrupted().is_some() || it >= opts.iterations {
             break;
@@ -120,7 +124,6 @@ pub(super) fn finite(
             let prev_set = by_togo[k as usize - 1].clone();
             let mut proj = Projections::new(model, ctx.state_table);
             let mut set: Vec<Vector> = Vec::new();
-            let mut cut = false;
             match unless_interrupted(prepare_backups(model, ctx, &prev_set, &mut proj))? {
                 Some(()) => {}
                 None => {
@@ -129,17 +132,33 @@ pub(super) fn finite(
                 }
             }
             let t_step = std::time::Instant::now();
-            for b in &points {
-                if clock.interrupted().is_some() {
-                    cut = true;
-                    break;
-                }
-                let Some((Some(v), _)) =
-                    unless_interrupted(backup(model, ctx, b, &prev_set, &mut proj, None))?
-                else {
-                    cut = true;
-                    break;
-                };
+            // Action constraints (CC-Perseus): every restricted set of allowed
+            // actions gets its own backups at every point, so that the
+            // successors a constraint forces are this step's best of those
+            // actions (see `compliance`).
+            let required = model.constraints.as_ref().map(|c| c.required.clone());
+            let mut passes: Vec<Option<&[usize]>> = vec![None];
+            passes.extend(required.iter().flatten().map(|r| Some(r.as_slice())));
+            let shared = workers.filter(|_| last_step.is_some_and(|d| d >= opts.shared_step));
+            let r = step_backups(
+                model,
+                ctx,
+                (shared, clock),
+                &points,
+                &prev_set,
+                &mut proj,
+                &passes,
+            )?;
+            let Some(mut by_pass) = r else {
+                // This step is unfinished: keep the steps done so far.
+                interrupted = Some(clock.cut_reason());
+                break;
+            };
+            last_step = Some(t_step.elapsed());
+            let backups = points.len() * passes.len();
+            per_point = Some(t_step.elapsed().as_secs_f64() / backups.max(1) as f64);
+            let mut restricted = by_pass.split_off(1).into_iter();
+            for v in by_pass.pop().expect("the pass over every action") {
                 if !set
                     .iter()
                     .any(|x| x.alpha == v.alpha && x.action == v.action)
@@ -147,53 +166,24 @@ pub(super) fn finite(
                     set.push(v);
                 }
             }
-            if !cut {
-                per_point = Some(t_step.elapsed().as_secs_f64() / points.len().max(1) as f64);
-            }
             if set.len() > opts.max_vectors {
                 set = best_at_most_points(model, &points, set, opts.max_vectors)?;
             }
-            if !cut {
-                // Action constraints (CC-Perseus): every restricted set of
-                // allowed actions gets its own backups at every point, so that
-                // the successors a constraint forces are this step's best of
-                // those actions (see `compliance`).
-                if let Some(c) = model.constraints.clone() {
-                    for only in &c.required {
-                        let mut own: Vec<Vector> = Vec::new();
-                        for b in &points {
-                            let r =
-                                backup_among(model, ctx, b, &prev_set, &mut proj, None, Some(only));
-                            match unless_interrupted(r)? {
-                                Some((Some(v), _)) => {
-                                    if !own
-                                        .iter()
-                                        .chain(&set)
-                                        .any(|x| x.alpha == v.alpha && x.action == v.action)
-                                    {
-                                        own.push(v);
-                                    }
-                                }
-                                _ => {
-                                    cut = true;
-                                    break;
-                                }
-                            }
-                        }
-                        if cut {
-                            break;
-                        }
-                        if own.len() > opts.max_vectors {
-                            own = best_at_most_points(model, &points, own, opts.max_vectors)?;
-                        }
-                        set.extend(own);
+            for vs in restricted.by_ref() {
+                let mut own: Vec<Vector> = Vec::new();
+                for v in vs {
+                    if !own
+                        .iter()
+                        .chain(&set)
+                        .any(|x| x.alpha == v.alpha && x.action == v.action)
+                    {
+                        own.push(v);
                     }
                 }
-            }
-            if cut {
-                // This step is unfinished: keep the steps done so far.
-                interrupted = Some(clock.cut_reason());
-                break;
+                if own.len() > opts.max_vectors {
+                    own = best_at_most_points(model, &points, own, opts.max_vectors)?;
+                }
+                set.extend(own);
             }
             it += 1;
             by_togo.push(set);
@@ -419,6 +409,55 @@ fn complete_cut(
         certified: Some(certified),
         comparison,
     }))
+}
+
+/// The backups of a step at every point of `points` against `prev_set`, one
+/// pass per element of `passes` (among the actions it lists; all when
+/// `None`): per pass the new vectors in the points' order, on `workers` when
+/// there are any (the same vectors); `None` when the step is cut short
+/// (interrupted, the node limit, or a point without a vector).
+fn step_backups(
+    model: &mut Model,
+    ctx: &Ctx,
+    (workers, clock): (Option<&BackupWorkers>, &Clock),
+    points: &[FactoredBelief],
+    prev_set: &[Vector],
+    proj: &mut Projections,
+    passes: &[Option<&[usize]>],
+) -> AddResult<Option<Vec<Vec<Vector>>>> {
+    if clock.interrupted().is_some() {
+        return Ok(None);
+    }
+    let results = match workers {
+        Some(w) if points.len() > 1 && !ctx.tabled && (ctx.predictive || ctx.state_table) => {
+            match unless_interrupted(w.backups(model, ctx, points, prev_set, proj, passes))? {
+                Some(r) => r,
+                None => return Ok(None),
+            }
+        }
+        _ => {
+            let mut by_pass = Vec::with_capacity(passes.len());
+            for &only in passes {
+                let mut r = Vec::with_capacity(points.len());
+                for b in points {
+                    if clock.interrupted().is_some() {
+                        return Ok(None);
+                    }
+                    let x = backup_among(model, ctx, b, prev_set, proj, None, only);
+                    match unless_interrupted(x)? {
+                        Some(x) => r.push(x),
+                        None => return Ok(None),
+                    }
+                }
+                by_pass.push(r);
+            }
+            by_pass
+        }
+    };
+    Ok(results
+        .into_iter()
+        .map(|r| r.into_iter().map(|(v, _)| v).collect())
+        .collect())
 }
 
 /// Whether a time-limited solve should stop before a step with `after` of

@@ -41,6 +41,7 @@
 //! solve starts from are in `initial`; the result and its checkpoints in
 //! `solution`; the phase timers in `profile`.
 
+mod backup_workers;
 mod completion;
 mod compliance;
 mod context;
@@ -71,6 +72,7 @@ mod table_backup;
 mod upper;
 
 pub use crate::vectors::{initial_value, Vector};
+pub use backup_workers::shared_steps;
 pub use driver::solve;
 pub use options::{
     PerseusOptions, StrategySearch, TargetGap, AUTO_EXACT_ENTRIES, AUTO_PREDICTIVE_OBSERVATIONS,

@@ -1,6 +1,10 @@
 //! The solver's options, and the thresholds (measured) that pick its strategy
 //! search and its dense-table paths.
 
+/// Default of [`PerseusOptions::shared_step`] (measured on Tiger, 100 points,
+/// horizon 10: 0.60 s on one thread, 0.68 s on two with every step shared).
+pub const SHARED_STEP: std::time::Duration = std::time::Duration::from_millis(20);
+
 /// Options of the POMDP solver (defaults: the reference's, see `Default`).
 #[derive(Clone, Debug)]
 pub struct PerseusOptions {
@@ -53,10 +57,16 @@ pub struct PerseusOptions {
     pub resume: Option<crate::policy::PolicyFile>,
     /// How backups choose observation strategies.
     pub strategy_search: StrategySearch,
-    /// Threads for the QMDP bound's value iteration and, with exact strategies
-    /// and an infinite horizon, for the back-projections of new vectors (point
-    /// backups use one); see the `workers` module.
+    /// Threads for the QMDP bound's value iteration, with exact strategies
+    /// and an infinite horizon for the back-projections of new vectors, and
+    /// with a finite horizon for each step's point backups (infinite-horizon
+    /// point backups use one); see the `workers` module. The policy is the
+    /// same for any thread count.
     pub threads: usize,
+    /// Finite horizons on threads: a step's point backups are shared with the
+    /// worker threads when the step before took at least this long (below
+    /// it, sending the set costs more than the threads save).
+    pub shared_step: std::time::Duration,
     /// Solve a model with action constraints as if it had none (to compare a
     /// constraint-compliant policy with an unconstrained one run under them).
     pub ignore_constraints: bool,
@@ -160,6 +170,7 @@ impl Default for PerseusOptions {
             threads: 1,
             ignore_constraints: false,
             target_gap: None,
+            shared_step: SHARED_STEP,
         }
     }
 }

@@ -210,9 +210,10 @@ pub(super) fn backup_among(
         return Ok((Some(v), q));
     }
     if ctx.state_table {
-        let choice = model.mgr.to_dense(sigma, &ctx.obs)?;
-        let alphas: Vec<Add> = choice.iter().map(|&k| set[k as usize].alpha).collect();
-        let future = proj.future_table(model, a, &alphas)?;
+        let choice: Vec<usize> = (model.mgr.to_dense(sigma, &ctx.obs)?.iter())
+            .map(|&k| k as usize)
+            .collect();
+        let future = proj.future_from_matrix(model, a, set, &choice)?;
         // The sums of `finish_vector`, in its order, on the tables.
         let mut t = model.mgr.to_dense(model.actions[a].reward, &ctx.cur)?;
         for (x, f) in t.iter_mut().zip(&future) {

@@ -161,6 +161,7 @@ const NEAR_MIN_SLOTS: usize = 4096;
 /// Next-state marginals predicted from factored beliefs: per action, every
 /// `P(x_i' = v | s)` (the CPT restricted to one value of its next variable)
 /// flattened into one [`FlatSet`], so a prediction is one sweep.
+#[derive(Clone)]
 pub(crate) struct Predictor {
     /// Per action: roots `(i, v)` in order of variable, then value.
     flats: Vec<FlatSet>,

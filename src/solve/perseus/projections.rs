@@ -24,7 +24,7 @@ pub(crate) struct Projections {
     over: Vec<Var>,
     /// Per action, the dense tables of one vector set side by side
     /// ([`Projections::action_matrix`]), with that set's vectors.
-    matrices: std::collections::HashMap<usize, (Vec<Add>, Vec<f64>)>,
+    matrices: std::collections::HashMap<usize, (Vec<Add>, std::sync::Arc<Vec<f64>>)>,
     /// Compiled dense projections (see [`project_table`]).
     eliminators: std::collections::HashMap<(usize, Vec<bool>), Option<add::DenseEliminator>>,
     /// The set's vectors as dense tables, for table backups ([`super::table_backup`]).
@@ -156,9 +156,54 @@ impl Projections {
                 }
             }
             let alphas = set.iter().map(|v| v.alpha).collect();
-            self.matrices.insert(a, (alphas, data));
+            self.matrices.insert(a, (alphas, std::sync::Arc::new(data)));
         }
         Ok(&self.matrices[&a].1)
+    }
+
+    /// [`action_matrix`](Self::action_matrix), projected in batches where
+    /// missing, shared (for the worker threads).
+    pub(super) fn shared_matrix(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        set: &[Vector],
+        j: usize,
+    ) -> AddResult<std::sync::Arc<Vec<f64>>> {
+        self.project_action(model, a, set)?;
+        self.action_matrix(model, a, set, j)?;
+        Ok(std::sync::Arc::clone(&self.matrices[&a].1))
+    }
+
+    /// Adds the [`action_matrix`](Self::action_matrix) of action `a` for
+    /// `set`, computed elsewhere.
+    pub(super) fn insert_matrix(&mut self, a: usize, set: &[Vector], m: std::sync::Arc<Vec<f64>>) {
+        let alphas = set.iter().map(|v| v.alpha).collect();
+        self.matrices.insert(a, (alphas, m));
+    }
+
+    /// `sum_o g_a(alpha_{choice[o]})(s, o)` as a dense table over the states,
+    /// from the action matrix of `set` ([`action_matrix`](Self::action_matrix);
+    /// summed over the observations in their order).
+    pub(super) fn future_from_matrix(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        set: &[Vector],
+        choice: &[usize],
+    ) -> AddResult<Vec<f64>> {
+        let j = choice.len();
+        let kj = set.len() * j;
+        let m = self.action_matrix(model, a, set, j)?;
+        Ok(m.chunks_exact(kj.max(1))
+            .map(|row| {
+                let mut x = 0.0;
+                for (o, &k) in choice.iter().enumerate() {
+                    x += row[k * j + o];
+                }
+                x
+            })
+            .collect())
     }
 
     /// The entry of `g_a(alpha)` with its frontier plan (tabulated over the
@@ -191,38 +236,28 @@ impl Projections {
         Ok(g)
     }
 
-    /// `sum_o g_a(alphas[o])(s, o)` as a dense table over the states, from the
-    /// dense tables (`alphas` has one vector per joint observation).
-    pub(super) fn future_table(
-        &mut self,
-        model: &mut Model,
-        a: usize,
-        alphas: &[Add],
-    ) -> AddResult<Vec<f64>> {
-        let j = alphas.len();
-        let mut out: Vec<f64> = Vec::new();
-        for (o, &alpha) in alphas.iter().enumerate() {
-            let i = self.tabled(model, a, alpha)?;
-            let t = self.entries[i].table.as_deref().expect("tabled");
-            if out.is_empty() {
-                out = vec![0.0; t.len() / j];
-            }
-            for (x, row) in out.iter_mut().zip(t.chunks_exact(j)) {
-                *x += row[o];
-            }
-        }
-        Ok(out)
-    }
-
     /// Projects, as dense tables and in batches (one per action and vector
     /// support, [`add::Manager::run_dense_batch`]), every vector of `set` not
     /// projected yet through every action. A no-op unless tabled.
     pub(super) fn project_batches(&mut self, model: &mut Model, set: &[Vector]) -> AddResult<()> {
+        for a in 0..model.actions.len() {
+            self.project_action(model, a, set)?;
+        }
+        Ok(())
+    }
+
+    /// [`project_batches`](Self::project_batches) through action `a` only.
+    pub(super) fn project_action(
+        &mut self,
+        model: &mut Model,
+        a: usize,
+        set: &[Vector],
+    ) -> AddResult<()> {
         if self.over.is_empty() {
             return Ok(());
         }
         let t = Instant::now();
-        for a in 0..model.actions.len() {
+        {
             // Missing vectors by the state variables they depend on.
             let mut groups: Vec<(SupportKey, Vec<Add>)> = Vec::new();
             for v in set {
