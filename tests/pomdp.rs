@@ -557,8 +557,9 @@ fn time_limits_at_every_phase_of_a_large_finite_horizon_solve() {
 /// `--threads 2` (back-projections of new vectors split with a worker that has
 /// its own copy of the model, the QMDP bound's backups, FIB's actions, the
 /// sawtooth's refinement beside each iteration) writes the same policy, upper
-/// bound included, as one thread, apart from the recorded option: on Tiger,
-/// and on coffee3po (exact strategy search, 9 actions) and cycle4 (predictive
+/// bound included, as `--threads 1`, and the file does not record the thread
+/// count (so the default, one per core, writes it too): on Tiger, and on
+/// coffee3po (exact strategy search, 9 actions) and cycle4 (predictive
 /// strategies, the joint phase) from the corpus.
 #[test]
 fn threads_write_the_same_policy() {
@@ -569,7 +570,12 @@ fn threads_write_the_same_policy() {
         models.push((c.join("symbolic-perseus/network/cycle4.txt"), "30"));
     }
     for (i, (m, its)) in models.iter().enumerate() {
-        let one = solve(m, &dir, &format!("one{i}"), &["--iterations", its]);
+        let one = solve(
+            m,
+            &dir,
+            &format!("one{i}"),
+            &["--iterations", its, "--threads", "1"],
+        );
         let two = solve(
             m,
             &dir,
@@ -577,8 +583,7 @@ fn threads_write_the_same_policy() {
             &["--iterations", its, "--threads", "2"],
         );
         let (mut a, mut b) = (one.file(), two.file());
-        assert!(b.solver.options.contains(&("threads".into(), "2".into())));
-        b.solver.options.retain(|(k, _)| k != "threads");
+        assert!(!b.solver.options.iter().any(|(k, _)| k == "threads"));
         a.model.file.clear();
         b.model.file.clear();
         assert_eq!(a.to_ron(), b.to_ron(), "{}", m.display());

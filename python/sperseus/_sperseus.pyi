@@ -275,7 +275,7 @@ def solve(
     keep_points: Optional[bool] = None,
     complete_cut: Optional[bool] = None,
     select_fill: Optional[bool] = None,
-    threads: int = 1,
+    threads: Optional[int] = None,
     resume: Optional[Union[Policy, _Path]] = None,
     strategy_search: Literal["exact", "predictive", "tables", "auto"] = "auto",
     max_nodes: int = 60_000_000,

@@ -124,9 +124,10 @@ pub struct SolveArgs {
     /// back-projections; infinite-horizon point backups run on one. POMDP
     /// policies are the same for any thread count; an MDP's can differ where
     /// Q-values equal up to rounding break ties. `--max-nodes` applies to each
-    /// thread.
-    #[arg(long, default_value_t = 1)]
-    pub threads: usize,
+    /// thread. Default: one per core (at most 4) for POMDPs, 1 for MDPs, so
+    /// that a file's policy is the same on every machine.
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// POMDPs: continue from the vectors of this policy file.
     #[arg(long)]
     pub resume: Option<PathBuf>,
@@ -328,7 +329,7 @@ impl SolveArgs {
             tolerance: self.tolerance,
             max_error: self.max_error,
             merge_inside: self.merge_inside,
-            threads: self.threads,
+            threads: self.threads.unwrap_or(1),
             backups: self.backups.into(),
             kept_value_nodes: None,
             reachable: self.reachable,
@@ -368,13 +369,25 @@ impl SolveArgs {
             discount: self.discount,
             horizon: self.horizon.map(|h| if h == 0 { None } else { Some(h) }),
             strategy_search: self.strategy_search.into(),
-            threads: self.threads,
+            threads: self.threads.unwrap_or_else(default_pomdp_threads),
             ignore_constraints: self.ignore_constraints,
             target_gap: self.target_gap,
             ..d
         }
     }
 }
+
+/// The default `--threads` of a POMDP solve: one per core, at most
+/// [`MOST_DEFAULT_THREADS`] (each thread holds a copy of the model's
+/// diagrams). A POMDP's policy does not depend on it.
+pub fn default_pomdp_threads() -> usize {
+    std::thread::available_parallelism()
+        .map_or(1, std::num::NonZeroUsize::get)
+        .min(MOST_DEFAULT_THREADS)
+}
+
+/// The most threads a POMDP solve takes by default.
+pub const MOST_DEFAULT_THREADS: usize = 4;
 
 /// A spinner on a terminal, nothing otherwise (or with `--quiet`).
 pub struct Progress {
