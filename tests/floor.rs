@@ -122,12 +122,19 @@ fn unsolved_decisions_act_as_qmdp_and_the_bound_is_a_plans_value() {
     assert_eq!(p.decisions, H - 2);
     assert!(p.exact);
     assert_eq!(m.actions[p.action].name, "listen");
+    assert!((p.value - by_hand).abs() < 1e-9, "{} vs {by_hand}", p.value);
+    assert!(p.value < two, "six listens cost something");
+    // The value reported is the written policy's, exactly (its tree of
+    // observations is small): the controller's rule evaluated here on its own.
+    let (w, beliefs) = sol.written_value.expect("Tiger's tree is small");
+    assert_eq!(w, sol.initial_value);
+    assert!(beliefs > 0);
+    let exact = exact_return(&mut m, &sol.steps, 0, &b0, g);
     assert!(
-        (sol.initial_value - by_hand).abs() < 1e-9,
-        "{} vs {by_hand}",
+        (sol.initial_value - exact).abs() < 1e-9,
+        "{} vs {exact}",
         sol.initial_value
     );
-    assert!(sol.initial_value < two, "six listens cost something");
     let floor_value = sperseus::vectors::initial_value(&mut m, &sol.steps[0]).unwrap();
     // The floor's value at b0 is QMDP's bound; FIB per step to go is below it.
     let (u, kind) = sol.upper_bound.expect("an upper bound");
@@ -136,7 +143,8 @@ fn unsolved_decisions_act_as_qmdp_and_the_bound_is_a_plans_value() {
     assert!(sol.initial_value < u);
     let meaning = sol.initial_value_meaning(&m);
     assert!(
-        meaning.contains("first 6 decisions act as QMDP"),
+        meaning.contains("6 of its 8 decisions act as QMDP")
+            && meaning.contains("the exact value at b0 of the policy written"),
         "{meaning}"
     );
     assert!(
@@ -221,12 +229,14 @@ fn a_cut_solve_completed_by_plans_reports_the_written_policys_value() {
         "reported {} > exact {exact}",
         sol.initial_value
     );
+    let prefix = floor.prefix.expect("the floor solve's prefix bound").value;
     assert!(
-        sol.initial_value > floor.initial_value + 1.0,
-        "{} vs the prefix bound {}",
-        sol.initial_value,
-        floor.initial_value
+        sol.initial_value > prefix + 1.0,
+        "{} vs the prefix bound {prefix}",
+        sol.initial_value
     );
+    // The completion's plans bound the written policy: no exact value.
+    assert_eq!(sol.written_value, None);
     let meaning = sol.initial_value_meaning(&m);
     assert!(
         meaning.contains("on the value of the policy written"),
@@ -286,7 +296,7 @@ fn a_complete_solve_at_too_few_points_acts_as_qmdp_where_that_is_clearly_better(
     let mut m = tiger();
     let sol = solve(&mut m, true);
     assert_eq!(sol.steps_solved, Some(H));
-    assert_eq!(sol.initial_value, plans.initial_value);
+    assert!(plans.written_value.is_none(), "the plans' value is V(b0)");
     let sel = sol.selection.clone().expect("a selection");
     let c = sel.challenge.expect("a challenge");
     assert!(c.difference > 2.0 * c.standard_error, "{c:?}");
@@ -311,9 +321,16 @@ fn a_complete_solve_at_too_few_points_acts_as_qmdp_where_that_is_clearly_better(
         (e.mean - exact).abs() < 4.0 * e.standard_error,
         "estimate {e:?} vs exact {exact}"
     );
+    // The value reported is that exact value (not the plans' V(b0)).
+    assert_eq!(sol.written_value.map(|w| w.0), Some(sol.initial_value));
+    assert!(
+        (sol.initial_value - exact).abs() < 1e-9,
+        "{} vs {exact}",
+        sol.initial_value
+    );
     let meaning = sol.initial_value_meaning(&m);
     assert!(
-        meaning.contains("not the value of the policy written"),
+        meaning.contains("the exact value at b0 of the policy written"),
         "{meaning}"
     );
     // The file loads, and `simulate` with the estimate's seed runs the same
@@ -382,11 +399,42 @@ fn a_cut_solve_estimates_the_written_policys_value() {
         (e.mean - exact).abs() < 4.0 * e.standard_error,
         "estimate {e:?} vs exact {exact}"
     );
-    // The reported bound is still the prefix bound, below the written policy.
-    assert!(sol.initial_value < exact);
+    // The reported value is the written policy's, exactly (far above the
+    // prefix bound).
+    assert_eq!(sol.written_value.map(|w| w.0), Some(sol.initial_value));
+    assert!((sol.initial_value - exact).abs() < 1e-9, "{sol:?}");
+    assert!(sol.initial_value > sol.prefix.expect("a prefix bound").value);
     let meaning = sol.initial_value_meaning(&m);
-    assert!(meaning.contains("estimate it at"), "{meaning}");
+    assert!(
+        meaning.contains("the exact value at b0 of the policy written"),
+        "{meaning}"
+    );
     // The same seed gives the same selection.
     let mut m2 = tiger();
     assert_eq!(solve_steps(&mut m2, 2).selection, Some(sel));
+}
+
+/// Past its budget of beliefs the written policy's tree is not expanded: a
+/// cut solve at horizon 20 (2^19 observation paths) keeps the estimate.
+#[test]
+fn a_tree_too_large_keeps_the_estimate() {
+    let mut m = tiger();
+    let opts = PerseusOptions {
+        horizon: Some(Some(20)),
+        iterations: 2,
+        ..Default::default()
+    };
+    let sol = perseus::solve(
+        &mut m,
+        &opts,
+        &Limits::default(),
+        &mut |_| {},
+        &mut |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(sol.steps_solved, Some(2));
+    assert_eq!(sol.written_value, None);
+    assert_eq!(sol.initial_value, sol.prefix.expect("a prefix bound").value);
+    let meaning = sol.initial_value_meaning(&m);
+    assert!(meaning.contains("estimate it at"), "{meaning}");
 }

@@ -491,19 +491,21 @@ fn finite_horizon_iteration_budget_counts_steps() {
         Some("iteration limit reached")
     );
     assert_eq!(pomdp_steps(&s.file()).len(), 3);
-    // The reported lower bound is a 3-step plan's value: one action whatever
-    // is heard (listening, -1, which keeps the uniform belief), then the
-    // optimal 2-step plan; at most the 3-step optimum.
+    // The reported lower bound is the written policy's exact value (its
+    // tree of observations is small): above a 3-step plan's value, one
+    // action whatever is heard (listening, -1, which keeps the uniform
+    // belief) then the optimal 2-step plan, and at most the 3-step optimum.
     let two = common::tiger_exact([0.5, 0.5], 2);
+    assert!(s.report["written_value_beliefs"].as_u64().is_some());
     assert!(
-        (s.value() - (two - 1.0)).abs() <= 1e-6,
-        "V(b0) {} is one listen then the 2-step value {two}",
+        s.value() >= two - 1.0 - 1e-9,
+        "V(b0) {} is below one listen then the 2-step value {two}",
         s.value()
     );
     assert!(s.value() <= common::tiger_exact([0.5, 0.5], 3) + 1e-9);
     let meaning = s.report["initial_value_meaning"].as_str().unwrap();
     assert!(
-        meaning.contains("listen at the first decision whatever"),
+        meaning.contains("the exact value at b0 of the policy written"),
         "{meaning}"
     );
     // With --complete-cut the first decision is completed by a backup at b0

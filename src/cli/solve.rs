@@ -621,7 +621,12 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         if let Some(p) = &report.plateau {
             eprintln!("note: {p}");
         }
-        if let Some(e) = report.selection.as_ref().map(|s| s.estimate) {
+        if let Some(n) = report.written_value_beliefs {
+            eprintln!(
+                "note: V(b0) is the exact value of the policy written (its whole tree of \
+                 observations, {n} beliefs)"
+            );
+        } else if let Some(e) = report.selection.as_ref().map(|s| s.estimate) {
             eprintln!(
                 "note: V(b0) bounds the optimum; the policy written is estimated at {:.6} \
                  (standard error {:.6}, the {} episodes of `simulate --seed {}`)",

@@ -508,6 +508,23 @@ pub fn update(
     update_by(model, &plan, belief, action, observation)
 }
 
+/// The probability of `observation` after doing `action` in `belief` (as
+/// [`observation_probability`]) with the belief it leads to (as [`update`]),
+/// from one joint computation; `None` when the observation is impossible.
+pub fn observe(
+    model: &mut Model,
+    belief: &Belief,
+    action: usize,
+    observation: &[usize],
+) -> Result<Option<(f64, Belief)>, BeliefError> {
+    let plan = ActionPlan::new(model, action)?;
+    match update_weighed(model, &plan, belief, action, observation) {
+        Ok((next, p)) => Ok(Some((p, next))),
+        Err(BeliefError::ImpossibleObservation { .. }) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
 fn update_by(
     model: &mut Model,
     plan: &ActionPlan,
@@ -515,6 +532,17 @@ fn update_by(
     action: usize,
     observation: &[usize],
 ) -> Result<Belief, BeliefError> {
+    Ok(update_weighed(model, plan, belief, action, observation)?.0)
+}
+
+/// [`update_by`] with the observation's probability.
+fn update_weighed(
+    model: &mut Model,
+    plan: &ActionPlan,
+    belief: &Belief,
+    action: usize,
+    observation: &[usize],
+) -> Result<(Belief, f64), BeliefError> {
     let j = joint(model, plan, belief, action, observation)?;
     let vars = j.vars(model);
     let one = model.mgr.one();
@@ -540,7 +568,7 @@ fn update_by(
     } else {
         model.mgr.rename(scaled, &map)?
     };
-    Ok(Belief { dd })
+    Ok((Belief { dd }, p))
 }
 
 /// Most unperceived events [`unperceived_mixture`] follows before it stops.

@@ -735,6 +735,7 @@ impl MdpSolution {
             dense_backups: Some(sol.dense_backups),
             reachable_states: sol.reachable.map(|(_, n)| n),
             initial_value_meaning: None,
+            written_value_beliefs: None,
             rounds: Vec::new(),
             plateau: None,
             selection: None,

@@ -106,6 +106,11 @@ pub struct Report {
     /// POMDP: what `initial_value` is.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub initial_value_meaning: Option<String>,
+    /// Finite-horizon POMDP: present when `initial_value` is the exact value
+    /// of the policy written, computed over its whole tree of observations:
+    /// the beliefs that tree took.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub written_value_beliefs: Option<usize>,
     /// POMDP: an upper bound on the optimal value at the initial belief.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub upper_bound: Option<f64>,

@@ -266,6 +266,7 @@ pub(super) fn finite(
             discount: ctx.gamma,
             horizon: Some(h),
             upper_bound: finite_upper(ctx),
+            written_value: None,
         };
         if let Some(r) = interrupted {
             reason = r;
@@ -311,6 +312,7 @@ pub(super) fn finite(
                 discount: ctx.gamma,
                 horizon: Some(h),
                 upper_bound: finite_upper(ctx),
+                written_value: None,
             };
             on_iteration(model, &sol.as_checkpoint());
             sol
@@ -327,7 +329,35 @@ pub(super) fn finite(
         sol.stop_reason = reason;
     }
     sol.iterations = it;
+    if !plans_bound_the_policy(&sol, h)
+        && model.ir_factors.is_empty()
+        && model.constraints.is_none()
+        && !clock.stop_flag().load(std::sync::atomic::Ordering::Relaxed)
+    {
+        // Within the time limit (the tree is cut at the deadline).
+        clock.arm(model);
+        let exact = super::written_value::written_value(model, &sol.steps, ctx.gamma);
+        model.mgr.set_interrupt(None, None);
+        // A belief error (the deadline, the node limit) leaves the estimate.
+        if let Ok(Some((v, n))) = exact {
+            sol.initial_value = v;
+            sol.written_value = Some((v, n));
+        }
+    }
     Ok(sol)
+}
+
+/// Whether `sol`'s `V(b0)` is the value of plans that its written policy
+/// acts at least as well as (complete point backups, or a completion,
+/// written as they are; the controller's choice of the best vector at each
+/// belief does no worse than following the plans).
+fn plans_bound_the_policy(sol: &PerseusSolution, h: u32) -> bool {
+    let complete = sol.steps_solved.is_some_and(|k| k >= h);
+    let switched = sol
+        .selection
+        .as_ref()
+        .is_some_and(|s| matches!(s.chosen, Fill::Switch(j) if j < h));
+    (complete && !switched) || sol.completion.is_some_and(|c| c.written)
 }
 
 /// A complete solve `sol`, with QMDP's vectors at its first decisions

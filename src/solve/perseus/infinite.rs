@@ -229,6 +229,7 @@ pub(super) fn infinite(
                 discount: ctx.gamma,
                 horizon: None,
                 upper_bound: upper,
+                written_value: None,
             };
             last_value = sol.initial_value;
             let nodes = model
@@ -346,6 +347,7 @@ pub(super) fn infinite(
             }
             best(ctx.upper_qmdp, ctx.sawtooth.as_ref())
         },
+        written_value: None,
     })
 }
 

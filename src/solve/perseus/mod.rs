@@ -70,6 +70,7 @@ mod solution;
 mod strategy;
 mod table_backup;
 mod upper;
+pub mod written_value;
 
 pub use crate::vectors::{initial_value, Vector};
 pub use backup_workers::shared_steps;

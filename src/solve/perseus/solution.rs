@@ -23,7 +23,9 @@ pub struct PerseusSolution {
     pub stop_reason: StopReason,
     /// `V(b0)`, exact: `max_k sum_s b0(s) alpha_k(s)` with the joint initial
     /// belief; for a finite horizon cut short, the bound of
-    /// [`prefix`](Self::prefix) where there is one.
+    /// [`prefix`](Self::prefix) where there is one; the written policy's
+    /// exact value instead where [`written_value`](Self::written_value) is
+    /// there.
     pub initial_value: f64,
     /// Belief points in the last round.
     pub belief_points: usize,
@@ -56,6 +58,12 @@ pub struct PerseusSolution {
     /// An upper bound on the optimal `V*(b0)`, when one was computed, and
     /// which bound it is (`qmdp`, `fib` or `sawtooth`, [`super::upper`]).
     pub upper_bound: Option<(f64, super::upper::UpperKind)>,
+    /// Finite horizon, where the written policy's value is not the plans'
+    /// (cut short without a completion, or QMDP's vectors written at first
+    /// decisions): its exact value at `b0` and the beliefs of its
+    /// observation tree, when that tree is small
+    /// ([`super::written_value`]); `initial_value` is then that value.
+    pub written_value: Option<(f64, usize)>,
 }
 
 /// The completion of a finite-horizon solve cut short ([`super::completion`]).
@@ -204,6 +212,24 @@ impl PerseusSolution {
     /// [`initial_value_meaning`](Self::initial_value_meaning) without the
     /// values known at start.
     fn plain_meaning(&self, model: &Model) -> String {
+        if let (Some(h), Some(k), Some((_, n))) =
+            (self.horizon, self.steps_solved, self.written_value)
+        {
+            let fill = match &self.selection {
+                Some(sel) => format!("; {}", selection_clause(sel, h)),
+                None if self.qmdp_decisions > 0 => format!(
+                    "; {} of its {h} decisions act as QMDP does",
+                    self.qmdp_decisions
+                ),
+                None => String::new(),
+            };
+            return format!(
+                "the exact value at b0 of the policy written, over its whole tree of \
+                 observations ({n} beliefs; at each decision the vector best at the exact \
+                 belief, as `simulate` runs it): a lower bound on the {h}-step optimum (the \
+                 point backups solved {k} of the {h} steps to go{fill})"
+            );
+        }
         let (Some(h), Some(k)) = (self.horizon, self.steps_solved) else {
             return match self.horizon {
                 Some(h) => format!(
@@ -422,6 +448,7 @@ impl PerseusSolution {
             belief_points: Some(sol.belief_points),
             steps_solved: sol.steps_solved,
             initial_value_meaning: Some(sol.initial_value_meaning(model)),
+            written_value_beliefs: sol.written_value.map(|w| w.1),
             upper_bound: sol.upper_bound.map(|u| u.0),
             upper_bound_kind: sol.upper_bound.map(|u| u.1.name().to_string()),
             gap: sol.gap().map(|g| g.0),
