@@ -16,7 +16,7 @@ use sperseus::Model;
 /// how many of its steps were shared with worker threads.
 fn policy(path: &Path, opts: &PerseusOptions, threads: usize) -> (String, u64) {
     let mut m = Model::load(path).unwrap_or_else(|d| panic!("{}", d.render()));
-    // Every step but the first of a round is shared (by default only those
+    // Every step but the solve's first is shared (by default only those
     // after a step of at least 20 ms).
     let opts = PerseusOptions {
         threads,

@@ -261,7 +261,7 @@ fn solve_mdp(
     let seconds = start.elapsed().as_secs_f64();
     // The report may need a few new nodes even when the solve hit the limit.
     model.mgr.set_node_limit(None);
-    let file = sol.to_policy(&model, args.options_list())?;
+    let file = sol.to_policy(&model, args.mdp_options_list())?;
     if let Some(path) = checkpoint {
         file.write(path)?;
     }

@@ -119,9 +119,9 @@ pub struct SolveArgs {
     /// them (dense backups share their tables, without copies); Perseus with
     /// exact strategies (infinite horizon) splits the back-projections of new
     /// vectors into diagrams (dense-table ones, for small models, stay on the
-    /// solver's thread); finite-horizon Perseus splits each step's point
-    /// backups (once a step takes 20 ms) and, on small models, its dense
-    /// back-projections; infinite-horizon point backups run on one. POMDP
+    /// solver's thread); finite-horizon Perseus with predictive or dense-table
+    /// strategies splits each step's point backups (once a step takes 20 ms)
+    /// and, on small models, its dense back-projections; infinite-horizon point backups run on one. POMDP
     /// policies are the same for any thread count; an MDP's can differ where
     /// Q-values equal up to rounding break ties. `--max-nodes` applies to each
     /// thread. Default: one per core (at most 4) for POMDPs, 1 for MDPs, so
@@ -253,6 +253,17 @@ impl SolveArgs {
 
     /// The options as given, as `name=value` pairs: what the policy file
     /// records (`solver.options`) for reproducibility.
+    /// [`options_list`](Self::options_list) for an MDP solve: with the
+    /// thread count when more than one, since an MDP's policy can differ with
+    /// it where Q-values equal up to rounding break ties.
+    pub fn mdp_options_list(&self) -> Vec<(String, String)> {
+        let mut v = self.options_list();
+        if let Some(t) = self.threads.filter(|&t| t > 1) {
+            v.push(("threads".to_string(), t.to_string()));
+        }
+        v
+    }
+
     pub fn options_list(&self) -> Vec<(String, String)> {
         let mut v = Vec::new();
         let mut put = |k: &str, x: Option<String>| {
@@ -272,7 +283,8 @@ impl SolveArgs {
             self.merge_inside.then(|| "true".to_string()),
         );
         put("reachable", self.reachable.then(|| "true".to_string()));
-        // Not `threads`: every thread count gives the same policy.
+        // Not `threads`: every thread count gives a POMDP the same policy
+        // (an MDP's is recorded by `mdp_options_list`).
         put("seed", Some(self.seed.to_string()));
         put("rounds", self.rounds.map(|x| x.to_string()));
         put("beliefs", self.beliefs.map(|x| x.to_string()));
@@ -471,7 +483,7 @@ pub fn run(args: SolveArgs) -> ExitCode {
     let seconds = start.elapsed().as_secs_f64();
     // The report may need a few new nodes even when the solve hit the limit.
     model.mgr.set_node_limit(None);
-    let file = match sol.to_policy(&model, args.options_list()) {
+    let file = match sol.to_policy(&model, args.mdp_options_list()) {
         Ok(f) => f,
         Err(e) => {
             eprintln!("error: {e}");

@@ -10,7 +10,7 @@
 use std::sync::Arc;
 use std::thread::Scope;
 
-use add::{AddResult, AddTable};
+use add::{AddError, AddResult, AddTable};
 
 use super::context::{BackupParts, Ctx};
 use super::options::PerseusOptions;
@@ -69,6 +69,9 @@ struct BackupJob {
     /// The action matrices of the set, when projections are tabled: a
     /// worker does not project again.
     tables: Option<Arc<Vec<Arc<Vec<f64>>>>>,
+    /// The solve's limits, checked before each point (backups that build few
+    /// nodes seldom meet the manager's own checks).
+    clock: Clock,
 }
 
 /// A worker's backups: per pass, per point the new vector's action, IR
@@ -104,6 +107,11 @@ impl BackupWorkers {
         Ok(BackupWorkers { pool, opts })
     }
 
+    /// How many threads take a share of a step (this one and the workers).
+    pub(super) fn threads(&self) -> usize {
+        self.pool.len() + 1
+    }
+
     /// The backups of every point of `points` against `set`, one pass per
     /// element of `passes` (among the actions it lists; all when `None`), as
     /// [`backup_among`] (without a wanted value) gives them: per pass, in the
@@ -113,7 +121,7 @@ impl BackupWorkers {
         &self,
         model: &mut Model,
         ctx: &Ctx,
-        points: &[FactoredBelief],
+        (points, clock): (&[FactoredBelief], &Clock),
         set: &[Vector],
         proj: &mut Projections,
         passes: &[Option<&[usize]>],
@@ -123,7 +131,7 @@ impl BackupWorkers {
         let table = Arc::new(model.mgr.export(&alphas)?);
         let meta = Arc::new(set.iter().map(|v| (v.action, v.ir.clone())).collect());
         let parts = Arc::new(ctx.backup_parts());
-        let tables = match ctx.state_table {
+        let tables = match ctx.state_table && !ctx.predictive {
             true => Some(Arc::new(self.tables(
                 model,
                 (proj, ctx.obs_table),
@@ -141,6 +149,7 @@ impl BackupWorkers {
                 points: points.iter().skip(w).step_by(t).cloned().collect(),
                 passes: passes.iter().map(|p| p.map(<[usize]>::to_vec)).collect(),
                 tables: tables.clone(),
+                clock: clock.clone(),
             })
         });
         self.pool.send(jobs)?;
@@ -150,7 +159,12 @@ impl BackupWorkers {
                 points
                     .iter()
                     .step_by(t)
-                    .map(|b| backup_among(model, ctx, b, set, proj, None, only))
+                    .map(|b| {
+                        if clock.interrupted().is_some() {
+                            return Err(AddError::Interrupted);
+                        }
+                        backup_among(model, ctx, b, set, proj, None, only)
+                    })
                     .collect()
             })
             .collect();
@@ -255,11 +269,13 @@ fn answer(model: &mut Model, job: Job) -> AddResult<Reply> {
                 })
                 .collect();
             let mut proj = Projections::new(model, true);
+            proj.reuse_compiled();
             let mut out = Vec::with_capacity(actions.len());
             for a in actions {
                 let m = proj.shared_matrix(model, a, &set, j)?;
                 out.push(Arc::try_unwrap(m).unwrap_or_else(|m| (*m).clone()));
             }
+            proj.keep_compiled();
             Ok(Reply::Tables(out))
         }
         Job::Backups(job) => Ok(Reply::Backups(back_up(model, job)?)),
@@ -292,6 +308,9 @@ fn back_up(model: &mut Model, job: BackupJob) -> AddResult<Answer> {
     for only in &job.passes {
         let mut r = Vec::with_capacity(job.points.len());
         for b in &job.points {
+            if job.clock.interrupted().is_some() {
+                return Err(AddError::Interrupted);
+            }
             let (v, q) = backup_among(model, &ctx, b, &set, &mut proj, None, only.as_deref())?;
             let built = v.map(|v| {
                 roots.push(v.alpha);

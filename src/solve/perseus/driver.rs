@@ -275,7 +275,11 @@ fn solve_model(
         };
         // Finite horizons back up every point of a step independently: on
         // worker threads too.
-        let backers = if opts.threads > 1 && !ctx.tabled && horizon.is_some() {
+        let backers = if opts.threads > 1
+            && !ctx.tabled
+            && (ctx.predictive || ctx.state_table)
+            && horizon.is_some()
+        {
             Some(BackupWorkers::start(
                 scope,
                 model,

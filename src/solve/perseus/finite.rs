@@ -156,7 +156,10 @@ pub(super) fn finite(
             };
             last_step = Some(t_step.elapsed());
             let backups = points.len() * passes.len();
-            per_point = Some(t_step.elapsed().as_secs_f64() / backups.max(1) as f64);
+            // Per backup on one thread (the completion's backups run on one).
+            let threads = shared.map_or(1, BackupWorkers::threads);
+            per_point =
+                Some(t_step.elapsed().as_secs_f64() * threads as f64 / backups.max(1) as f64);
             let mut restricted = by_pass.split_off(1).into_iter();
             for v in by_pass.pop().expect("the pass over every action") {
                 if !set
@@ -330,8 +333,6 @@ pub(super) fn finite(
     }
     sol.iterations = it;
     if !plans_bound_the_policy(&sol, h)
-        && model.ir_factors.is_empty()
-        && model.constraints.is_none()
         && !clock.stop_flag().load(std::sync::atomic::Ordering::Relaxed)
     {
         // Within the time limit (the tree is cut at the deadline).
@@ -343,6 +344,8 @@ pub(super) fn finite(
             sol.initial_value = v;
             sol.written_value = Some((v, n));
         }
+        // The tree's beliefs are garbage.
+        model.gc(&mut (&mut sol, &mut *qmdp, &mut *floor))?;
     }
     Ok(sol)
 }
@@ -460,7 +463,14 @@ fn step_backups(
     }
     let results = match workers {
         Some(w) if points.len() > 1 && !ctx.tabled && (ctx.predictive || ctx.state_table) => {
-            match unless_interrupted(w.backups(model, ctx, points, prev_set, proj, passes))? {
+            match unless_interrupted(w.backups(
+                model,
+                ctx,
+                (points, clock),
+                prev_set,
+                proj,
+                passes,
+            ))? {
                 Some(r) => r,
                 None => return Ok(None),
             }

@@ -26,9 +26,21 @@ pub(crate) struct Projections {
     /// ([`Projections::action_matrix`]), with that set's vectors.
     matrices: std::collections::HashMap<usize, (Vec<Add>, std::sync::Arc<Vec<f64>>)>,
     /// Compiled dense projections (see [`project_table`]).
-    eliminators: std::collections::HashMap<(usize, Vec<bool>), Option<add::DenseEliminator>>,
+    eliminators: Eliminators,
     /// The set's vectors as dense tables, for table backups ([`super::table_backup`]).
     pub(super) dense: super::table_backup::DenseSet,
+}
+
+/// Compiled dense projections by action and the support of the vectors
+/// projected ([`compile_regression`]): functions of the model only, kept by a
+/// worker thread across its jobs ([`Projections::keep_compiled`]).
+pub(super) type Eliminators =
+    std::collections::HashMap<(usize, Vec<bool>), Option<add::DenseEliminator>>;
+
+thread_local! {
+    /// The compiled dense projections a worker thread keeps between jobs (its
+    /// replica of the model stays the same for the whole solve).
+    static COMPILED: std::cell::RefCell<Eliminators> = Default::default();
 }
 
 /// One back-projection `g_a(alpha)` with its compiled frontier (built when first
@@ -375,6 +387,18 @@ impl Projections {
             table,
         });
         Ok(i)
+    }
+
+    /// Takes the compiled dense projections this thread kept (for a worker
+    /// thread, whose model never changes during a solve).
+    pub(super) fn reuse_compiled(&mut self) {
+        COMPILED.with(|c| self.eliminators = std::mem::take(&mut *c.borrow_mut()));
+    }
+
+    /// Keeps this one's compiled dense projections for the thread's next
+    /// [`reuse_compiled`](Self::reuse_compiled).
+    pub(super) fn keep_compiled(&mut self) {
+        COMPILED.with(|c| *c.borrow_mut() = std::mem::take(&mut self.eliminators));
     }
 
     /// Whether `g_a(alpha)` is there.

@@ -11,24 +11,31 @@ use crate::run::belief::{self, Belief, BeliefError};
 use crate::vectors::Vector;
 
 /// Beliefs (observation branches followed) the tree may take; past it there
-/// is no exact value. Tiger at horizon 8 takes 510.
+/// is no exact value. Tiger at horizon 8 takes 254.
 pub const MOST_BELIEFS: usize = 20_000;
 
-/// Joint states a model may have for the tree (exact beliefs are diagrams
-/// over them).
-const MOST_STATES: u128 = 1 << 12;
+/// Joint states a model may have for the tree: those on which
+/// `simulate --belief auto` tracks exact beliefs throughout
+/// ([`crate::run::factored::AUTO_EXACT_MAX_STATES`]), so that the tree's
+/// beliefs are the controller's.
+const MOST_STATES: f64 = crate::run::factored::AUTO_EXACT_MAX_STATES;
 
 /// The exact value at the initial belief of `steps` (`steps[t]`: the set of
 /// decision `t`) and the number of beliefs its tree took, discounting by
 /// `gamma`; `None` when the tree passes [`MOST_BELIEFS`] beliefs, the model
-/// has more than 4096 states, or its start is split by values known at step
-/// 0.
+/// has more than 512 states, information rewards or action constraints (the
+/// controller's choices there are not the best vector's alone), or its
+/// start is split by values known at step 0.
 pub fn written_value(
     model: &mut Model,
     steps: &[Vec<Vector>],
     gamma: f64,
 ) -> Result<Option<(f64, usize)>, BeliefError> {
-    if model.state_count() > MOST_STATES || !model.known_at_start.is_empty() {
+    if model.state_count() as f64 > MOST_STATES
+        || !model.known_at_start.is_empty()
+        || !model.ir_factors.is_empty()
+        || model.constraints.is_some()
+    {
         return Ok(None);
     }
     let b0 = Belief::initial(model);
@@ -76,7 +83,7 @@ impl Tree<'_> {
         b: &Belief,
     ) -> Result<Option<f64>, BeliefError> {
         let Some(set) = self.steps.get(t) else {
-            return Ok(Some(0.0));
+            return Ok(None);
         };
         let alphas: Vec<add::Add> = set.iter().map(|v| v.alpha).collect();
         let values = belief::values_of(model, b, &alphas)?;
@@ -87,7 +94,8 @@ impl Tree<'_> {
             }
         }
         let Some(chosen) = set.get(best.0) else {
-            return Ok(Some(0.0));
+            // No vector to act on: no value to claim.
+            return Ok(None);
         };
         let a = chosen.action;
         let mut total = belief::value_of(model, b, model.actions[a].reward)?;
