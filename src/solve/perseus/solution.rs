@@ -246,8 +246,8 @@ impl PerseusSolution {
                 Some(Fill::Switch(j)) if j < h => format!(
                     "V(b0) of the point backups' first-step vectors: a lower bound on the \
                      {h}-step optimum, the value of their conditional plans; not the value of \
-                     the policy written, whose first {} decisions act as QMDP does instead{}",
-                    h - j,
+                     the policy written, {}{}",
+                    switched_clause(self.qmdp_decisions, h - j),
                     self.estimate_clause()
                 ),
                 Some(_) => format!(
@@ -463,6 +463,20 @@ impl PerseusSolution {
     }
 }
 
+/// Which of a complete solve's first `first` decisions act as QMDP does, when
+/// `q` of them take QMDP's vectors (fewer where the MDP solve did not reach
+/// their steps to go; the others keep the point backups' vectors).
+fn switched_clause(q: u32, first: u32) -> String {
+    if q >= first {
+        format!("whose first {first} decisions act as QMDP does instead")
+    } else {
+        format!(
+            "{q} of whose first {first} decisions act as QMDP does instead (those whose steps \
+             to go the MDP solve reached)"
+        )
+    }
+}
+
 /// How a selection chose the fill written, in words (horizon `h`).
 fn selection_clause(sel: &super::selection::Selection, h: u32) -> String {
     let base = sel.tried[0].fill;
@@ -519,5 +533,21 @@ fn selection_clause(sel: &super::selection::Selection, h: u32) -> String {
                 ),
             }
         ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::switched_clause;
+
+    #[test]
+    fn the_switched_decisions_are_counted_as_the_mdp_solve_reached_them() {
+        assert_eq!(
+            switched_clause(5, 5),
+            "whose first 5 decisions act as QMDP does instead"
+        );
+        let fewer = switched_clause(3, 5);
+        assert!(fewer.starts_with("3 of whose first 5 decisions"), "{fewer}");
+        assert!(fewer.contains("the MDP solve reached"), "{fewer}");
     }
 }
