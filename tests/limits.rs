@@ -421,6 +421,7 @@ fn a_stop_flag_ends_a_simulation_after_whole_episodes() {
         SimHooks {
             stop: Some(&stop),
             on_episode: Some(&mut on_episode),
+            share: None,
         },
     )
     .unwrap();

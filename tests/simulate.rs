@@ -509,3 +509,37 @@ fn evaluate_uses_common_random_numbers() {
         "{text}"
     );
 }
+
+#[test]
+fn shares_of_the_episodes_interleave_into_the_whole_run() {
+    use sperseus::run::simulate::{simulate_hooked, SimHooks};
+    let run = |share: Option<(u64, u64)>| {
+        let m = Model::load(&common::project_model("tiger.sp")).unwrap();
+        let p = reward_policy(&m);
+        let mut c = Controller::new(m, &p).unwrap();
+        let opts = SimOptions {
+            episodes: 31,
+            steps: 20,
+            seed: 5,
+        };
+        let hooks = SimHooks {
+            share,
+            ..Default::default()
+        };
+        simulate_hooked(&mut c, &opts, None, None, hooks).unwrap()
+    };
+    let whole = run(None);
+    let shares: Vec<_> = (0..3).map(|k| run(Some((k, 3)))).collect();
+    assert_eq!(
+        shares.iter().map(|s| s.episodes).collect::<Vec<_>>(),
+        [11, 10, 10]
+    );
+    for (e, &x) in whole.discounted.iter().enumerate() {
+        assert_eq!(x, shares[e % 3].discounted[e / 3], "episode {e}");
+        assert_eq!(
+            whole.undiscounted[e],
+            shares[e % 3].undiscounted[e / 3],
+            "episode {e}"
+        );
+    }
+}

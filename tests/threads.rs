@@ -113,3 +113,54 @@ fn predictive_ippc_solves_are_the_same_on_threads() {
         same_on_threads(&p, &opts);
     }
 }
+
+/// The fill selection's episodes (a complete solve's QMDP challenge) are
+/// shared out among the threads, episode `e` to thread `e mod t`: the
+/// estimate, the choice and the policy are the same whatever the count.
+#[test]
+fn the_selections_episodes_are_the_same_on_threads() {
+    let path = common::project_model("tiger.sp");
+    let opts = PerseusOptions {
+        horizon: Some(Some(8)),
+        iterations: 2,
+        ..Default::default()
+    };
+    let run = |threads: usize| {
+        let mut m = Model::load(&path).unwrap_or_else(|d| panic!("{}", d.render()));
+        let before = perseus::shared_runs();
+        let sol = perseus::solve(
+            &mut m,
+            &PerseusOptions {
+                threads,
+                ..opts.clone()
+            },
+            &Limits::default(),
+            &mut |_| {},
+            &mut |_, _| {},
+        )
+        .unwrap();
+        let sel = sol
+            .selection
+            .as_ref()
+            .expect("a complete solve compares fills");
+        let estimate = &sel.estimate;
+        let text = sol.to_policy(&m, vec![]).unwrap().to_ron();
+        let shared = perseus::shared_runs() - before;
+        (text, (estimate.mean, estimate.episodes), shared)
+    };
+    let (one, est, none) = run(1);
+    assert_eq!(none, 0, "one thread shares no run");
+    assert!(
+        est.1 >= 100,
+        "{est:?}: the estimate should rest on many episodes"
+    );
+    for threads in [2, 3] {
+        let (many, e, shared) = run(threads);
+        assert!(
+            shared > 0,
+            "{threads} threads shared no run (the test would prove nothing)"
+        );
+        assert_eq!(e, est, "the estimate differs on {threads} threads");
+        assert!(one == many, "the policy differs on {threads} threads");
+    }
+}

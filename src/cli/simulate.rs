@@ -261,6 +261,7 @@ pub fn run(args: SimulateArgs) -> ExitCode {
             SimHooks {
                 stop: Some(&stop),
                 on_episode: Some(&mut on_episode),
+                share: None,
             },
         )
     };

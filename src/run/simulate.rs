@@ -545,6 +545,11 @@ pub struct SimHooks<'a> {
     /// Called after every episode with the number of episodes completed and
     /// that episode's discounted return (for a progress display).
     pub on_episode: Option<&'a mut dyn FnMut(u64, f64)>,
+    /// `Some((k, n))`: run only the episodes whose index is `k` modulo `n`
+    /// (one thread's share; the returns are those episodes', in order, and
+    /// `SimResult::episodes` counts them). Each episode draws from its own
+    /// generator, so the shares of `n` threads together are the whole run.
+    pub share: Option<(u64, u64)>,
 }
 
 /// [`simulate_with`] with [`SimHooks`]: a progress callback and a stop flag.
@@ -573,9 +578,13 @@ pub fn simulate_hooked(
         undiscounted: Vec::with_capacity(opts.episodes.min(1 << 20) as usize),
         action_counts: vec![0; ctrl.model().actions.len()],
     };
-    for e in 0..opts.episodes {
+    let (first, stride) = hooks.share.unwrap_or((0, 1));
+    let stride = stride.max(1);
+    res.episodes = opts.episodes.saturating_sub(first).div_ceil(stride);
+    let mine = (first..opts.episodes).step_by(stride as usize);
+    for (done, e) in mine.enumerate() {
         if hooks.stop.is_some_and(StopFlag::is_set) {
-            res.episodes = e;
+            res.episodes = done as u64;
             res.interrupted = true;
             break;
         }
@@ -671,7 +680,7 @@ pub fn simulate_hooked(
         res.discounted.push(disc);
         res.undiscounted.push(total);
         if let Some(f) = hooks.on_episode.as_mut() {
-            f(e + 1, disc);
+            f(done as u64 + 1, disc);
         }
     }
     Ok(res)

@@ -237,7 +237,7 @@ pub(super) fn finite(
                 .map(|t| std::time::Instant::now() + t.saturating_sub(clock_prefix_share(clock)));
             select(
                 model,
-                (opts.seed, ctx.gamma),
+                (opts.seed, ctx.gamma, opts.threads),
                 (&by_togo, floor, h as usize),
                 (deadline, clock.stop_flag()),
             )?
@@ -326,7 +326,8 @@ pub(super) fn finite(
         && opts.select_fill
         && super::selection::applies(model)
     {
-        sol = with_switch_selection(model, (opts.seed, ctx.gamma), sol, floor, clock)?;
+        let run = (opts.seed, ctx.gamma, opts.threads);
+        sol = with_switch_selection(model, run, sol, floor, clock)?;
     }
     if reason != StopReason::HorizonReached {
         sol.stop_reason = reason;
@@ -370,7 +371,7 @@ fn plans_bound_the_policy(sol: &PerseusSolution, h: u32) -> bool {
 /// until a stop request.
 fn with_switch_selection(
     model: &mut Model,
-    (seed, gamma): (u64, f64),
+    (seed, gamma, threads): (u64, f64, usize),
     mut sol: PerseusSolution,
     floor: &[Vec<Vector>],
     clock: &Clock,
@@ -383,7 +384,7 @@ fn with_switch_selection(
     let deadline = clock.grace().map(|t| std::time::Instant::now() + t);
     let Some(sel) = select(
         model,
-        (seed, gamma),
+        (seed, gamma, threads),
         (&by_togo, floor, h),
         (deadline, clock.stop_flag()),
     )?

@@ -80,6 +80,7 @@ pub use options::{
     AUTO_PREDICTIVE_STATES, TABLE_ENTRIES, TABLE_OBSERVATIONS,
 };
 pub use prefix::PrefixBound;
+pub use selection::shared_runs;
 pub use selection::{Estimate, Fill, Selection, Tried};
 pub use solution::{PerseusSolution, RoundSummary};
 pub use upper::UpperKind;

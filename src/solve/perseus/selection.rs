@@ -297,7 +297,7 @@ pub(super) fn candidates(floor: &[Vec<Vector>], done: usize, h: usize) -> Vec<Fi
 /// [`FEWEST_EPISODES`] episodes of the baseline fit.
 pub(super) fn select(
     model: &mut Model,
-    (seed, gamma): (u64, f64),
+    (seed, gamma, threads): (u64, f64, usize),
     (by_togo, floor, h): (&[Vec<Vector>], &[Vec<Vector>], usize),
     (deadline, stop): (Option<Instant>, Arc<AtomicBool>),
 ) -> AddResult<Option<Selection>> {
@@ -321,7 +321,7 @@ pub(super) fn select(
     // The compared episodes and the fresh ones: two seeds of `simulate`.
     let compared = seed ^ 0x7365_6c65_6374;
     let fresh = compared.wrapping_add(1);
-    let mut sim = Sim::new(model, (gamma, h), deadline, stop)?;
+    let mut sim = Sim::new(model, (gamma, h, threads), deadline, stop)?;
     let mut tried = Vec::new();
     let mut longest = Duration::ZERO;
     let mut all_returns: Vec<Vec<f64>> = Vec::new();
@@ -463,12 +463,25 @@ fn paired(a: &[f64], b: &[f64]) -> (f64, f64) {
     mean_and_error(&d)
 }
 
-/// The written policy's controller on a replica of the model (so that its
+thread_local! {
+    static SHARED_RUNS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// How many candidates' episodes (of selections run on this thread) were
+/// shared out to more than one thread (`--threads`): for tests and
+/// diagnostics, since the returns are the same either way.
+pub fn shared_runs() -> u64 {
+    SHARED_RUNS.with(std::cell::Cell::get)
+}
+
+/// The written policy's controller on replicas of the model (so that its
 /// belief tracking, `--belief auto`, and its garbage collection leave the
-/// solver's diagrams alone), run as `simulate` runs it.
+/// solver's diagrams alone), run as `simulate` runs it: with more than one
+/// replica, each runs its share of the episodes on a thread of its own.
 struct Sim {
-    /// The replica, between candidates (a controller owns it meanwhile).
-    replica: Option<Model>,
+    /// The replicas, between candidates (a controller owns each meanwhile;
+    /// `None` where one that failed took it).
+    replicas: Vec<Option<Model>>,
     /// Discount and horizon of the policies.
     gamma: f64,
     h: usize,
@@ -489,16 +502,21 @@ enum Ran {
 }
 
 impl Sim {
+    /// A simulator on `threads` replicas of `model` (at least one).
     fn new(
         model: &mut Model,
-        (gamma, h): (f64, usize),
+        (gamma, h, threads): (f64, usize, usize),
         deadline: Option<Instant>,
         stop: Arc<AtomicBool>,
     ) -> AddResult<Sim> {
-        let mut replica = model.replica()?;
-        replica.mgr.set_interrupt(deadline, Some(stop.clone()));
+        let mut replicas = Vec::with_capacity(threads.max(1));
+        for _ in 0..threads.max(1) {
+            let mut replica = model.replica()?;
+            replica.mgr.set_interrupt(deadline, Some(stop.clone()));
+            replicas.push(Some(replica));
+        }
         Ok(Sim {
-            replica: Some(replica),
+            replicas,
             gamma,
             h,
             deadline,
@@ -506,26 +524,24 @@ impl Sim {
         })
     }
 
-    /// Whether the deadline passed or a stop was requested.
-    fn out_of_time(&self) -> bool {
-        self.stop.load(Ordering::Relaxed) || self.deadline.is_some_and(|d| Instant::now() >= d)
-    }
-
     /// The discounted returns of `episodes` episodes of `simulate --seed
     /// seed` under `steps` (in `model`'s manager), and whether all of them
     /// ran: else the deadline or a stop request ended them, or `until` did
     /// once [`FEWEST_EPISODES`] had run (the returns of the episodes before).
-    /// A candidate that fails to run (which a valid policy does not) counts
-    /// as interrupted with no episodes.
+    /// With `t` replicas, episode `e` runs on replica `e mod t`, and the
+    /// returns are those of the episodes before the first that did not run,
+    /// so they are the same for any number of threads. A candidate that fails
+    /// to run (which a valid policy does not) counts as interrupted with no
+    /// episodes.
     fn returns(
         &mut self,
         model: &Model,
         steps: &[Vec<Vector>],
         (seed, episodes, until): (u64, usize, Option<Instant>),
     ) -> AddResult<(Vec<f64>, Ran)> {
-        let Some(replica) = self.replica.take() else {
+        if self.replicas.iter().any(Option::is_none) {
             return Ok((Vec::new(), Ran::Interrupted));
-        };
+        }
         let info = SolverInfo {
             algorithm: "perseus".to_string(),
             iterations: 0,
@@ -538,48 +554,81 @@ impl Sim {
             upper_bound: None,
             upper_bound_kind: None,
         };
-        let file =
-            match PolicyFile::for_vectors(model, steps, (self.gamma, Some(self.h as u32)), info) {
-                Ok(f) => f,
-                Err(e) => {
-                    self.replica = Some(replica);
-                    return Err(AddError::Invalid(e.to_string()));
-                }
-            };
-        let mut ctrl = match Controller::new(replica, &file) {
-            Ok(c) => c,
-            // (The replica is gone with the controller that failed.)
-            Err(_) => return Ok((Vec::new(), Ran::Interrupted)),
-        };
-        let flag = StopFlag::new();
+        let file = PolicyFile::for_vectors(model, steps, (self.gamma, Some(self.h as u32)), info)
+            .map_err(|e| AddError::Invalid(e.to_string()))?;
         let opts = SimOptions {
             episodes: episodes as u64,
             steps: self.h as u64,
             seed,
         };
-        let mut check = |done: u64, _: f64| {
-            let past = until.is_some_and(|u| Instant::now() > u);
-            if self.out_of_time() || (done as usize >= FEWEST_EPISODES && past) {
-                flag.stop();
-            }
+        let t = self.replicas.len();
+        let (deadline, stop) = (self.deadline, &self.stop);
+        let run = |w: usize, replica: Model| {
+            let mut ctrl = match Controller::new(replica, &file) {
+                Ok(c) => c,
+                // (The replica is gone with the controller that failed.)
+                Err(_) => return (None, None),
+            };
+            let flag = StopFlag::new();
+            let mut check = |done: u64, _: f64| {
+                let out =
+                    stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| Instant::now() >= d);
+                let past = until.is_some_and(|u| Instant::now() > u);
+                if out || (done as usize * t >= FEWEST_EPISODES && past) {
+                    flag.stop();
+                }
+            };
+            let hooks = SimHooks {
+                stop: Some(&flag),
+                on_episode: Some(&mut check),
+                share: (t > 1).then_some((w as u64, t as u64)),
+            };
+            let r = simulate_hooked(&mut ctrl, &opts, None, None, hooks);
+            (Some(ctrl.into_model()), r.ok())
         };
-        let hooks = SimHooks {
-            stop: Some(&flag),
-            on_episode: Some(&mut check),
+        let replicas: Vec<Model> = self.replicas.iter_mut().filter_map(Option::take).collect();
+        let shares: Vec<_> = if t == 1 {
+            replicas.into_iter().map(|r| run(0, r)).collect()
+        } else {
+            SHARED_RUNS.with(|c| c.set(c.get() + 1));
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = replicas
+                    .into_iter()
+                    .enumerate()
+                    .map(|(w, r)| scope.spawn(move || run(w, r)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                    .collect()
+            })
         };
-        let r = simulate_hooked(&mut ctrl, &opts, None, None, hooks);
-        self.replica = Some(ctrl.into_model());
-        let Ok(res) = r else {
+        let mut results = Vec::with_capacity(t);
+        for (slot, (replica, r)) in self.replicas.iter_mut().zip(shares) {
+            *slot = replica;
+            results.push(r);
+        }
+        let Some(results) = results.into_iter().collect::<Option<Vec<_>>>() else {
             return Ok((Vec::new(), Ran::Interrupted));
         };
-        let ran = if !res.interrupted {
+        // Episode e is share e mod t's (e div t)-th.
+        let mut returns = Vec::with_capacity(episodes);
+        while let Some(&x) = results[returns.len() % t].discounted.get(returns.len() / t) {
+            returns.push(x);
+        }
+        let ran = if results.iter().all(|r| !r.interrupted) {
             Ran::All
         } else if self.out_of_time() {
             Ran::Interrupted
         } else {
             Ran::Until
         };
-        Ok((res.discounted, ran))
+        Ok((returns, ran))
+    }
+
+    /// Whether the deadline passed or a stop was requested.
+    fn out_of_time(&self) -> bool {
+        self.stop.load(Ordering::Relaxed) || self.deadline.is_some_and(|d| Instant::now() >= d)
     }
 }
 
