@@ -158,7 +158,7 @@ pub(super) fn backup_among(
     }
     order.sort_by(|x, y| y.bound.total_cmp(&x.bound));
     if ctx.predictive {
-        let (v, q) = predictive_backup(model, ctx, set, order, (ir_choice, ir_diagram))?;
+        let (v, q) = predictive_backup(model, ctx, (set, proj), order, (ir_choice, ir_diagram))?;
         return Ok((Some(v), q));
     }
     // An action whose bound is below `wanted` cannot give a vector the caller
@@ -338,7 +338,7 @@ pub(super) fn predictive_tree(
 pub(super) fn predictive_backup(
     model: &mut Model,
     ctx: &Ctx,
-    set: &[Vector],
+    (set, proj): (&[Vector], &mut Projections),
     order: Vec<Candidate>,
     (ir_choice, ir_diagram): (Vec<usize>, Option<Add>),
 ) -> AddResult<(Vector, f64)> {
@@ -378,17 +378,20 @@ pub(super) fn predictive_backup(
     }
     let (q, a, tree) = best.expect("at least one action");
     let t_new = Instant::now();
-    TIMERS.with(|x| x.borrow_mut().backups += 1);
-    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-    let sigma = tree.strategy(model)?;
-    let h = tree.observed_value(model, a, &alphas)?;
-    let next = model.next_vars();
-    let cpts = model.actions[a].cpts.clone();
-    let future = timed(
-        |t| &mut t.projections,
-        || crate::model::sum_over_next(&mut model.mgr, &[h], &cpts, &next),
-    )?;
-    let v = finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)?;
+    let key = (a, ir_choice.clone(), tree.skeleton());
+    let v = proj.built(model, (set, key, ir_diagram), |model| {
+        TIMERS.with(|x| x.borrow_mut().backups += 1);
+        let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+        let sigma = tree.strategy(model)?;
+        let h = tree.observed_value(model, a, &alphas)?;
+        let next = model.next_vars();
+        let cpts = model.actions[a].cpts.clone();
+        let future = timed(
+            |t| &mut t.projections,
+            || crate::model::sum_over_next(&mut model.mgr, &[h], &cpts, &next),
+        )?;
+        finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)
+    })?;
     TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
     Ok((v, q))
 }

@@ -94,6 +94,10 @@ pub(crate) struct Tree {
     nodes: Vec<Node>,
 }
 
+/// What the vector and strategy built from a [`Tree`] depend on: per node,
+/// its best vector and its split (the observation variable and the children).
+pub(crate) type Skeleton = Vec<(usize, Option<(usize, Vec<Option<usize>>)>)>;
+
 /// Max-heap entry: the node with the largest mass first (ties: lower index).
 struct ByMass(f64, usize);
 
@@ -364,6 +368,16 @@ impl Tree {
 
     /// The strategy as a diagram over observation variables (leaves: vector
     /// indices). A child of probability zero takes its parent's vector.
+    /// The tree's [`Skeleton`]: two trees of the same skeleton build the same
+    /// strategy and, for the same action and set, the same vector (the same
+    /// operations in the same order).
+    pub(crate) fn skeleton(&self) -> Skeleton {
+        self.nodes
+            .iter()
+            .map(|n| (n.best.0, n.split.clone()))
+            .collect()
+    }
+
     pub(crate) fn strategy(&self, model: &mut Model) -> AddResult<Add> {
         let obs: Vec<Var> = model.obs_vars.iter().map(|o| o.var).collect();
         self.strategy_at(model, &obs, 0)

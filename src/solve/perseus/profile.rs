@@ -18,6 +18,8 @@ pub(super) struct Timers {
     pub(super) combinations: f64,
     pub(super) pruned: u64,
     pub(super) rejected: u64,
+    /// Predictive backups whose vector an earlier one had built.
+    pub(super) reused: u64,
     pub(super) point_values: f64,
     pub(super) evaluation: f64,
     pub(super) upper: f64,

@@ -29,7 +29,14 @@ pub(crate) struct Projections {
     eliminators: Eliminators,
     /// The set's vectors as dense tables, for table backups ([`super::table_backup`]).
     pub(super) dense: super::table_backup::DenseSet,
+    /// Vectors built by predictive backups against the set `built_for`
+    /// ([`built`](Self::built)).
+    built_for: Vec<Add>,
+    built: std::collections::HashMap<BuiltKey, Vec<(Option<Add>, Vector)>>,
 }
+
+/// A predictive backup's action, IR choices and tree skeleton.
+type BuiltKey = (usize, Vec<usize>, super::predictive::Skeleton);
 
 /// Compiled dense projections by action and the support of the vectors
 /// projected ([`compile_regression`]): functions of the model only, kept by a
@@ -69,10 +76,48 @@ impl Roots for Projections {
             }
         }
         self.dense.for_each_root(f);
+        self.built_for.iter_mut().for_each(&mut *f);
+        for (ir, v) in self.built.values_mut().flatten() {
+            if let Some(d) = ir {
+                f(d);
+            }
+            f(&mut v.alpha);
+            if let Some(s) = &mut v.strategy {
+                f(s);
+            }
+        }
     }
 }
 
 impl Projections {
+    /// The vector a predictive backup against `set` built for `key` with IR
+    /// diagram `ir`, if one did; else `build` builds it, and it is kept. The
+    /// same key and diagram build the same vector (see
+    /// [`super::predictive::Tree::skeleton`]): points whose backups choose the
+    /// same action and strategy tree share one construction.
+    pub(super) fn built(
+        &mut self,
+        model: &mut Model,
+        (set, key, ir): (&[Vector], BuiltKey, Option<Add>),
+        build: impl FnOnce(&mut Model) -> AddResult<Vector>,
+    ) -> AddResult<Vector> {
+        if !self.built_for.iter().eq(set.iter().map(|v| &v.alpha)) {
+            self.built.clear();
+            self.built_for = set.iter().map(|v| v.alpha).collect();
+        }
+        let same = self
+            .built
+            .get(&key)
+            .and_then(|vs| vs.iter().find(|(d, _)| *d == ir));
+        if let Some((_, v)) = same {
+            TIMERS.with(|x| x.borrow_mut().reused += 1);
+            return Ok(v.clone());
+        }
+        let v = build(model)?;
+        self.built.entry(key).or_default().push((ir, v.clone()));
+        Ok(v)
+    }
+
     /// Projections as diagrams, or (`dense`) as dense tables over the states and
     /// observations of `model` where they fit.
     pub(super) fn new(model: &Model, dense: bool) -> Self {
@@ -90,6 +135,8 @@ impl Projections {
             matrices: Default::default(),
             eliminators: Default::default(),
             dense: Default::default(),
+            built_for: Vec::new(),
+            built: Default::default(),
         }
     }
 
@@ -612,5 +659,50 @@ mod tests {
             return;
         }
         tables_match_diagrams(p);
+    }
+
+    /// Built vectors are kept per key and IR diagram against one set: the
+    /// same pair is built once, another diagram or key builds again, a new
+    /// set forgets them all, and a collection keeps them.
+    #[test]
+    fn built_vectors_are_reused_for_the_same_key_and_set() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/spudd_models/tiger.sp");
+        let mut model = Model::load(std::path::Path::new(path)).unwrap();
+        let cur = model.current_vars();
+        let vector = |alpha| Vector {
+            alpha,
+            action: 0,
+            ir: Vec::new(),
+            strategy: None,
+        };
+        let a = distinct(&mut model, &cur, 0.3);
+        let b = distinct(&mut model, &cur, 1.1);
+        let set = vec![vector(a)];
+        let mut proj = Projections::new(&model, false);
+        let key = |k: usize| (0, Vec::new(), vec![(k, None)]);
+        let mut builds = 0;
+        let mut get = |model: &mut Model, proj: &mut Projections, set: &[Vector], k, ir| {
+            proj.built(model, (set, key(k), ir), |_| {
+                builds += 1;
+                Ok(vector(b))
+            })
+            .unwrap()
+            .alpha
+        };
+        let one = model.mgr.one();
+        assert_eq!(get(&mut model, &mut proj, &set, 0, None), b);
+        assert_eq!(get(&mut model, &mut proj, &set, 0, None), b);
+        get(&mut model, &mut proj, &set, 0, Some(one));
+        get(&mut model, &mut proj, &set, 1, None);
+        let mut kept = (set.clone(), vec![b]);
+        model
+            .gc(&mut (&mut proj, &mut kept.0, &mut kept.1))
+            .unwrap();
+        let (set, b_now) = (kept.0, kept.1[0]);
+        assert_eq!(get(&mut model, &mut proj, &set, 1, None), b_now);
+        let other = vec![vector(b_now)];
+        get(&mut model, &mut proj, &other, 0, None);
+        drop(get);
+        assert_eq!(builds, 4);
     }
 }
