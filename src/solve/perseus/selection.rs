@@ -20,8 +20,9 @@
 //! complete one (whose value the report's V(b0) bounds from below). Every
 //! candidate runs the same seeded episodes (common random numbers) as
 //! `simulate` runs them: the written policy's own controller, with its
-//! belief tracking (`--belief auto`), on a replica of the model so that
-//! its garbage collection leaves the solver's diagrams alone. (The solver's
+//! belief tracking (`--belief auto`), on replicas of the model (one per
+//! `--threads` thread, episode `e` on the `e mod t`-th) so that its garbage
+//! collection leaves the solver's diagrams alone. (The solver's
 //! factored beliefs were used before and misled: on IPPC recon_1 they
 //! rated the plans 4.08 and QMDP 4.25, where `simulate` gives 3.77 and
 //! 4.28.) The candidate of the highest mean
