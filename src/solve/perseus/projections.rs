@@ -677,32 +677,33 @@ mod tests {
         };
         let a = distinct(&mut model, &cur, 0.3);
         let b = distinct(&mut model, &cur, 1.1);
-        let set = vec![vector(a)];
         let mut proj = Projections::new(&model, false);
         let key = |k: usize| (0, Vec::new(), vec![(k, None)]);
         let mut builds = 0;
-        let mut get = |model: &mut Model, proj: &mut Projections, set: &[Vector], k, ir| {
+        // The vector kept for (key k, IR diagram ir) against `set`, or `out`
+        // built.
+        let mut get = |model: &mut Model, proj: &mut Projections, set: &[Vector], k, ir, out| {
             proj.built(model, (set, key(k), ir), |_| {
                 builds += 1;
-                Ok(vector(b))
+                Ok(vector(out))
             })
             .unwrap()
             .alpha
         };
+        let set = vec![vector(a)];
         let one = model.mgr.one();
-        assert_eq!(get(&mut model, &mut proj, &set, 0, None), b);
-        assert_eq!(get(&mut model, &mut proj, &set, 0, None), b);
-        get(&mut model, &mut proj, &set, 0, Some(one));
-        get(&mut model, &mut proj, &set, 1, None);
-        let mut kept = (set.clone(), vec![b]);
+        assert_eq!(get(&mut model, &mut proj, &set, 0, None, b), b);
+        assert_eq!(get(&mut model, &mut proj, &set, 0, None, a), b);
+        assert_eq!(get(&mut model, &mut proj, &set, 0, Some(one), a), a);
+        assert_eq!(get(&mut model, &mut proj, &set, 1, None, a), a);
+        let mut kept = (set, vec![a, b]);
         model
             .gc(&mut (&mut proj, &mut kept.0, &mut kept.1))
             .unwrap();
-        let (set, b_now) = (kept.0, kept.1[0]);
-        assert_eq!(get(&mut model, &mut proj, &set, 1, None), b_now);
-        let other = vec![vector(b_now)];
-        get(&mut model, &mut proj, &other, 0, None);
-        drop(get);
+        let (set, [a, b]) = (kept.0, [kept.1[0], kept.1[1]]);
+        assert_eq!(get(&mut model, &mut proj, &set, 0, None, a), b);
+        let other = vec![vector(b)];
+        assert_eq!(get(&mut model, &mut proj, &other, 0, None, a), a);
         assert_eq!(builds, 4);
     }
 }
