@@ -379,19 +379,21 @@ pub(super) fn predictive_backup(
     let (q, a, tree) = best.expect("at least one action");
     let t_new = Instant::now();
     let key = (a, ir_choice.clone(), tree.skeleton());
-    let v = proj.built(model, (set, key, ir_diagram), |model| {
-        TIMERS.with(|x| x.borrow_mut().backups += 1);
-        let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
-        let sigma = tree.strategy(model)?;
-        let h = tree.observed_value(model, a, &alphas)?;
-        let next = model.next_vars();
-        let cpts = model.actions[a].cpts.clone();
-        let future = timed(
-            |t| &mut t.projections,
-            || crate::model::sum_over_next(&mut model.mgr, &[h], &cpts, &next),
-        )?;
-        finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)
-    })?;
+    if let Some(v) = proj.reused(set, &key, ir_diagram) {
+        return Ok((v, q));
+    }
+    TIMERS.with(|x| x.borrow_mut().backups += 1);
+    let alphas: Vec<Add> = set.iter().map(|v| v.alpha).collect();
+    let sigma = tree.strategy(model)?;
+    let h = tree.observed_value(model, a, &alphas)?;
+    let next = model.next_vars();
+    let cpts = model.actions[a].cpts.clone();
+    let future = timed(
+        |t| &mut t.projections,
+        || crate::model::sum_over_next(&mut model.mgr, &[h], &cpts, &next),
+    )?;
+    let v = finish_vector(model, ctx, a, future, ir_choice, ir_diagram, sigma)?;
+    proj.keep(key, ir_diagram, &v);
     TIMERS.with(|x| x.borrow_mut().new_vectors += t_new.elapsed().as_secs_f64());
     Ok((v, q))
 }

@@ -35,8 +35,9 @@ pub(crate) struct Projections {
     built: std::collections::HashMap<BuiltKey, Vec<(Option<Add>, Vector)>>,
 }
 
-/// A predictive backup's action, IR choices and tree skeleton.
-type BuiltKey = (usize, Vec<usize>, super::predictive::Skeleton);
+/// A predictive backup's action, IR choices and strategy tree
+/// ([`super::predictive::Tree::skeleton`]).
+pub(super) type BuiltKey = (usize, Vec<usize>, super::predictive::Skeleton);
 
 /// Compiled dense projections by action and the support of the vectors
 /// projected ([`compile_regression`]): functions of the model only, kept by a
@@ -91,31 +92,32 @@ impl Roots for Projections {
 
 impl Projections {
     /// The vector a predictive backup against `set` built for `key` with IR
-    /// diagram `ir`, if one did; else `build` builds it, and it is kept. The
-    /// same key and diagram build the same vector (see
-    /// [`super::predictive::Tree::skeleton`]): points whose backups choose the
-    /// same action and strategy tree share one construction.
-    pub(super) fn built(
+    /// diagram `ir`, if one did (and [`keep`](Self::keep) kept it). The same
+    /// key and diagram build the same vector (the same operations in the same
+    /// order), so points whose backups choose the same action and strategy
+    /// tree share one construction. (Exact strategies gain little: teresa
+    /// `--horizon 10` would reuse 15,268 of 35,000 vectors, saving 0.17 s of
+    /// 20 s, and infinite horizons build a vector only where no earlier one
+    /// covers the point, so none repeats.)
+    pub(super) fn reused(
         &mut self,
-        model: &mut Model,
-        (set, key, ir): (&[Vector], BuiltKey, Option<Add>),
-        build: impl FnOnce(&mut Model) -> AddResult<Vector>,
-    ) -> AddResult<Vector> {
+        set: &[Vector],
+        key: &BuiltKey,
+        ir: Option<Add>,
+    ) -> Option<Vector> {
         if !self.built_for.iter().eq(set.iter().map(|v| &v.alpha)) {
             self.built.clear();
             self.built_for = set.iter().map(|v| v.alpha).collect();
         }
-        let same = self
-            .built
-            .get(&key)
-            .and_then(|vs| vs.iter().find(|(d, _)| *d == ir));
-        if let Some((_, v)) = same {
-            TIMERS.with(|x| x.borrow_mut().reused += 1);
-            return Ok(v.clone());
-        }
-        let v = build(model)?;
+        let (_, v) = self.built.get(key)?.iter().find(|(d, _)| *d == ir)?;
+        TIMERS.with(|x| x.borrow_mut().reused += 1);
+        Some(v.clone())
+    }
+
+    /// Keeps `v`, built for `key` and `ir` against the set of the last
+    /// [`reused`](Self::reused), for later backups.
+    pub(super) fn keep(&mut self, key: BuiltKey, ir: Option<Add>, v: &Vector) {
         self.built.entry(key).or_default().push((ir, v.clone()));
-        Ok(v)
     }
 
     /// Projections as diagrams, or (`dense`) as dense tables over the states and
@@ -682,28 +684,28 @@ mod tests {
         let mut builds = 0;
         // The vector kept for (key k, IR diagram ir) against `set`, or `out`
         // built.
-        let mut get = |model: &mut Model, proj: &mut Projections, set: &[Vector], k, ir, out| {
-            proj.built(model, (set, key(k), ir), |_| {
-                builds += 1;
-                Ok(vector(out))
-            })
-            .unwrap()
-            .alpha
+        let mut get = |proj: &mut Projections, set: &[Vector], k, ir, out| {
+            if let Some(v) = proj.reused(set, &key(k), ir) {
+                return v.alpha;
+            }
+            builds += 1;
+            proj.keep(key(k), ir, &vector(out));
+            out
         };
         let set = vec![vector(a)];
         let one = model.mgr.one();
-        assert_eq!(get(&mut model, &mut proj, &set, 0, None, b), b);
-        assert_eq!(get(&mut model, &mut proj, &set, 0, None, a), b);
-        assert_eq!(get(&mut model, &mut proj, &set, 0, Some(one), a), a);
-        assert_eq!(get(&mut model, &mut proj, &set, 1, None, a), a);
+        assert_eq!(get(&mut proj, &set, 0, None, b), b);
+        assert_eq!(get(&mut proj, &set, 0, None, a), b);
+        assert_eq!(get(&mut proj, &set, 0, Some(one), a), a);
+        assert_eq!(get(&mut proj, &set, 1, None, a), a);
         let mut kept = (set, vec![a, b]);
         model
             .gc(&mut (&mut proj, &mut kept.0, &mut kept.1))
             .unwrap();
         let (set, [a, b]) = (kept.0, [kept.1[0], kept.1[1]]);
-        assert_eq!(get(&mut model, &mut proj, &set, 0, None, a), b);
+        assert_eq!(get(&mut proj, &set, 0, None, a), b);
         let other = vec![vector(b)];
-        assert_eq!(get(&mut model, &mut proj, &other, 0, None, a), a);
+        assert_eq!(get(&mut proj, &other, 0, None, a), a);
         assert_eq!(builds, 4);
     }
 }
