@@ -366,8 +366,6 @@ impl Tree {
             .sum()
     }
 
-    /// The strategy as a diagram over observation variables (leaves: vector
-    /// indices). A child of probability zero takes its parent's vector.
     /// The tree's [`Skeleton`]: two trees of the same skeleton build the same
     /// strategy and, for the same action and set, the same vector (the same
     /// operations in the same order).
@@ -378,6 +376,8 @@ impl Tree {
             .collect()
     }
 
+    /// The strategy as a diagram over observation variables (leaves: vector
+    /// indices). A child of probability zero takes its parent's vector.
     pub(crate) fn strategy(&self, model: &mut Model) -> AddResult<Add> {
         let obs: Vec<Var> = model.obs_vars.iter().map(|o| o.var).collect();
         self.strategy_at(model, &obs, 0)
