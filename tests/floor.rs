@@ -424,14 +424,7 @@ fn a_tree_too_large_keeps_the_estimate() {
         iterations: 2,
         ..Default::default()
     };
-    let sol = perseus::solve(
-        &mut m,
-        &opts,
-        &Limits::default(),
-        &mut |_| {},
-        &mut |_, _| {},
-    )
-    .unwrap();
+    let sol = common::solve_quietly(&mut m, &opts).unwrap();
     assert_eq!(sol.steps_solved, Some(2));
     assert_eq!(sol.written_value, None);
     assert_eq!(sol.initial_value, sol.prefix.expect("a prefix bound").value);

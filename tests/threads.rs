@@ -9,7 +9,6 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use sperseus::solve::perseus::{self, PerseusOptions};
-use sperseus::solve::Limits;
 use sperseus::Model;
 
 /// The policy a solve of `path` writes (its text form) with `threads`, and
@@ -24,14 +23,8 @@ fn policy(path: &Path, opts: &PerseusOptions, threads: usize) -> (String, u64) {
         ..opts.clone()
     };
     let before = perseus::shared_steps();
-    let sol = perseus::solve(
-        &mut m,
-        &opts,
-        &Limits::default(),
-        &mut |_| {},
-        &mut |_, _| {},
-    )
-    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let sol =
+        common::solve_quietly(&mut m, &opts).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let shared = perseus::shared_steps() - before;
     let text = sol.to_policy(&m, vec![]).unwrap().to_ron();
     (text, shared)
@@ -128,17 +121,11 @@ fn the_selections_episodes_are_the_same_on_threads() {
     let run = |threads: usize| {
         let mut m = Model::load(&path).unwrap_or_else(|d| panic!("{}", d.render()));
         let before = perseus::shared_runs();
-        let sol = perseus::solve(
-            &mut m,
-            &PerseusOptions {
-                threads,
-                ..opts.clone()
-            },
-            &Limits::default(),
-            &mut |_| {},
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let opts = PerseusOptions {
+            threads,
+            ..opts.clone()
+        };
+        let sol = common::solve_quietly(&mut m, &opts).unwrap();
         let sel = sol
             .selection
             .as_ref()

@@ -296,3 +296,12 @@ pub fn tiger_exact(b: [f64; 2], steps: u32) -> f64 {
     }
     best
 }
+
+/// A Perseus solve of `model` with `opts`, no limits and no callbacks.
+pub fn solve_quietly(
+    model: &mut sperseus::Model,
+    opts: &sperseus::solve::perseus::PerseusOptions,
+) -> Result<sperseus::solve::perseus::PerseusSolution, sperseus::solve::SolveError> {
+    let limits = sperseus::solve::Limits::default();
+    sperseus::solve::perseus::solve(model, opts, &limits, &mut |_| {}, &mut |_, _| {})
+}
