@@ -572,10 +572,8 @@ impl Sim {
             };
             let flag = StopFlag::new();
             let mut check = |done: u64, _: f64| {
-                let out =
-                    stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| Instant::now() >= d);
                 let past = until.is_some_and(|u| Instant::now() > u);
-                if out || (done as usize * t >= FEWEST_EPISODES && past) {
+                if out_of_time(deadline, stop) || (done as usize * t >= FEWEST_EPISODES && past) {
                     flag.stop();
                 }
             };
@@ -629,8 +627,13 @@ impl Sim {
 
     /// Whether the deadline passed or a stop was requested.
     fn out_of_time(&self) -> bool {
-        self.stop.load(Ordering::Relaxed) || self.deadline.is_some_and(|d| Instant::now() >= d)
+        out_of_time(self.deadline, &self.stop)
     }
+}
+
+/// Whether `deadline` passed or `stop` was requested.
+fn out_of_time(deadline: Option<Instant>, stop: &AtomicBool) -> bool {
+    stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| Instant::now() >= d)
 }
 
 #[cfg(test)]
