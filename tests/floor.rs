@@ -321,6 +321,7 @@ fn a_complete_solve_at_too_few_points_acts_as_qmdp_where_that_is_clearly_better(
         (e.mean - exact).abs() < 4.0 * e.standard_error,
         "estimate {e:?} vs exact {exact}"
     );
+    lower_bound_holds(&sel, exact);
     // The value reported is that exact value (not the plans' V(b0)).
     assert_eq!(sol.written_value.map(|w| w.0), Some(sol.initial_value));
     assert!(
@@ -399,6 +400,7 @@ fn a_cut_solve_estimates_the_written_policys_value() {
         (e.mean - exact).abs() < 4.0 * e.standard_error,
         "estimate {e:?} vs exact {exact}"
     );
+    lower_bound_holds(&sel, exact);
     // The reported value is the written policy's, exactly (far above the
     // prefix bound).
     assert_eq!(sol.written_value.map(|w| w.0), Some(sol.initial_value));
@@ -412,6 +414,26 @@ fn a_cut_solve_estimates_the_written_policys_value() {
     // The same seed gives the same selection.
     let mut m2 = tiger();
     assert_eq!(solve_steps(&mut m2, 2).selection, Some(sel));
+}
+
+/// The selection's 95% lower confidence bound on the written policy's value
+/// rests on the compared episodes of every fill tried, is at most the
+/// policy's `exact` value, and is informative: above the least return
+/// possible, within a few standard errors of the estimate.
+fn lower_bound_holds(sel: &perseus::Selection, exact: f64) {
+    let b = sel.estimate.lower_bound;
+    assert_eq!((b.episodes, b.fills), (sel.episodes, sel.tried.len()));
+    assert_eq!(b.confidence, perseus::CONFIDENCE);
+    assert!(b.value <= exact, "{b:?} vs exact {exact}");
+    assert!(
+        b.returns_within.0 < -100.0 && b.returns_within.1 >= 10.0,
+        "{b:?}"
+    );
+    assert!(
+        b.value > exact - 10.0 * sel.estimate.standard_error.max(0.1),
+        "{b:?} vs exact {exact}, {:?}",
+        sel.estimate
+    );
 }
 
 /// Past its budget of beliefs the written policy's tree is not expanded: a
@@ -430,4 +452,8 @@ fn a_tree_too_large_keeps_the_estimate() {
     assert_eq!(sol.initial_value, sol.prefix.expect("a prefix bound").value);
     let meaning = sol.initial_value_meaning(&m);
     assert!(meaning.contains("estimate it at"), "{meaning}");
+    assert!(
+        meaning.contains("with 95% confidence it is at least"),
+        "{meaning}"
+    );
 }

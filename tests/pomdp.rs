@@ -508,6 +508,20 @@ fn finite_horizon_iteration_budget_counts_steps() {
         meaning.contains("the exact value at b0 of the policy written"),
         "{meaning}"
     );
+    // The selection's 95% lower confidence bound on the written policy's
+    // value (from its seeded episodes) is at most that exact value, and
+    // far above the least return possible (3 steps of -100).
+    let lb = &s.report["selection"]["estimate"]["lower_bound"];
+    let (bound, least) = (
+        lb["value"].as_f64().unwrap(),
+        lb["returns_within"][0].as_f64().unwrap(),
+    );
+    assert!(least < -250.0, "least return {least}");
+    assert!(
+        bound <= s.value() + 1e-9 && bound > s.value() - 5.0,
+        "95% lower bound {bound} against the exact value {}",
+        s.value()
+    );
     // With --complete-cut the first decision is completed by a backup at b0
     // against the 2-step set, written where the episodes find it at least as
     // good as QMDP: the value is then the written policy's, at least the

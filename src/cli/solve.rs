@@ -641,8 +641,14 @@ fn run_pomdp(args: SolveArgs, mut model: Model, limits: Limits) -> ExitCode {
         } else if let Some(e) = report.selection.as_ref().map(|s| s.estimate) {
             eprintln!(
                 "note: V(b0) bounds the optimum; the policy written is estimated at {:.6} \
-                 (standard error {:.6}, the {} episodes of `simulate --seed {}`)",
-                e.mean, e.standard_error, e.episodes, e.seed
+                 (standard error {:.6}, the {} episodes of `simulate --seed {}`) and is at \
+                 least {:.6} with {}% confidence",
+                e.mean,
+                e.standard_error,
+                e.episodes,
+                e.seed,
+                e.lower_bound.value,
+                100.0 * e.lower_bound.confidence
             );
         }
     }

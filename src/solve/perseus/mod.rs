@@ -81,6 +81,6 @@ pub use options::{
 };
 pub use prefix::PrefixBound;
 pub use selection::shared_runs;
-pub use selection::{Estimate, Fill, Selection, Tried};
+pub use selection::{Estimate, Fill, LowerBound, Selection, Tried, CONFIDENCE};
 pub use solution::{PerseusSolution, RoundSummary};
 pub use upper::UpperKind;

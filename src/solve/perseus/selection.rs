@@ -35,10 +35,18 @@
 //! The written candidate's mean and standard error on fresh episodes (or,
 //! for a baseline kept, on the compared ones: it was kept, not chosen for
 //! its mean) are the estimate of the written policy's value that the report
-//! gives, with the seed that makes `simulate` run the same episodes. It is
-//! an estimate, not a bound. The bound on the optimum that the
-//! report gives stays V(b0), or the open-loop-prefix one for a cut solve
-//! ([`super::prefix`]).
+//! gives, with the seed that makes `simulate` run the same episodes. Beside
+//! it, a lower bound on the written policy's value that holds with
+//! probability at least [`CONFIDENCE`] ([`LowerBound`]): the empirical
+//! Bernstein bound on the compared episodes, whose returns lie within the
+//! least and greatest reward summed over the horizon, split among all the
+//! fills compared on them (a union bound), so that neither the choice nor
+//! the fresh episodes bias it. How many episodes it rests on is fixed by the
+//! time share, not by their returns. No QMDP vector is a plan, so nothing
+//! cheaper than the written policy's whole tree of observations
+//! ([`super::written_value`], where it is small) gives a sure bound. The
+//! sure bound on the optimum that the report gives stays V(b0), or the
+//! open-loop-prefix one for a cut solve ([`super::prefix`]).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -164,7 +172,8 @@ pub struct Selection {
     pub challenge: Option<Challenge>,
 }
 
-/// A mean return over simulated episodes.
+/// A mean return over simulated episodes, and a lower bound on the value
+/// they sample.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Estimate {
     /// Mean discounted return.
@@ -178,6 +187,35 @@ pub struct Estimate {
     /// The seed of the episodes: `simulate --seed SEED --episodes EPISODES`
     /// on the written policy (with `--belief auto`) runs the same ones.
     pub seed: u64,
+    /// A lower bound on the written policy's value at `b0`, as `simulate`
+    /// runs it (`--belief auto`), that holds with probability at least
+    /// [`CONFIDENCE`] over the episodes' draws (see [`LowerBound`]).
+    pub lower_bound: LowerBound,
+}
+
+/// The confidence of [`Estimate::lower_bound`].
+pub const CONFIDENCE: f64 = 0.95;
+
+/// A distribution-free lower confidence bound on a policy's value: the
+/// empirical Bernstein bound of Maurer and Pontil (2009, theorem 4) on the
+/// mean of returns known to lie in `returns_within`, at
+/// `(1 - CONFIDENCE) / fills` for each of the `fills` compared on the same
+/// `episodes` (a union bound, so that it holds for whichever is written,
+/// however it was chosen). Never below the least return possible.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct LowerBound {
+    /// The bound.
+    pub value: f64,
+    /// The confidence it holds with ([`CONFIDENCE`]).
+    pub confidence: f64,
+    /// The episodes it rests on (the compared ones, `Selection::episodes`).
+    pub episodes: usize,
+    /// The fills compared on them.
+    pub fills: usize,
+    /// The least and the greatest discounted return of an episode: the
+    /// least and the greatest reward of any action at any state, summed
+    /// over the horizon's discounts.
+    pub returns_within: (f64, f64),
 }
 
 /// A challenger's paired comparison with the baseline.
@@ -322,6 +360,7 @@ pub(super) fn select(
     // The compared episodes and the fresh ones: two seeds of `simulate`.
     let compared = seed ^ 0x7365_6c65_6374;
     let fresh = compared.wrapping_add(1);
+    let range = return_range(model, gamma, h)?;
     let mut sim = Sim::new(model, (gamma, h, threads), deadline, stop)?;
     let mut tried = Vec::new();
     let mut longest = Duration::ZERO;
@@ -372,6 +411,19 @@ pub(super) fn select(
         })
         .map(|(i, _)| i)
         .expect("at least one fill tried");
+    // Fill i's bound, from the compared episodes of all the fills tried.
+    let fills_tried = tried.len();
+    let lower = |i: usize| LowerBound {
+        value: empirical_bernstein_lower(
+            &all_returns[i],
+            range,
+            (1.0 - CONFIDENCE) / fills_tried as f64,
+        ),
+        confidence: CONFIDENCE,
+        episodes,
+        fills: fills_tried,
+        returns_within: range,
+    };
     // The baseline's own episodes estimate it when it is kept.
     let kept = Estimate {
         mean: tried[0].mean,
@@ -379,6 +431,7 @@ pub(super) fn select(
         episodes,
         fresh: false,
         seed: compared,
+        lower_bound: lower(0),
     };
     if best == 0 {
         let chosen = tried[0].fill;
@@ -423,6 +476,7 @@ pub(super) fn select(
                 episodes,
                 fresh: true,
                 seed: fresh,
+                lower_bound: lower(chosen),
             }
         }
         // Unconfirmed (see `challenger_wins`): its own mean.
@@ -432,6 +486,7 @@ pub(super) fn select(
             episodes,
             fresh: false,
             seed: compared,
+            lower_bound: lower(best),
         },
         None => kept,
     };
@@ -456,6 +511,41 @@ fn challenger_wins(c: &Challenge) -> bool {
         Some((d, _)) => d > 0.0,
         None => c.difference > UNCONFIRMED_Z * c.standard_error,
     }
+}
+
+/// The least and the greatest discounted return of an `h`-step episode of
+/// `model`: the least and the greatest `R_a(s)` over actions and states
+/// (every leaf of a reduced diagram is reached by some state), times
+/// `sum_{t<h} gamma^t`. Selections run without IR factors ([`applies`]), so
+/// these are all the rewards.
+fn return_range(model: &mut Model, gamma: f64, h: usize) -> AddResult<(f64, f64)> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for a in 0..model.actions.len() {
+        let (l, u) = model.mgr.leaf_range(model.actions[a].reward)?;
+        lo = lo.min(l);
+        hi = hi.max(u);
+    }
+    let discounts: f64 = (0..h).map(|t| gamma.powi(t as i32)).sum();
+    Ok((lo * discounts, hi * discounts))
+}
+
+/// A lower bound on the mean of the distribution that `xs` (independent
+/// draws, each within `[lo, hi]`) sample, holding with probability at
+/// least `1 - delta`: Maurer and Pontil's empirical Bernstein bound,
+/// `mean - sqrt(2 V ln(2/delta) / n) - 7 (hi - lo) ln(2/delta) / (3 (n - 1))`
+/// with `V` the unbiased sample variance, and never below `lo` (which holds
+/// surely). `lo` with fewer than two draws.
+pub(super) fn empirical_bernstein_lower(xs: &[f64], (lo, hi): (f64, f64), delta: f64) -> f64 {
+    let n = xs.len();
+    if n < 2 || !(delta > 0.0 && delta < 1.0) {
+        return lo;
+    }
+    let nf = n as f64;
+    let mean = xs.iter().sum::<f64>() / nf;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (nf - 1.0);
+    let log = (2.0 / delta).ln();
+    let bound = mean - (2.0 * var * log / nf).sqrt() - 7.0 * (hi - lo) * log / (3.0 * (nf - 1.0));
+    bound.max(lo)
 }
 
 /// The mean of `a[i] - b[i]` and its standard error.
@@ -703,6 +793,40 @@ mod tests {
         assert_eq!(candidates(&none, 3, 6)[0], Fill::Switch(0));
         assert_eq!(candidates(&none, 3, 6)[1], Fill::Reuse(2));
         assert_eq!(candidates(&none, 9, 20).len(), REUSED_TRIED);
+    }
+
+    #[test]
+    fn the_empirical_bernstein_bound_holds_and_tightens() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        // Returns within [-100, 10]: a rare loss of -100 (probability 0.1),
+        // else 10, so the mean is -1. The bound at delta = 0.05 must fail in
+        // at most about 5% of 2000 samples of 200 draws (it is conservative:
+        // expect none).
+        let mean = 0.1 * -100.0 + 0.9 * 10.0;
+        let mut failures = 0;
+        let mut width = 0.0;
+        for _ in 0..2000 {
+            let xs: Vec<f64> = (0..200)
+                .map(|_| if rng.gen::<f64>() < 0.1 { -100.0 } else { 10.0 })
+                .collect();
+            let b = empirical_bernstein_lower(&xs, (-100.0, 10.0), 0.05);
+            assert!(b >= -100.0);
+            if b > mean {
+                failures += 1;
+            }
+            width += (xs.iter().sum::<f64>() / 200.0 - b) / 2000.0;
+        }
+        assert!(failures <= 100, "{failures} of 2000 bounds above the mean");
+        // sqrt(2 * 1089 * ln 40 / 200) + 7 * 110 * ln 40 / 597 = 6.34 + 4.76.
+        assert!((width - 11.1).abs() < 0.5, "mean width {width}");
+        // Constant draws: only the range term is left, which shrinks as 1/n.
+        let b = empirical_bernstein_lower(&[3.0; 1001], (0.0, 10.0), 0.05);
+        let expected = 3.0 - 7.0 * 10.0 * 40f64.ln() / 3000.0;
+        assert!((b - expected).abs() < 1e-12, "{b} against {expected}");
+        // Fewer than two draws bound nothing but the range.
+        assert_eq!(empirical_bernstein_lower(&[5.0], (0.0, 10.0), 0.05), 0.0);
+        assert_eq!(empirical_bernstein_lower(&[], (0.0, 10.0), 0.05), 0.0);
     }
 
     #[test]

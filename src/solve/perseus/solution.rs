@@ -361,16 +361,31 @@ impl PerseusSolution {
             return "; simulate to measure it".to_string();
         };
         let e = sel.estimate;
+        let b = e.lower_bound;
         format!(
             "; {}; {} {}simulated episodes estimate it at {:.6}, standard error {:.6} \
-             (`simulate --seed {} --episodes {}` runs the same ones)",
+             (`simulate --seed {} --episodes {}` runs the same ones); with {}% confidence \
+             it is at least {:.6} (an empirical Bernstein bound on the {} compared episodes \
+             of {}, returns within [{:.6}, {:.6}])",
             selection_clause(sel, self.horizon.unwrap_or(0)),
             e.episodes,
             if e.fresh { "fresh " } else { "" },
             e.mean,
             e.standard_error,
             e.seed,
-            e.episodes
+            e.episodes,
+            100.0 * b.confidence,
+            b.value,
+            b.episodes,
+            match b.fills {
+                1 => "the one fill".to_string(),
+                k => format!(
+                    "the {k} fills, at 1/{k} of the {:.0}% each",
+                    100.0 * (1.0 - b.confidence)
+                ),
+            },
+            b.returns_within.0,
+            b.returns_within.1
         )
     }
 
