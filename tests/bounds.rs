@@ -232,3 +232,36 @@ fn target_gap_stops_the_solve_and_the_report_and_file_carry_the_bounds() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("is not a gap"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// IPPC game_of_life_1 (512 states, 512 joint observations, each a
+/// deterministic function of a cell's neighbours) gets the finite-horizon
+/// fast informed bound, far below QMDP's 198.38 (the fully observable 40-step
+/// value, `../shared/models/MANIFEST.md`), and still above the plans' V(b0).
+#[test]
+fn game_of_life_gets_the_finite_fast_informed_bound() {
+    let Some(corpus) = common::corpus() else {
+        return;
+    };
+    let mut m = load(&corpus.join("ippc2011/pomdp/game_of_life_inst_pomdp__1.sperseus"));
+    let opts = PerseusOptions {
+        iterations: 2,
+        rounds: 1,
+        beliefs: 20,
+        select_fill: false,
+        ..Default::default()
+    };
+    let sol = solve(&mut m, &opts);
+    let (u, kind) = sol.upper_bound.expect("an upper bound");
+    println!(
+        "game_of_life_1: V(b0) {:.4}, upper {u:.4} ({})",
+        sol.initial_value,
+        kind.name()
+    );
+    assert_eq!(kind, UpperKind::Fib);
+    assert!(u < 180.0, "{u}");
+    assert!(
+        u >= sol.initial_value,
+        "{u} below V(b0) {}",
+        sol.initial_value
+    );
+}

@@ -132,9 +132,13 @@ fn solve_model(
             let u = match timed(
                 |t| &mut t.fib,
                 || {
-                    super::upper::finite_fib(model, gamma, h, opts.threads, &|| {
-                        clock.interrupted().is_some()
-                    })
+                    super::upper::finite_fib(
+                        model,
+                        (gamma, h),
+                        opts.threads,
+                        clock.time_left(),
+                        &|| clock.interrupted().is_some(),
+                    )
                 },
             ) {
                 Ok(u) => u,

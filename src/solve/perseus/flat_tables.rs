@@ -236,6 +236,11 @@ impl FlatTables {
         {
             return Ok(None);
         }
+        for a in 0..model.actions.len() {
+            if Self::fewest_entries(model, a, states)? > max_entries as u128 {
+                return Ok(None);
+            }
+        }
         let dense = states.saturating_mul(states).saturating_mul(observations) <= DENSE_ENTRIES;
         let limit = (!dense).then(|| model.mgr.built().saturating_add(build_budget));
         let (ns, no) = (states as usize, observations as usize);
@@ -331,6 +336,41 @@ impl FlatTables {
             ir_max,
             ir,
         }))
+    }
+
+    /// A lower bound on the nonzero entries of action `a`'s `T * O` over
+    /// (states, next states, observations), cheap beside building it: the
+    /// `states` times, per factor (each state variable's CPT, each
+    /// observation function), the fewest values of its variable with
+    /// positive probability under any assignment of its parents (taking the
+    /// factors in an order where parents come first, each multiplies the
+    /// count of positive entries at least that much). IPPC sysadmin_1's
+    /// noisy observations of 10 machines give 2^30, where building the
+    /// joint ran to tens of millions of constructions before failing.
+    fn fewest_entries(model: &mut Model, a: usize, states: u128) -> AddResult<u128> {
+        let act = &model.actions[a];
+        let factors: Vec<(Add, Var)> = act
+            .cpts
+            .iter()
+            .zip(&model.state_vars)
+            .map(|(&f, sv)| (f, sv.next))
+            .chain(
+                act.obs
+                    .iter()
+                    .zip(&model.obs_vars)
+                    .map(|(&f, ov)| (f, ov.var)),
+            )
+            .collect();
+        let mut n = states;
+        for (f, var) in factors {
+            let positive = model
+                .mgr
+                .map_leaves(f, |x| if x > 0.0 { 1.0 } else { 0.0 })?;
+            let values = model.mgr.sum_out(positive, &[var])?;
+            let fewest = model.mgr.leaf_min(values)?.max(0.0);
+            n = n.saturating_mul(fewest as u128);
+        }
+        Ok(n)
     }
 
     /// `prod T * prod O` of one action, or `None` once the manager's

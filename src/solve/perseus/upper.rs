@@ -437,11 +437,28 @@ fn fib_sweep(tables: &FlatTables, a: usize, gamma: f64, by_state: &[f64]) -> Vec
     next
 }
 
-/// Diagram constructions that the finite-horizon FIB's tables may take: a
-/// sixteenth of the infinite horizon's, as a finite solve has no sawtooth to
-/// gain from them (IPPC elevators_1's take under 2^17; game_of_life_1's pass
-/// 2^22 after 2.3 s, about 0.1 s at this budget).
-const FINITE_FIB_BUILD: u64 = 1 << 18;
+/// Diagram constructions that the finite-horizon FIB's tables may take. IPPC
+/// game_of_life's tables (512 states, deterministic observations of the
+/// neighbours) take 4.75 million, 3-4 s here, and give bounds far below
+/// QMDP's (instance 1: 172.38 against 198.38); elevators_1's take 51,000.
+/// Larger models are left out by their counts of states and observations
+/// before any construction.
+const FINITE_FIB_BUILD: u64 = 1 << 23;
+
+/// Under a time limit, the constructions of [`FINITE_FIB_BUILD`] allowed per
+/// second of the time left (over a million a second are made here, so the
+/// tables take at most about a fifth of a time limit).
+const FINITE_FIB_BUILD_PER_SECOND: f64 = (1u64 << 18) as f64;
+
+/// The constructions the finite-horizon FIB's tables may take with
+/// `time_left` of the solve's time limit (all of [`FINITE_FIB_BUILD`]
+/// without one).
+fn finite_fib_build(time_left: Option<std::time::Duration>) -> u64 {
+    match time_left {
+        None => FINITE_FIB_BUILD,
+        Some(t) => FINITE_FIB_BUILD.min((t.as_secs_f64() * FINITE_FIB_BUILD_PER_SECOND) as u64),
+    }
+}
 
 /// Table entries that the finite-horizon FIB may visit in all (a few seconds).
 const FINITE_FIB_WORK: u64 = 2_000_000_000;
@@ -453,17 +470,18 @@ const FINITE_FIB_WORK: u64 = 2_000_000_000;
 /// at most the finite-horizon QMDP bound (the max over the next actions is
 /// taken per observation, not per state), and ignores action constraints (a
 /// relaxation, so still a bound). `None` when the model is too large for flat
-/// tables, when the backups would pass [`FINITE_FIB_WORK`] entries, or when
-/// `stopped` says so between steps.
+/// tables or their build passes its budget ([`finite_fib_build`] of
+/// `time_left`), when the backups would pass [`FINITE_FIB_WORK`] entries, or
+/// when `stopped` says so between steps.
 pub(super) fn finite_fib(
     model: &mut Model,
-    gamma: f64,
-    horizon: u32,
+    (gamma, horizon): (f64, u32),
     threads: usize,
+    time_left: Option<std::time::Duration>,
     stopped: &dyn Fn() -> bool,
 ) -> AddResult<Option<f64>> {
-    let Some(tables) =
-        FlatTables::build(model, MAX_TABLE_STATES, MAX_TABLE_ENTRIES, FINITE_FIB_BUILD)?
+    let budget = finite_fib_build(time_left);
+    let Some(tables) = FlatTables::build(model, MAX_TABLE_STATES, MAX_TABLE_ENTRIES, budget)?
     else {
         return Ok(None);
     };
@@ -571,4 +589,21 @@ fn joint(b: &FactoredBelief) -> Sparse {
         .into_iter()
         .map(|(s, p)| (s as u32, p))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_finite_fib_build_budget_shrinks_with_the_time_left() {
+        use std::time::Duration;
+        assert_eq!(finite_fib_build(None), FINITE_FIB_BUILD);
+        assert_eq!(
+            finite_fib_build(Some(Duration::from_secs(60))),
+            FINITE_FIB_BUILD
+        );
+        assert_eq!(finite_fib_build(Some(Duration::from_secs(10))), 10 << 18);
+        assert_eq!(finite_fib_build(Some(Duration::ZERO)), 0);
+    }
 }
