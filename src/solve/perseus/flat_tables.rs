@@ -344,9 +344,10 @@ impl FlatTables {
     /// observation function), the fewest values of its variable with
     /// positive probability under any assignment of its parents (taking the
     /// factors in an order where parents come first, each multiplies the
-    /// count of positive entries at least that much). IPPC sysadmin_1's
-    /// noisy observations of 10 machines give 2^30, where building the
-    /// joint ran to tens of millions of constructions before failing.
+    /// count of positive entries at least that much). IPPC sysadmin_1 (1024
+    /// states, noisy observations of its 10 machines) is rejected this way
+    /// at once, where building its joint ran to 65 million constructions
+    /// (33 s) before failing.
     fn fewest_entries(model: &mut Model, a: usize, states: u128) -> AddResult<u128> {
         let act = &model.actions[a];
         let factors: Vec<(Add, Var)> = act
