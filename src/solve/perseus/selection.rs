@@ -37,8 +37,9 @@
 //! its mean) are the estimate of the written policy's value that the report
 //! gives, with the seed that makes `simulate` run the same episodes. Beside
 //! it, a lower bound on the written policy's value that holds with
-//! probability at least [`CONFIDENCE`] ([`LowerBound`]): the empirical
-//! Bernstein bound on the compared episodes, whose returns lie within the
+//! probability at least [`CONFIDENCE`] ([`LowerBound`]): the better of the
+//! empirical Bernstein and Hoeffding bounds, each at half the risk
+//! ([`lower_confidence_bound`]), on the compared episodes, whose returns lie within the
 //! least and greatest reward summed over the horizon, split among all the
 //! fills compared on them (a union bound), so that neither the choice nor
 //! the fresh episodes bias it. How many episodes it rests on is fixed by the
@@ -196,12 +197,12 @@ pub struct Estimate {
 /// The confidence of [`Estimate::lower_bound`].
 pub const CONFIDENCE: f64 = 0.95;
 
-/// A distribution-free lower confidence bound on a policy's value: the
-/// empirical Bernstein bound of Maurer and Pontil (2009, theorem 4) on the
-/// mean of returns known to lie in `returns_within`, at
-/// `(1 - CONFIDENCE) / fills` for each of the `fills` compared on the same
-/// `episodes` (a union bound, so that it holds for whichever is written,
-/// however it was chosen). Never below the least return possible.
+/// A distribution-free lower confidence bound on a policy's value
+/// ([`lower_confidence_bound`]): on the mean of returns known to lie in
+/// `returns_within`, at `(1 - CONFIDENCE) / fills` for each of the `fills`
+/// compared on the same `episodes` (a union bound, so that it holds for
+/// whichever is written, however it was chosen). Never below the least
+/// return possible.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct LowerBound {
     /// The bound.
@@ -414,7 +415,7 @@ pub(super) fn select(
     // Fill i's bound, from the compared episodes of all the fills tried.
     let fills_tried = tried.len();
     let lower = |i: usize| LowerBound {
-        value: empirical_bernstein_lower(
+        value: lower_confidence_bound(
             &all_returns[i],
             range,
             (1.0 - CONFIDENCE) / fills_tried as f64,
@@ -546,6 +547,28 @@ pub(super) fn empirical_bernstein_lower(xs: &[f64], (lo, hi): (f64, f64), delta:
     let log = (2.0 / delta).ln();
     let bound = mean - (2.0 * var * log / nf).sqrt() - 7.0 * (hi - lo) * log / (3.0 * (nf - 1.0));
     bound.max(lo)
+}
+
+/// Hoeffding's lower bound on the mean that `xs` (independent draws, each
+/// within `[lo, hi]`) sample, holding with probability at least
+/// `1 - delta`: `mean - (hi - lo) sqrt(ln(1/delta) / (2 n))`, never below
+/// `lo`. Better than [`empirical_bernstein_lower`] on few draws or a wide
+/// spread.
+pub(super) fn hoeffding_lower(xs: &[f64], (lo, hi): (f64, f64), delta: f64) -> f64 {
+    if xs.is_empty() || !(delta > 0.0 && delta < 1.0) {
+        return lo;
+    }
+    let nf = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / nf;
+    (mean - (hi - lo) * ((1.0 / delta).ln() / (2.0 * nf)).sqrt()).max(lo)
+}
+
+/// The better of [`empirical_bernstein_lower`] and [`hoeffding_lower`],
+/// each at `delta / 2`: so it holds with probability at least `1 - delta`.
+/// (IPPC game_of_life_1 at 60 s: 90 episodes of returns within [-40, 360];
+/// sysadmin_1: 13 episodes, where only Hoeffding's bounds anything.)
+pub(super) fn lower_confidence_bound(xs: &[f64], range: (f64, f64), delta: f64) -> f64 {
+    empirical_bernstein_lower(xs, range, delta / 2.0).max(hoeffding_lower(xs, range, delta / 2.0))
 }
 
 /// The mean of `a[i] - b[i]` and its standard error.
@@ -827,6 +850,36 @@ mod tests {
         // Fewer than two draws bound nothing but the range.
         assert_eq!(empirical_bernstein_lower(&[5.0], (0.0, 10.0), 0.05), 0.0);
         assert_eq!(empirical_bernstein_lower(&[], (0.0, 10.0), 0.05), 0.0);
+    }
+
+    #[test]
+    fn hoeffdings_bound_holds_and_wins_on_few_draws() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+        // Uniform on [0, 1], mean 0.5: at delta = 0.05 the bound may fail in
+        // about 5% of samples at most (expect fewer).
+        let mut failures = 0;
+        for _ in 0..2000 {
+            let xs: Vec<f64> = (0..20).map(|_| rng.gen::<f64>()).collect();
+            if hoeffding_lower(&xs, (0.0, 1.0), 0.05) > 0.5 {
+                failures += 1;
+            }
+            // The combination is at least each part at half the risk.
+            let both = lower_confidence_bound(&xs, (0.0, 1.0), 0.05);
+            assert!(both >= hoeffding_lower(&xs, (0.0, 1.0), 0.025));
+            assert!(both >= empirical_bernstein_lower(&xs, (0.0, 1.0), 0.025));
+        }
+        assert!(failures <= 100, "{failures} of 2000 bounds above the mean");
+        // 13 returns of about 352 within [-4, 400] (IPPC sysadmin_1's
+        // selection at 60 s, 2 fills): Hoeffding's bounds the value above
+        // 180, the empirical Bernstein one bounds nothing.
+        let xs: Vec<f64> = (0..13).map(|i| 340.0 + 2.0 * i as f64).collect();
+        let h = hoeffding_lower(&xs, (-4.0, 400.0), 0.0125);
+        let expected = 352.0 - 404.0 * (80f64.ln() / 26.0).sqrt();
+        assert!((h - expected).abs() < 1e-9, "{h} against {expected}");
+        assert!(h > 180.0, "{h}");
+        assert_eq!(empirical_bernstein_lower(&xs, (-4.0, 400.0), 0.0125), -4.0);
+        assert_eq!(lower_confidence_bound(&xs, (-4.0, 400.0), 0.025), h);
     }
 
     #[test]

@@ -365,7 +365,8 @@ impl PerseusSolution {
         format!(
             "; {}; {} {}simulated episodes estimate it at {:.6}, standard error {:.6} \
              (`simulate --seed {} --episodes {}` runs the same ones); with {}% confidence \
-             it is at least {:.6} (an empirical Bernstein bound on the {} compared episodes \
+             it is at least {:.6} (the better of the empirical Bernstein and Hoeffding bounds, each \
+             at half the risk, on the {} compared episodes \
              of {}, returns within [{:.6}, {:.6}])",
             selection_clause(sel, self.horizon.unwrap_or(0)),
             e.episodes,
