@@ -736,6 +736,7 @@ impl MdpSolution {
             reachable_states: sol.reachable.map(|(_, n)| n),
             initial_value_meaning: None,
             written_value_beliefs: None,
+            written_lower_bound: None,
             rounds: Vec::new(),
             plateau: None,
             selection: None,

@@ -111,6 +111,12 @@ pub struct Report {
     /// the beliefs that tree took.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub written_value_beliefs: Option<usize>,
+    /// POMDP: a lower bound on the value at the initial belief of the policy
+    /// written, with its confidence and kind
+    /// ([`crate::solve::perseus::PerseusSolution::written_bound`]): the same
+    /// as `initial_value` with confidence 1 where that bounds it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub written_lower_bound: Option<crate::solve::perseus::WrittenBound>,
     /// POMDP: an upper bound on the optimal value at the initial belief.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub upper_bound: Option<f64>,

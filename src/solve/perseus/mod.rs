@@ -82,5 +82,5 @@ pub use options::{
 pub use prefix::PrefixBound;
 pub use selection::shared_runs;
 pub use selection::{Estimate, Fill, LowerBound, Selection, Tried, CONFIDENCE};
-pub use solution::{PerseusSolution, RoundSummary};
+pub use solution::{PerseusSolution, RoundSummary, WrittenBound};
 pub use upper::UpperKind;

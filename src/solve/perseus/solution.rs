@@ -66,6 +66,24 @@ pub struct PerseusSolution {
     pub written_value: Option<(f64, usize)>,
 }
 
+/// A lower bound on the value at `b0` of the policy written
+/// ([`PerseusSolution::written_bound`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct WrittenBound {
+    /// The bound.
+    pub value: f64,
+    /// 1 for a sure bound; else the probability that it holds with.
+    pub confidence: f64,
+    /// Where it comes from: `plans` (V(b0): the written vectors are
+    /// conditional plans' values, or below them, and the policy, choosing
+    /// the best vector at each exact belief, does at least as well), `exact`
+    /// (the written policy's whole tree of observations on exact beliefs,
+    /// [`super::written_value`]) or `episodes` (the selection's confidence
+    /// bound, [`super::selection::LowerBound`], for the policy as `simulate`
+    /// runs it).
+    pub kind: &'static str,
+}
+
 /// The completion of a finite-horizon solve cut short ([`super::completion`]).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Completion {
@@ -188,6 +206,45 @@ impl PerseusSolution {
             upper_bound_kind: self.upper_bound.map(|u| u.1.name().to_string()),
         };
         PolicyFile::for_vectors(model, &self.steps, (self.discount, self.horizon), solver)
+    }
+
+    /// A lower bound on the value at `b0` of the finite-horizon policy
+    /// written: V(b0) where the written vectors are its plans (complete
+    /// solves that keep their plans, completed cut solves: each vector is a
+    /// backup of the next step's set, at most the value of its plan, so
+    /// choosing the best vector at each exact belief does at least as well)
+    /// or where it is the policy's exact value; else the selection's 95%
+    /// confidence bound, when there was a selection (QMDP's vectors or a
+    /// reused set at some decisions, whose value no vector gives). `None` for
+    /// infinite horizons: their V(b0) bounds the optimum, but Perseus keeps
+    /// an old vector wherever a new one does not improve, so the set need
+    /// not bound the policy that acts on it.
+    pub fn written_bound(&self) -> Option<WrittenBound> {
+        let sure = |kind| {
+            self.initial_value.is_finite().then_some(WrittenBound {
+                value: self.initial_value,
+                confidence: 1.0,
+                kind,
+            })
+        };
+        let plans_written = match (self.horizon, self.steps_solved) {
+            _ if self.written_value.is_some() => return sure("exact"),
+            (None, _) => return None,
+            (_, None) => true,
+            (Some(h), Some(k)) if k >= h => !matches!(
+                self.selection.as_ref().map(|s| s.chosen),
+                Some(Fill::Switch(j)) if j < h
+            ),
+            _ => self.completion.is_some_and(|c| c.written),
+        };
+        if plans_written {
+            return sure("plans");
+        }
+        self.selection.as_ref().map(|sel| WrittenBound {
+            value: sel.estimate.lower_bound.value,
+            confidence: sel.estimate.lower_bound.confidence,
+            kind: "episodes",
+        })
     }
 
     /// What [`initial_value`](Self::initial_value) is, in a sentence (for the
@@ -465,6 +522,7 @@ impl PerseusSolution {
             steps_solved: sol.steps_solved,
             initial_value_meaning: Some(sol.initial_value_meaning(model)),
             written_value_beliefs: sol.written_value.map(|w| w.1),
+            written_lower_bound: sol.written_bound(),
             upper_bound: sol.upper_bound.map(|u| u.0),
             upper_bound_kind: sol.upper_bound.map(|u| u.1.name().to_string()),
             gap: sol.gap().map(|g| g.0),
