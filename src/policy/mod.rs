@@ -148,7 +148,7 @@ pub struct SolverInfo {
     /// POMDP: an upper bound on the optimal value at the initial belief.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub upper_bound: Option<f64>,
-    /// Which bound `upper_bound` is (`qmdp`, `fib`, `sawtooth`).
+    /// Which bound `upper_bound` is (`qmdp`, `qmdp_cut`, `fib`, `sawtooth`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub upper_bound_kind: Option<String>,
 }

@@ -95,6 +95,11 @@ pub struct MdpSolution {
     /// and policy hold (0/1 over current-state variables), and the number of
     /// states reachable at all (within the horizon).
     pub reachable: Option<(Add, f64)>,
+    /// A finite horizon cut before it (`iterations` of the horizon's steps
+    /// to go) with [`MdpOptions::reachable`]: the states where `steps[0]`'s
+    /// value (the longest computed) holds, those reachable at the decision
+    /// it serves; `None` where it holds at every state.
+    pub longest_care: Option<Add>,
     /// With [`MdpOptions::q_functions`]: per decision step `t`, every action's
     /// `Q_{H-t}^a = R_a + γ T_a V_{H-t-1}` (`None` where not computed or
     /// dropped); otherwise empty.
@@ -529,6 +534,7 @@ fn infinite(
         tolerance,
         dense_backups: 0,
         reachable,
+        longest_care: None,
         q: Vec::new(),
     })
 }
@@ -631,6 +637,10 @@ fn finite(
     }
     let done = by_togo.len();
     let reachable = reach_summary(reach.as_ref(), 0);
+    let longest_care = match reach.as_ref() {
+        Some(r) if done >= 1 && done < h as usize => r.care(h as usize - done),
+        _ => None,
+    };
     if done == 0 {
         let zero = model.mgr.zero();
         by_togo.push((Some(zero), zero));
@@ -666,6 +676,7 @@ fn finite(
         tolerance,
         dense_backups: 0,
         reachable,
+        longest_care,
     })
 }
 

@@ -120,7 +120,8 @@ pub struct Report {
     /// POMDP: an upper bound on the optimal value at the initial belief.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub upper_bound: Option<f64>,
-    /// Which bound `upper_bound` is: `qmdp`, `fib` or `sawtooth`.
+    /// Which bound `upper_bound` is: `qmdp`, `qmdp_cut` (a finite horizon whose MDP solve was
+    /// cut: the greatest rewards before the steps it reached), `fib` or `sawtooth`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub upper_bound_kind: Option<String>,
     /// `upper_bound - initial_value` (at least 0).

@@ -55,6 +55,9 @@ pub(super) struct Ctx<'a> {
     pub(super) allowed_obs: Option<Vec<Vec<Vec<bool>>>>,
     /// The QMDP upper bound at `b0` ([`super::qmdp::Qmdp::upper_at_b0`]).
     pub(super) upper_qmdp: Option<f64>,
+    /// Finite horizons whose MDP solve was cut: QMDP's value of the steps it
+    /// reached, the greatest rewards before them ([`super::qmdp::Qmdp::upper_cut`]).
+    pub(super) upper_cut: Option<f64>,
     /// Finite horizons: the fast informed bound at `b0`
     /// ([`super::upper::finite_fib`]), for models small enough.
     pub(super) upper_fib: Option<f64>,
@@ -131,6 +134,7 @@ impl BackupParts {
             tabled: self.tabled,
             allowed_obs: self.allowed_obs,
             upper_qmdp: None,
+            upper_cut: None,
             upper_fib: None,
             sawtooth: None,
             opts,

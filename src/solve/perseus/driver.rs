@@ -120,6 +120,7 @@ fn solve_model(
         value_range: (lo, hi),
         q: mut qmdp_q,
         upper_at_b0,
+        upper_cut,
         mut q_by_step,
     } = timed(
         |t| &mut t.qmdp,
@@ -201,6 +202,7 @@ fn solve_model(
         tabled: false,
         allowed_obs: None,
         upper_qmdp: upper_at_b0,
+        upper_cut,
         upper_fib,
         sawtooth: None,
         opts,

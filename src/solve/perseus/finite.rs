@@ -595,11 +595,15 @@ fn best_at_most_points(
     Ok(idx.into_iter().map(|i| set[i].clone()).collect())
 }
 
-/// The best upper bound at `b0` of a finite-horizon solve: the QMDP figure or
-/// the fast informed bound, the smaller, with its kind.
+/// The best upper bound at `b0` of a finite-horizon solve: the QMDP figure (or
+/// the cut MDP solve's), or the fast informed bound, the smaller, with its
+/// kind.
 fn finite_upper(ctx: &Ctx) -> Option<(f64, UpperKind)> {
     smaller(
-        ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
+        smaller(
+            ctx.upper_qmdp.map(|u| (u, UpperKind::Qmdp)),
+            ctx.upper_cut.map(|u| (u, UpperKind::QmdpCut)),
+        ),
         ctx.upper_fib.map(|u| (u, UpperKind::Fib)),
     )
 }

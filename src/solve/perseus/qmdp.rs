@@ -10,7 +10,7 @@ use add::{Add, AddError, AddResult};
 use crate::model::Model;
 use crate::solve::backup::q_function;
 use crate::solve::dense_backup::BackupMode;
-use crate::solve::mdp::{self, MdpOptions};
+use crate::solve::mdp::{self, MdpOptions, MdpSolution};
 use crate::solve::{Limits, SolveError, StopReason};
 
 /// QMDP's tolerance relative to the solve's.
@@ -30,6 +30,9 @@ pub(super) struct Qmdp {
     /// (`E_b0[max_a q_a]`, or the finite horizon's first value), when the MDP
     /// solve finished.
     pub(super) upper_at_b0: Option<f64>,
+    /// A finite horizon whose MDP solve was cut after `k` steps to go: an
+    /// upper bound at the initial belief all the same ([`cut_upper`]).
+    pub(super) upper_cut: Option<f64>,
     /// Finite horizons: every action's Q-function of each decision step
     /// (`None` where the MDP solve dropped them or did not get that far), for
     /// the anytime floor ([`super::floor`]); empty for infinite horizons.
@@ -181,11 +184,106 @@ fn with_rewards(
     } else {
         None
     };
+    let upper_cut = match horizon {
+        Some(h) if upper_at_b0.is_none() => cut_upper(model, &mdp_sol, h, gamma)?,
+        _ => None,
+    };
     Ok(Qmdp {
         policies,
         value_range: (lo, hi),
         q: qmdp_q,
         upper_at_b0,
+        upper_cut,
         q_by_step: mdp_sol.q,
     })
+}
+
+/// An upper bound on the `h`-step optimum at the initial belief from an MDP
+/// solve cut after `k < h` steps to go, whose longest value `V_k` holds on
+/// the states reachable at its decision (`longest_care`): no policy collects
+/// more than the greatest reward `r` at each of the first `h - k` decisions
+/// (the greatest `R_a(s)`, plus each information factor's greatest reward),
+/// nor more than `max V_k` over those states after them, so
+/// `sum_{t < h-k} gamma^t r + gamma^(h-k) max V_k` bounds the fully
+/// observable value and so the POMDP's. Loose where `h - k` is large, but
+/// never missing. `None` when the first step has no value.
+fn cut_upper(model: &mut Model, sol: &MdpSolution, h: u32, gamma: f64) -> AddResult<Option<f64>> {
+    let Some(v) = sol.steps.first().and_then(|s| s.0) else {
+        return Ok(None);
+    };
+    let k = (sol.iterations as u32).min(h);
+    let mut r = f64::NEG_INFINITY;
+    for a in 0..model.actions.len() {
+        r = r.max(model.mgr.leaf_max(model.actions[a].reward)?);
+    }
+    for f in model.ir_factors.clone() {
+        let mut best = f64::NEG_INFINITY;
+        for &x in &f.rewards {
+            best = best.max(model.mgr.leaf_max(x)?);
+        }
+        r += best;
+    }
+    let v_max = match sol.longest_care {
+        Some(care) => {
+            // The values on `care`, and far below everything elsewhere.
+            let outside = model
+                .mgr
+                .map_leaves(care, |c| if c > 0.0 { 0.0 } else { -1e300 })?;
+            let masked = model.mgr.plus(v, outside)?;
+            model.mgr.leaf_max(masked)?
+        }
+        None => model.mgr.leaf_max(v)?,
+    };
+    let first: f64 = (0..h - k).map(|t| gamma.powi(t as i32) * r).sum();
+    Ok(Some(first + gamma.powi((h - k) as i32) * v_max))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Tiger's MDP solve of horizon 8 cut after 3 steps to go: the cut bound
+    /// is at least the complete solve's QMDP value at b0 (so at least the
+    /// POMDP's optimum), and at most the bound of the greatest rewards alone,
+    /// which a solve cut before any step gives.
+    #[test]
+    fn a_cut_mdp_solve_still_bounds_the_optimum() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/spudd_models/tiger.sp");
+        let mut model = Model::load(path.as_ref()).unwrap();
+        let (h, gamma) = (8, model.discount);
+        let opts = MdpOptions {
+            horizon: Some(Some(h)),
+            reachable: true,
+            ..Default::default()
+        };
+        let run = |model: &mut Model, iterations| {
+            let limits = Limits {
+                max_iterations: iterations,
+                ..Default::default()
+            };
+            mdp::solve(model, &opts, &limits, &mut |_| {}).unwrap()
+        };
+        let full = run(&mut model, None);
+        assert_eq!(full.stop_reason, StopReason::HorizonReached);
+        let cur = model.current_vars();
+        let v = full.steps[0].0.unwrap();
+        let e = model.mgr.mul_sum_out(model.init, v, &cur).unwrap();
+        let qmdp = model.mgr.constant_value(e).unwrap().unwrap();
+        let cut = run(&mut model, Some(3));
+        assert_eq!(cut.iterations, 3);
+        let u = cut_upper(&mut model, &cut, h, gamma).unwrap().unwrap();
+        // Tiger's greatest reward is 10 (the right door).
+        let rewards_only: f64 = (0..h).map(|t| gamma.powi(t as i32) * 10.0).sum();
+        assert!(u >= qmdp - 1e-9, "{u} below QMDP's {qmdp}");
+        // (The fully informed agent opens the right door at every step, so
+        // here the two are equal.)
+        assert!(u <= rewards_only + 1e-9, "{u} above {rewards_only}");
+        // Cut before any step: the greatest rewards alone.
+        let none = run(&mut model, Some(0));
+        let u0 = cut_upper(&mut model, &none, h, gamma).unwrap().unwrap();
+        assert!(
+            (u0 - rewards_only).abs() < 1e-9,
+            "{u0} against {rewards_only}"
+        );
+    }
 }

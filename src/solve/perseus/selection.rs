@@ -39,11 +39,12 @@
 //! it, a lower bound on the written policy's value that holds with
 //! probability at least [`CONFIDENCE`] ([`LowerBound`]): the better of the
 //! empirical Bernstein and Hoeffding bounds, each at half the risk
-//! ([`lower_confidence_bound`]), on the compared episodes, whose returns lie within the
-//! least and greatest reward summed over the horizon, split among all the
-//! fills compared on them (a union bound), so that neither the choice nor
-//! the fresh episodes bias it. How many episodes it rests on is fixed by the
-//! time share, not by their returns. No QMDP vector is a plan, so nothing
+//! ([`lower_confidence_bound`]), on the compared episodes, whose returns
+//! lie within the least and greatest reward summed over the horizon, the
+//! risk split among all the fills compared on them (a union bound), so that
+//! neither the choice nor the fresh episodes bias it. How many episodes it
+//! rests on is fixed by the time share (by the episodes' cost, not by their
+//! returns). No QMDP vector is a plan, so nothing
 //! cheaper than the written policy's whole tree of observations
 //! ([`super::written_value`], where it is small) gives a sure bound. The
 //! sure bound on the optimum that the report gives stays V(b0), or the
@@ -565,8 +566,9 @@ pub(super) fn hoeffding_lower(xs: &[f64], (lo, hi): (f64, f64), delta: f64) -> f
 
 /// The better of [`empirical_bernstein_lower`] and [`hoeffding_lower`],
 /// each at `delta / 2`: so it holds with probability at least `1 - delta`.
-/// (IPPC game_of_life_1 at 60 s: 90 episodes of returns within [-40, 360];
-/// sysadmin_1: 13 episodes, where only Hoeffding's bounds anything.)
+/// (IPPC sysadmin_1's selection at 60 s runs 13 episodes of returns within
+/// [-4, 400], where only Hoeffding's bounds anything; Tiger's thousands of
+/// episodes favour the empirical Bernstein one.)
 pub(super) fn lower_confidence_bound(xs: &[f64], range: (f64, f64), delta: f64) -> f64 {
     empirical_bernstein_lower(xs, range, delta / 2.0).max(hoeffding_lower(xs, range, delta / 2.0))
 }

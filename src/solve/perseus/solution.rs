@@ -56,7 +56,7 @@ pub struct PerseusSolution {
     /// Horizon used.
     pub horizon: Option<u32>,
     /// An upper bound on the optimal `V*(b0)`, when one was computed, and
-    /// which bound it is (`qmdp`, `fib` or `sawtooth`, [`super::upper`]).
+    /// which bound it is (`qmdp`, `qmdp_cut`, `fib` or `sawtooth`, [`super::upper`]).
     pub upper_bound: Option<(f64, super::upper::UpperKind)>,
     /// Finite horizon, where the written policy's value is not the plans'
     /// (cut short without a completion, or QMDP's vectors written at first

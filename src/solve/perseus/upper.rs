@@ -3,7 +3,11 @@
 //!
 //! - **QMDP**: the value of the fully observable MDP, whose agent knows the state
 //!   (and so collects every information reward); any model
-//!   ([`super::qmdp::Qmdp::upper_at_b0`]).
+//!   ([`super::qmdp::Qmdp::upper_at_b0`]). A finite horizon whose MDP solve
+//!   is cut after `k` steps to go (the time limit's share) still gets one,
+//!   looser: the greatest reward at each of the first `H - k` decisions, then
+//!   the greatest `k`-step value where it holds (`qmdp_cut`,
+//!   [`super::qmdp::Qmdp::upper_cut`]).
 //! - **FIB** (fast informed bound, Hauskrecht 2000): per action a vector with
 //!   `alpha_a(s) = R_a(s) + IRmax(s) + gamma sum_o max_a' sum_s' T O alpha_a'(s')`,
 //!   iterated from the QMDP Q-functions (every iterate stays an upper bound;
@@ -57,6 +61,10 @@ const FIB_WORK: u64 = 100_000_000;
 pub enum UpperKind {
     /// The fully observable MDP's value.
     Qmdp,
+    /// A finite horizon's MDP solve cut after `k` steps to go: the greatest
+    /// rewards at the first decisions, then the greatest of its `k`-step
+    /// values ([`super::qmdp::Qmdp::upper_cut`]).
+    QmdpCut,
     /// The fast informed bound.
     Fib,
     /// The sawtooth bound over belief points.
@@ -68,6 +76,7 @@ impl UpperKind {
     pub fn name(self) -> &'static str {
         match self {
             UpperKind::Qmdp => "qmdp",
+            UpperKind::QmdpCut => "qmdp_cut",
             UpperKind::Fib => "fib",
             UpperKind::Sawtooth => "sawtooth",
         }
