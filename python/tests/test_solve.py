@@ -37,6 +37,22 @@ def test_tiger_value_equals_the_cli_report(cli, tmp_path):
     assert p.options == {"seed": "7", "iterations": "60", "beliefs": "40", "rounds": "3"}
 
 
+def test_a_cut_finite_solve_reports_the_written_policys_bounds(cli, tmp_path):
+    # Tiger at horizon 8, cut after 2 steps: the written policy's exact value
+    # (its tree is small) is its lower bound, surely; the selection's 95%
+    # bound from its episodes lies below it.
+    flags = ["--horizon", "8", "--iterations", "2"]
+    _, report = cli_solve(cli, tmp_path, TIGER, *flags)
+    p = sperseus.solve(sperseus.load(TIGER), horizon=8, iterations=2)
+    w = p.report["written_lower_bound"]
+    assert w == report["written_lower_bound"]
+    assert w["kind"] == "exact" and w["confidence"] == 1.0
+    assert abs(w["value"] - p.initial_value) <= 1e-12
+    b = p.report["selection"]["estimate"]["lower_bound"]
+    assert b["confidence"] == 0.95 and b["value"] <= w["value"]
+    assert b["returns_within"][0] < b["value"]
+
+
 @pytest.mark.parametrize("path", project_models(), ids=lambda p: p.name)
 def test_every_project_model_solves_as_the_cli_does(path, cli, tmp_path):
     rel = str(path.relative_to(path.parents[1]))
