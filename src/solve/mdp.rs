@@ -100,6 +100,11 @@ pub struct MdpSolution {
     /// value (the longest computed) holds, those reachable at the decision
     /// it serves; `None` where it holds at every state.
     pub longest_care: Option<Add>,
+    /// The same cut solve: per decision `t` before the one `steps[0]`'s
+    /// value serves, the states reachable at `t` (`None`: every state; empty
+    /// when not cut or without `reachable`). The diagrams live until the
+    /// manager's next collection, like `longest_care`.
+    pub first_cares: Vec<Option<Add>>,
     /// With [`MdpOptions::q_functions`]: per decision step `t`, every action's
     /// `Q_{H-t}^a = R_a + γ T_a V_{H-t-1}` (`None` where not computed or
     /// dropped); otherwise empty.
@@ -535,6 +540,7 @@ fn infinite(
         dense_backups: 0,
         reachable,
         longest_care: None,
+        first_cares: Vec::new(),
         q: Vec::new(),
     })
 }
@@ -641,6 +647,11 @@ fn finite(
         Some(r) if done >= 1 && done < h as usize => r.care(h as usize - done),
         _ => None,
     };
+    // (No diagram operation here: a solve cut by its deadline is still armed.)
+    let first_cares = match reach.as_ref() {
+        Some(r) if done < h as usize => (0..h as usize - done).map(|t| r.care(t)).collect(),
+        _ => Vec::new(),
+    };
     if done == 0 {
         let zero = model.mgr.zero();
         by_togo.push((Some(zero), zero));
@@ -677,7 +688,30 @@ fn finite(
         dense_backups: 0,
         reachable,
         longest_care,
+        first_cares,
     })
+}
+
+/// The greatest value of any of `fs` on the states of `care` (0/1 over the
+/// current variables; every state when `None`).
+pub(crate) fn greatest_on(model: &mut Model, fs: &[Add], care: Option<Add>) -> AddResult<f64> {
+    let outside = match care {
+        Some(c) => Some(
+            model
+                .mgr
+                .map_leaves(c, |x| if x > 0.0 { 0.0 } else { -1e300 })?,
+        ),
+        None => None,
+    };
+    let mut best = f64::NEG_INFINITY;
+    for &f in fs {
+        let g = match outside {
+            Some(o) => model.mgr.plus(f, o)?,
+            None => f,
+        };
+        best = best.max(model.mgr.leaf_max(g)?);
+    }
+    Ok(best)
 }
 
 /// Every action's `R_a + γ T_a v` (exact on `care`, simplified there).

@@ -185,7 +185,12 @@ fn with_rewards(
         None
     };
     let upper_cut = match horizon {
-        Some(h) if upper_at_b0.is_none() => cut_upper(model, &mdp_sol, h, gamma)?,
+        // Only a bound: an interruption (the solve's own deadline) leaves it out.
+        Some(h) if upper_at_b0.is_none() => match cut_upper(model, &mdp_sol, h, gamma) {
+            Ok(u) => u,
+            Err(AddError::Interrupted) => None,
+            Err(e) => return Err(e.into()),
+        },
         _ => None,
     };
     Ok(Qmdp {
@@ -201,10 +206,11 @@ fn with_rewards(
 /// An upper bound on the `h`-step optimum at the initial belief from an MDP
 /// solve cut after `k < h` steps to go, whose longest value `V_k` holds on
 /// the states reachable at its decision (`longest_care`): no policy collects
-/// more than the greatest reward `r` at each of the first `h - k` decisions
-/// (the greatest `R_a(s)`, plus each information factor's greatest reward),
+/// more than the greatest reward `r_t` at each of the first `h - k`
+/// decisions (the greatest `R_a(s)` over the states reachable at `t`,
+/// `first_cares`, plus each information factor's greatest reward),
 /// nor more than `max V_k` over those states after them, so
-/// `sum_{t < h-k} gamma^t r + gamma^(h-k) max V_k` bounds the fully
+/// `sum_{t < h-k} gamma^t r_t + gamma^(h-k) max V_k` bounds the fully
 /// observable value and so the POMDP's. Loose where `h - k` is large, but
 /// never missing. `None` when the first step has no value.
 fn cut_upper(model: &mut Model, sol: &MdpSolution, h: u32, gamma: f64) -> AddResult<Option<f64>> {
@@ -212,29 +218,26 @@ fn cut_upper(model: &mut Model, sol: &MdpSolution, h: u32, gamma: f64) -> AddRes
         return Ok(None);
     };
     let k = (sol.iterations as u32).min(h);
-    let mut r = f64::NEG_INFINITY;
-    for a in 0..model.actions.len() {
-        r = r.max(model.mgr.leaf_max(model.actions[a].reward)?);
-    }
+    let rewards: Vec<Add> = model.actions.iter().map(|a| a.reward).collect();
+    let mut ir = 0.0;
     for f in model.ir_factors.clone() {
-        let mut best = f64::NEG_INFINITY;
-        for &x in &f.rewards {
-            best = best.max(model.mgr.leaf_max(x)?);
-        }
-        r += best;
+        ir += mdp::greatest_on(model, &f.rewards, None)?;
     }
-    let v_max = match sol.longest_care {
-        Some(care) => {
-            // The values on `care`, and far below everything elsewhere.
-            let outside = model
-                .mgr
-                .map_leaves(care, |c| if c > 0.0 { 0.0 } else { -1e300 })?;
-            let masked = model.mgr.plus(v, outside)?;
-            model.mgr.leaf_max(masked)?
-        }
-        None => model.mgr.leaf_max(v)?,
+    // Per decision before the k steps: the greatest reward where it can be.
+    let first: Vec<f64> = if sol.first_cares.len() == (h - k) as usize {
+        sol.first_cares
+            .iter()
+            .map(|&care| mdp::greatest_on(model, &rewards, care))
+            .collect::<AddResult<_>>()?
+    } else {
+        vec![mdp::greatest_on(model, &rewards, None)?; (h - k) as usize]
     };
-    let first: f64 = (0..h - k).map(|t| gamma.powi(t as i32) * r).sum();
+    let v_max = mdp::greatest_on(model, &[v], sol.longest_care)?;
+    let first: f64 = first
+        .iter()
+        .enumerate()
+        .map(|(t, r)| gamma.powi(t as i32) * (r + ir))
+        .sum();
     Ok(Some(first + gamma.powi((h - k) as i32) * v_max))
 }
 
