@@ -693,23 +693,18 @@ fn finite(
 }
 
 /// The greatest value of any of `fs` on the states of `care` (0/1 over the
-/// current variables; every state when `None`).
+/// current variables; every state when `None`), as the report's `value_max`
+/// is taken over a reachable layer.
 pub(crate) fn greatest_on(model: &mut Model, fs: &[Add], care: Option<Add>) -> AddResult<f64> {
-    let outside = match care {
-        Some(c) => Some(
-            model
-                .mgr
-                .map_leaves(c, |x| if x > 0.0 { 0.0 } else { -1e300 })?,
-        ),
-        None => None,
-    };
+    let m = &mut model.mgr;
+    let below = m.constant(f64::NEG_INFINITY)?;
     let mut best = f64::NEG_INFINITY;
     for &f in fs {
-        let g = match outside {
-            Some(o) => model.mgr.plus(f, o)?,
+        let g = match care {
+            Some(c) => m.ite(c, f, below)?,
             None => f,
         };
-        best = best.max(model.mgr.leaf_max(g)?);
+        best = best.max(m.leaf_max(g)?);
     }
     Ok(best)
 }
