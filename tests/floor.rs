@@ -419,7 +419,7 @@ fn a_cut_solve_estimates_the_written_policys_value() {
 /// The selection's 95% lower confidence bound on the written policy's value
 /// rests on the compared episodes of every fill tried, is at most the
 /// policy's `exact` value, and is informative: above the least return
-/// possible, within a few standard errors of the estimate.
+/// possible, within ten standard errors (of the estimate) of that value.
 fn lower_bound_holds(sel: &perseus::Selection, exact: f64) {
     let b = sel.estimate.lower_bound;
     assert_eq!((b.episodes, b.fills), (sel.episodes, sel.tried.len()));

@@ -508,13 +508,14 @@ fn finite_horizon_iteration_budget_counts_steps() {
         meaning.contains("the exact value at b0 of the policy written"),
         "{meaning}"
     );
-    // The selection's 95% lower confidence bound on the written policy's
-    // value (from its seeded episodes) is at most that exact value, and
-    // far above the least return possible (3 steps of -100).
+    // So the report's bound on the written policy is that value, surely.
     let w = &s.report["written_lower_bound"];
     assert_eq!(w["kind"], "exact");
     assert_eq!(w["confidence"].as_f64(), Some(1.0));
     assert_eq!(w["value"].as_f64(), Some(s.value()));
+    // The selection's 95% lower confidence bound on the written policy's
+    // value (from its seeded episodes) is at most that exact value, and
+    // far above the least return possible (3 steps of -100).
     let lb = &s.report["selection"]["estimate"]["lower_bound"];
     let (bound, least) = (
         lb["value"].as_f64().unwrap(),
