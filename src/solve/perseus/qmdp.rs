@@ -185,10 +185,14 @@ fn with_rewards(
         None
     };
     let upper_cut = match horizon {
-        // Only a bound: an interruption (the solve's own deadline) leaves it out.
+        // Only a bound: an interruption (the solve's own deadline) or a node
+        // limit (the MDP solve may have stopped at it) leaves it out, as it
+        // does the finite FIB.
         Some(h) if upper_at_b0.is_none() => match cut_upper(model, &mdp_sol, h, gamma) {
             Ok(u) => u,
-            Err(AddError::Interrupted) => None,
+            Err(
+                AddError::Interrupted | AddError::NodeLimit { .. } | AddError::BuildLimit { .. },
+            ) => None,
             Err(e) => return Err(e.into()),
         },
         _ => None,
